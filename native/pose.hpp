@@ -1,0 +1,22 @@
+// Pose of a known target from 2-D/3-D point correspondences, on ViSP's vpPose.
+#pragma once
+
+#include <vector>
+
+#include <visp3/core/vpHomogeneousMatrix.h>
+
+namespace vsp {
+
+struct Intrinsics {
+  double px, py, u0, v0;
+};
+
+struct PoseResult {
+  vpHomogeneousMatrix cMo;
+  double residual_px; // RMS reprojection error in pixels
+};
+
+// object_points: n x 3 (metres, target frame), image_points: n x 2 (pixels). n >= 4.
+PoseResult estimate_pose(const double *object_points, const double *image_points, size_t n, const Intrinsics &cam);
+
+} // namespace vsp

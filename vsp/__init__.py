@@ -1,0 +1,13 @@
+"""vsp: a real-time visual-servoing pipeline on ViSP.
+
+Data flow: ``source`` (frames) -> ``tracker`` (AprilTag corners) -> ``features`` -> ``control`` (laws) -> ``robot``,
+with ``recorder`` tapping each stage and ``pipeline`` running the loop at camera rate.
+"""
+
+from __future__ import annotations
+
+from vsp._core import AprilTagDetector, estimate_pose, visp_version
+
+__version__ = "0.1.0"
+
+__all__ = ["AprilTagDetector", "estimate_pose", "visp_version", "__version__"]

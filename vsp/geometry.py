@@ -1,0 +1,137 @@
+"""Rigid-body geometry in ViSP's conventions.
+
+Poses are 4x4 homogeneous matrices named as ViSP writes them: ``aMb`` is the pose of frame b in frame a, so a point
+``X_b`` maps to ``X_a = aMb @ X_b``. Rotations are also written as theta-u vectors (axis times angle, radians).
+A velocity screw is ``(v, w)``: linear velocity (m/s) then angular velocity (rad/s), both in the moving frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+_EPS = 1e-12
+
+
+def skew(a: ArrayLike) -> Array:
+    """Return the skew-symmetric matrix ``[a]x`` such that ``[a]x @ b == cross(a, b)``."""
+    x, y, z = np.asarray(a, dtype=float)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def rotation_from_thetau(tu: ArrayLike) -> Array:
+    """Rodrigues' formula: rotation matrix of the theta-u vector ``tu`` (radians)."""
+    tu = np.asarray(tu, dtype=float)
+    theta = float(np.linalg.norm(tu))
+    K = skew(tu)
+    if theta < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(theta) / theta * K + (1.0 - np.cos(theta)) / theta**2 * K @ K
+
+
+def thetau_from_rotation(R: ArrayLike) -> Array:
+    """Theta-u vector of a rotation matrix, theta in [0, pi].
+
+    At theta = pi the axis is only defined up to sign; the returned one has its largest component positive.
+    """
+    R = np.asarray(R, dtype=float)
+    cos_theta = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    sin_vec = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    sin_theta = float(np.linalg.norm(sin_vec))
+    theta = float(np.arctan2(sin_theta, cos_theta))
+    if theta < 1e-8:
+        return sin_vec  # first-order: R ~ I + [tu]x
+    if np.pi - theta > 1e-4:
+        return theta / sin_theta * sin_vec
+    # Near pi: R = I + 2 (u u^T - I) sin^2... use the symmetric part, R + I = 2 u u^T (1 - cos) / ... .
+    B = (R + R.T) / 2.0 - cos_theta * np.eye(3)
+    B /= 1.0 - cos_theta
+    k = int(np.argmax(np.diag(B)))
+    u = B[:, k] / np.sqrt(max(B[k, k], _EPS))
+    if sin_theta > 1e-12 and float(np.dot(u, sin_vec)) < 0.0:
+        u = -u
+    elif sin_theta <= 1e-12 and u[int(np.argmax(np.abs(u)))] < 0.0:
+        u = -u
+    return theta * u / np.linalg.norm(u)
+
+
+def homogeneous(R: ArrayLike, t: ArrayLike) -> Array:
+    """Build ``aMb`` from the rotation ``aRb`` and the translation ``atb``."""
+    M = np.eye(4)
+    M[:3, :3] = np.asarray(R, dtype=float)
+    M[:3, 3] = np.asarray(t, dtype=float)
+    return M
+
+
+def pose_from_tu(t: ArrayLike, tu: ArrayLike) -> Array:
+    """Build ``aMb`` from a translation (metres) and a theta-u vector (radians)."""
+    return homogeneous(rotation_from_thetau(tu), t)
+
+
+def inverse(M: ArrayLike) -> Array:
+    """Inverse of a homogeneous matrix: ``bMa`` from ``aMb``."""
+    M = np.asarray(M, dtype=float)
+    R = M[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ M[:3, 3]
+    return out
+
+
+def exp_se3(v: ArrayLike, dt: float) -> Array:
+    """Exponential map of the screw ``v = (v, w)`` applied for ``dt`` seconds.
+
+    Returns ``c(t)Mc(t+dt)``, the displacement of a frame moving with constant velocity ``v`` expressed in itself, as
+    ViSP's ``vpExponentialMap::direct``.
+    """
+    v = np.asarray(v, dtype=float).reshape(6) * dt
+    rho, phi = v[:3], v[3:]
+    theta = float(np.linalg.norm(phi))
+    R = rotation_from_thetau(phi)
+    K = skew(phi)
+    if theta < 1e-8:
+        V = np.eye(3) + 0.5 * K + K @ K / 6.0
+    else:
+        V = (
+            np.eye(3)
+            + (1.0 - np.cos(theta)) / theta**2 * K
+            + (theta - np.sin(theta)) / theta**3 * K @ K
+        )
+    return homogeneous(R, V @ rho)
+
+
+def log_se3(M: ArrayLike) -> Array:
+    """Inverse of :func:`exp_se3` for ``dt = 1``: the screw ``(v, w)`` whose exponential is ``M``."""
+    M = np.asarray(M, dtype=float)
+    phi = thetau_from_rotation(M[:3, :3])
+    theta = float(np.linalg.norm(phi))
+    K = skew(phi)
+    if theta < 1e-8:
+        V_inv = np.eye(3) - 0.5 * K + K @ K / 12.0
+    else:
+        half = theta / 2.0
+        V_inv = np.eye(3) - 0.5 * K + (1.0 - half / np.tan(half)) / theta**2 * K @ K
+    return np.concatenate([V_inv @ M[:3, 3], phi])
+
+
+def rotation_angle_deg(R: ArrayLike) -> float:
+    """Angle of a rotation matrix in degrees."""
+    return float(np.degrees(np.linalg.norm(thetau_from_rotation(R))))
+
+
+def pose_error(cMo: ArrayLike, cdMo: ArrayLike) -> tuple[float, float]:
+    """Distance between the current and the desired camera: (translation in metres, rotation in degrees).
+
+    ``cdMc = cdMo oMc`` is the current camera seen from the desired one.
+    """
+    cdMc = np.asarray(cdMo, dtype=float) @ inverse(cMo)
+    return float(np.linalg.norm(cdMc[:3, 3])), rotation_angle_deg(cdMc[:3, :3])
+
+
+def transform_points(aMb: ArrayLike, points_b: ArrayLike) -> Array:
+    """Apply ``aMb`` to an (n, 3) array of points expressed in b."""
+    aMb = np.asarray(aMb, dtype=float)
+    P = np.asarray(points_b, dtype=float)
+    return P @ aMb[:3, :3].T + aMb[:3, 3]

@@ -1,0 +1,164 @@
+"""Synthetic camera: renders the AprilTag target seen from a pose cMo through pinhole intrinsics.
+
+Each pixel is the average of ``supersample**2`` point samples of the scene (box filter), so edges are area-sampled and
+detected corners land on the true projections to a small fraction of a pixel. The tag patterns are the families'
+codes of OpenCV's aruco module, turned into the AprilTag library's orientation.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from vsp.camera import CameraIntrinsics
+from vsp.geometry import transform_points
+from vsp.target import TargetModel
+
+_ARUCO_DICTIONARIES = {
+    "tag36h11": "DICT_APRILTAG_36h11",
+    "tag25h9": "DICT_APRILTAG_25h9",
+    "tag16h5": "DICT_APRILTAG_16h5",
+}
+
+_NEAR_PLANE_M = 1e-3
+
+
+@functools.lru_cache(maxsize=4096)
+def tag_bits(family: str, tag_id: int) -> NDArray[np.uint8]:
+    """The tag's pattern including its black border, one value (0 or 255) per cell, rows top to bottom."""
+    if family not in _ARUCO_DICTIONARIES:
+        raise ValueError(
+            f"target.family: cannot render family {family!r}; renderable: {sorted(_ARUCO_DICTIONARIES)}"
+        )
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, _ARUCO_DICTIONARIES[family]))
+    n_codes = dictionary.bytesList.shape[0]
+    if not 0 <= tag_id < n_codes:
+        raise ValueError(f"target.tags: id {tag_id} is not in family {family} (ids 0..{n_codes - 1})")
+    cells = dictionary.markerSize + 2
+    bits = cv2.aruco.generateImageMarker(dictionary, int(tag_id), cells, borderBits=1)
+    # OpenCV stores the AprilTag codes rotated by 180 deg with respect to the AprilTag library's tag frame (x right,
+    # y down, z into the tag; corner p[0] at (-s/2, +s/2)), which ViSP's detector and vsp's target model use.
+    bits = np.ascontiguousarray(np.rot90(bits, 2))
+    bits.setflags(write=False)
+    return bits
+
+
+class SyntheticCamera:
+    """Renders grayscale frames of a planar AprilTag target.
+
+    Parameters
+    ----------
+    intrinsics:
+        True camera intrinsics (the renderer always uses the true ones).
+    target:
+        The target model; its tags are drawn on a white board that extends ``target.border_cells`` cells beyond them.
+    supersample:
+        Samples per pixel along each axis.
+    background:
+        Grey level of everything that is not the board.
+    image_noise_std, blur_sigma:
+        Gaussian image noise (grey levels) and Gaussian blur (pixels) applied after rendering.
+    seed:
+        Seed of the image-noise generator.
+    """
+
+    def __init__(
+        self,
+        intrinsics: CameraIntrinsics,
+        target: TargetModel,
+        supersample: int = 4,
+        background: int = 90,
+        image_noise_std: float = 0.0,
+        blur_sigma: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        if supersample < 1:
+            raise ValueError("supersample must be >= 1")
+        self.intrinsics = intrinsics
+        self.target = target
+        self.supersample = int(supersample)
+        self.background = int(background)
+        self.image_noise_std = float(image_noise_std)
+        self.blur_sigma = float(blur_sigma)
+        self._rng = np.random.default_rng(seed)
+        self._textures = [tag_bits(target.family, t.id) for t in target.tags]
+        self._board = self._board_corners()
+
+    def _board_corners(self) -> NDArray[np.float64]:
+        lo = np.full(2, np.inf)
+        hi = np.full(2, -np.inf)
+        for i, tag in enumerate(self.target.tags):
+            cells = self._textures[i].shape[0]
+            margin = tag.size / (cells) * self.target.border_cells
+            corners = self.target.tag_corners(i)[:, :2]
+            lo = np.minimum(lo, corners.min(axis=0) - margin)
+            hi = np.maximum(hi, corners.max(axis=0) + margin)
+        return np.array([[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0], [lo[0], hi[1], 0]])
+
+    def render(self, cMo: NDArray[np.float64]) -> NDArray[np.uint8]:
+        """Render the frame seen from the camera pose ``cMo`` (pose of the target in the camera frame)."""
+        cam = self.intrinsics
+        frame = np.full((cam.height, cam.width), self.background, dtype=np.uint8)
+        board_c = transform_points(cMo, self._board)
+        if np.any(board_c[:, 2] <= _NEAR_PLANE_M):
+            # The board crosses the camera plane: no faithful planar projection; show nothing (target lost).
+            return self._finish(frame)
+        board_uv = cam.project(board_c)
+        lo = np.floor(board_uv.min(axis=0)).astype(int) - 1
+        hi = np.ceil(board_uv.max(axis=0)).astype(int) + 2
+        x0, y0 = max(lo[0], 0), max(lo[1], 0)
+        x1, y1 = min(hi[0], cam.width), min(hi[1], cam.height)
+        if x1 <= x0 or y1 <= y0:
+            return self._finish(frame)
+        k = self.supersample
+        # Supersampled ROI pixel (X, Y) is the image point u = x0 + (X - (k-1)/2) / k (same for v).
+        roi_from_image = np.array(
+            [[k, 0.0, (k - 1) / 2.0 - k * x0], [0.0, k, (k - 1) / 2.0 - k * y0], [0.0, 0.0, 1.0]]
+        )
+        size = (k * (x1 - x0), k * (y1 - y0))
+        buffer = np.full((size[1], size[0]), self.background, dtype=np.uint8)
+        board_roi = _apply_h(roi_from_image, board_uv)
+        cv2.fillConvexPoly(buffer, np.round(board_roi * 256).astype(np.int32), 255, lineType=cv2.LINE_8, shift=8)
+        A = cam.matrix
+        for i, tag in enumerate(self.target.tags):
+            texture = self._textures[i]
+            cells = texture.shape[0]
+            cell = tag.size / cells
+            cx, cy = tag.center[0], tag.center[1]
+            # Texel (j, i) centre <-> target point (cx - s/2 + (j + 0.5) cell, cy - s/2 + (i + 0.5) cell, 0).
+            plane_from_texel = np.array(
+                [
+                    [cell, 0.0, cx - tag.size / 2 + 0.5 * cell],
+                    [0.0, cell, cy - tag.size / 2 + 0.5 * cell],
+                    [0.0, 0.0, 1.0],
+                ]
+            )
+            # Homography of the plane z = 0: image ~ A [r1 r2 t] (X, Y, 1).
+            plane_to_image = A @ np.column_stack([cMo[:3, 0], cMo[:3, 1], cMo[:3, 3]])
+            H = roi_from_image @ plane_to_image @ plane_from_texel
+            cv2.warpPerspective(
+                texture,
+                H,
+                size,
+                dst=buffer,
+                flags=cv2.INTER_NEAREST,
+                borderMode=cv2.BORDER_TRANSPARENT,
+            )
+        frame[y0:y1, x0:x1] = cv2.resize(buffer, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+        return self._finish(frame)
+
+    def _finish(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        if self.blur_sigma > 0:
+            frame = cv2.GaussianBlur(frame, (0, 0), self.blur_sigma)
+        if self.image_noise_std > 0:
+            noisy = frame + self._rng.normal(0.0, self.image_noise_std, frame.shape)
+            frame = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        return frame
+
+
+def _apply_h(H: NDArray[np.float64], uv: NDArray[np.float64]) -> NDArray[np.float64]:
+    p = np.column_stack([uv, np.ones(len(uv))]) @ H.T
+    return p[:, :2] / p[:, 2:3]
