@@ -1,47 +1,101 @@
 #include "apriltag.hpp"
 
-#include <cstdlib>
+#include <algorithm>
+#include <cstring>
 #include <map>
 #include <stdexcept>
 
 #include <visp3/core/vpImage.h>
 
+#include "refine.hpp"
+
 namespace vsp {
+
+namespace {
+
+struct FamilyInfo {
+  vpDetectorAprilTag::vpAprilTagFamily id;
+  bool available;
+  int classic_cells;
+};
+
+const std::map<std::string, FamilyInfo> &families()
+{
+#if defined(VISP_HAVE_APRILTAG_BIG_FAMILY)
+  const bool big = true;
+#else
+  const bool big = false;
+#endif
+  static const std::map<std::string, FamilyInfo> table = {
+      {"tag36h11", {vpDetectorAprilTag::TAG_36h11, true, 8}},
+      {"tag36h10", {vpDetectorAprilTag::TAG_36h10, true, 8}},
+      {"tag25h9", {vpDetectorAprilTag::TAG_25h9, true, 7}},
+      {"tag25h7", {vpDetectorAprilTag::TAG_25h7, true, 7}},
+      {"tag16h5", {vpDetectorAprilTag::TAG_16h5, true, 6}},
+      {"tagCircle21h7", {vpDetectorAprilTag::TAG_CIRCLE21h7, true, 0}},
+      {"tagStandard41h12", {vpDetectorAprilTag::TAG_STANDARD41h12, big, 0}},
+  };
+  return table;
+}
+
+} // namespace
 
 vpDetectorAprilTag::vpAprilTagFamily family_from_name(const std::string &name)
 {
-  static const std::map<std::string, vpDetectorAprilTag::vpAprilTagFamily> families = {
-      {"tag36h11", vpDetectorAprilTag::TAG_36h11},
-      {"tag25h9", vpDetectorAprilTag::TAG_25h9},
-      {"tag16h5", vpDetectorAprilTag::TAG_16h5},
-      {"tagStandard41h12", vpDetectorAprilTag::TAG_STANDARD41h12},
-      {"tagCircle21h7", vpDetectorAprilTag::TAG_CIRCLE21h7},
-  };
-  auto it = families.find(name);
-  if (it == families.end()) {
+  const auto &table = families();
+  auto it = table.find(name);
+  if (it == table.end()) {
     std::string known;
-    for (const auto &kv : families) {
+    for (const auto &kv : table) {
       known += (known.empty() ? "" : ", ") + kv.first;
     }
     throw std::invalid_argument("unknown AprilTag family '" + name + "' (known: " + known + ")");
   }
-  return it->second;
+  if (!it->second.available) {
+    throw std::invalid_argument("AprilTag family '" + name +
+                                "' is not available in this ViSP build (it needs ViSP built with "
+                                "VISP_HAVE_APRILTAG_BIG_FAMILY)");
+  }
+  return it->second.id;
+}
+
+std::vector<std::string> available_families()
+{
+  std::vector<std::string> out;
+  for (const auto &kv : families()) {
+    if (kv.second.available) {
+      out.push_back(kv.first);
+    }
+  }
+  return out;
+}
+
+int classic_layout_cells(const std::string &family)
+{
+  auto it = families().find(family);
+  return it == families().end() ? 0 : it->second.classic_cells;
 }
 
 AprilTagDetector::AprilTagDetector(const DetectorSettings &settings)
-  : m_settings(settings), m_detector(family_from_name(settings.family))
+  : m_settings(settings), m_refine_cells(classic_layout_cells(settings.family)),
+    m_detector(family_from_name(settings.family))
 {
-  if (!(settings.quad_decimate >= 1.0f)) {
-    throw std::invalid_argument("quad_decimate must be >= 1, got " + std::to_string(settings.quad_decimate));
+  if (!(settings.quad_decimate >= 1.0f) || !(settings.quad_decimate <= 64.0f)) {
+    throw std::invalid_argument("quad_decimate must be in [1, 64], got " + std::to_string(settings.quad_decimate));
   }
-  if (!(settings.quad_sigma >= 0.0f)) {
-    throw std::invalid_argument("quad_sigma must be >= 0, got " + std::to_string(settings.quad_sigma));
+  if (!(settings.quad_sigma >= 0.0f) || !(settings.quad_sigma <= 100.0f)) {
+    throw std::invalid_argument("quad_sigma must be in [0, 100], got " + std::to_string(settings.quad_sigma));
   }
   if (settings.threads < 1 || settings.threads > 64) {
     throw std::invalid_argument("threads must be in 1..64, got " + std::to_string(settings.threads));
   }
-  if (!(settings.decode_sharpening >= 0.0)) {
-    throw std::invalid_argument("decode_sharpening must be >= 0");
+  if (!(settings.decode_sharpening >= 0.0) || !(settings.decode_sharpening <= 100.0)) {
+    throw std::invalid_argument("decode_sharpening must be in [0, 100], got " +
+                                std::to_string(settings.decode_sharpening));
+  }
+  if (settings.refine_corners && m_refine_cells == 0) {
+    throw std::invalid_argument("refine_corners is not supported for family '" + settings.family +
+                                "' (its black square is not the outermost dark ring)");
   }
   m_detector.setAprilTagQuadDecimate(settings.quad_decimate);
   m_detector.setAprilTagQuadSigma(settings.quad_sigma);
@@ -50,10 +104,44 @@ AprilTagDetector::AprilTagDetector(const DetectorSettings &settings)
   m_detector.setAprilTagDecodeSharpening(settings.decode_sharpening);
 }
 
+void AprilTagDetector::set_quad_decimate(float quad_decimate)
+{
+  if (!(quad_decimate >= 1.0f) || !(quad_decimate <= 64.0f)) {
+    throw std::invalid_argument("quad_decimate must be in [1, 64], got " + std::to_string(quad_decimate));
+  }
+  if (quad_decimate != m_settings.quad_decimate) {
+    m_detector.setAprilTagQuadDecimate(quad_decimate);
+    m_settings.quad_decimate = quad_decimate;
+  }
+}
+
 std::vector<TagDetection> AprilTagDetector::detect(const unsigned char *pixels, unsigned int height,
                                                    unsigned int width)
 {
-  // vpImage wraps the caller's buffer (copyData = false): it neither copies nor frees it, and detection only reads.
+  return run(pixels, height, width, 0, 0, pixels, height, width);
+}
+
+std::vector<TagDetection> AprilTagDetector::detect_roi(const unsigned char *pixels, unsigned int height,
+                                                       unsigned int width, const PixelRect &roi)
+{
+  if (roi.x < 0 || roi.y < 0 || roi.width < 1 || roi.height < 1 ||
+      static_cast<unsigned int>(roi.x + roi.width) > width || static_cast<unsigned int>(roi.y + roi.height) > height) {
+    throw std::invalid_argument("roi outside the frame");
+  }
+  const size_t rw = static_cast<size_t>(roi.width), rh = static_cast<size_t>(roi.height);
+  m_crop.resize(rw * rh);
+  for (size_t r = 0; r < rh; ++r) {
+    std::memcpy(&m_crop[r * rw], pixels + (static_cast<size_t>(roi.y) + r) * width + static_cast<size_t>(roi.x), rw);
+  }
+  return run(m_crop.data(), static_cast<unsigned int>(rh), static_cast<unsigned int>(rw), roi.x, roi.y, pixels, height,
+             width);
+}
+
+std::vector<TagDetection> AprilTagDetector::run(const unsigned char *pixels, unsigned int height, unsigned int width,
+                                                int dx, int dy, const unsigned char *full_pixels,
+                                                unsigned int full_height, unsigned int full_width)
+{
+  // vpImage wraps the buffer (copyData = false): it neither copies nor frees it, and detection only reads.
   vpImage<unsigned char> image(const_cast<unsigned char *>(pixels), height, width, false);
   std::vector<TagDetection> out;
   if (!m_detector.detect(image)) {
@@ -72,8 +160,11 @@ std::vector<TagDetection> AprilTagDetector::detect(const unsigned char *pixels, 
     TagDetection d;
     d.id = ids[i];
     for (int k = 0; k < 4; ++k) {
-      d.corners[k][0] = polygons[i][k].get_u() - kPixelCentreOffset;
-      d.corners[k][1] = polygons[i][k].get_v() - kPixelCentreOffset;
+      d.corners[k][0] = polygons[i][k].get_u() - kPixelCentreOffset + dx;
+      d.corners[k][1] = polygons[i][k].get_v() - kPixelCentreOffset + dy;
+    }
+    if (m_settings.refine_corners) {
+      refine_tag_corners(full_pixels, full_height, full_width, m_refine_cells, d.corners);
     }
     out.push_back(d);
   }

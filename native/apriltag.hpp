@@ -1,4 +1,4 @@
-// AprilTag detection on ViSP's vpDetectorAprilTag.
+// AprilTag detection on ViSP's vpDetectorAprilTag, on a whole frame or on a rectangle of it.
 #pragma once
 
 #include <string>
@@ -15,14 +15,28 @@ struct DetectorSettings {
   int threads = 1;
   bool refine_edges = true;
   double decode_sharpening = 0.25;
+  // vsp's own sub-pixel step after ViSP's detection (see refine.hpp); runs on the full-resolution frame.
+  bool refine_corners = false;
 };
 
 struct TagDetection {
   int id;
-  double corners[4][2]; // (u, v) pixels, in the order documented in vsp/_core.pyi
+  double corners[4][2]; // (u, v) pixels, ViSP convention (pixel centres at integers), order of vsp/_core.pyi
+};
+
+// A rectangle of the frame in pixels: columns [x, x + width), rows [y, y + height).
+struct PixelRect {
+  int x = 0, y = 0, width = 0, height = 0;
 };
 
 vpDetectorAprilTag::vpAprilTagFamily family_from_name(const std::string &name);
+
+// The families this ViSP build can detect (tagStandard41h12 needs ViSP built with its "big family" tags).
+std::vector<std::string> available_families();
+
+// Number of cells across the black square of a family whose black border is the outermost dark ring (8 for
+// tag36h11), or 0 for layouts where it is not (tagStandard41h12, tagCircle21h7): vsp's corner refinement needs it.
+int classic_layout_cells(const std::string &family);
 
 class AprilTagDetector
 {
@@ -32,11 +46,24 @@ public:
   // Detects tags in a (height x width) 8-bit image whose rows are contiguous; the pixels are not copied.
   std::vector<TagDetection> detect(const unsigned char *pixels, unsigned int height, unsigned int width);
 
+  // Detects tags inside `roi` of the frame only (the rectangle is copied into an internal buffer, the frame is not);
+  // corners are returned in frame coordinates. `roi` must lie inside the frame.
+  std::vector<TagDetection> detect_roi(const unsigned char *pixels, unsigned int height, unsigned int width,
+                                       const PixelRect &roi);
+
   const DetectorSettings &settings() const { return m_settings; }
 
+  // Changes the quad decimation of the underlying ViSP detector (>= 1).
+  void set_quad_decimate(float quad_decimate);
+
 private:
+  std::vector<TagDetection> run(const unsigned char *pixels, unsigned int height, unsigned int width, int dx, int dy,
+                                const unsigned char *full_pixels, unsigned int full_height, unsigned int full_width);
+
   DetectorSettings m_settings;
+  int m_refine_cells;
   vpDetectorAprilTag m_detector;
+  std::vector<unsigned char> m_crop;
 };
 
 } // namespace vsp

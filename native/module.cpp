@@ -101,7 +101,7 @@ PYBIND11_MODULE(_core, m)
 
   py::class_<vsp::AprilTagDetector>(m, "AprilTagDetector")
       .def(py::init([](const std::string &family, float quad_decimate, float quad_sigma, int threads,
-                       bool refine_edges, double decode_sharpening) {
+                       bool refine_edges, double decode_sharpening, bool refine_corners) {
              vsp::DetectorSettings s;
              s.family = family;
              s.quad_decimate = quad_decimate;
@@ -109,10 +109,11 @@ PYBIND11_MODULE(_core, m)
              s.threads = threads;
              s.refine_edges = refine_edges;
              s.decode_sharpening = decode_sharpening;
+             s.refine_corners = refine_corners;
              return new vsp::AprilTagDetector(s);
            }),
            py::arg("family") = "tag36h11", py::arg("quad_decimate") = 1.0f, py::arg("quad_sigma") = 0.0f,
-           py::arg("threads") = 1, py::arg("refine_edges") = true, py::arg("decode_sharpening") = 0.25)
+           py::arg("threads") = 1, py::arg("refine_edges") = true, py::arg("decode_sharpening") = 0.25, py::arg("refine_corners") = false)
       .def("detect", &detect, py::arg("image"),
            "Detect tags in a 2-D uint8 C-contiguous image (not copied). Returns (ids (n,) int32, corners (n, 4, 2) "
            "float64 pixels).")

@@ -1,0 +1,68 @@
+"""The ``vsp`` command line: ``main(argv) -> int``, one module per subcommand.
+
+Each subcommand module defines ``register(subparsers)``, which adds its parser and sets ``func(args) -> int``.
+Errors a user can fix (bad scenario, unreadable file) print one line naming the problem and exit non-zero; the
+traceback is shown only with ``--debug``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+
+from vsp import __version__
+from vsp.cli import run as _run
+
+# Subcommand modules, in the order ``vsp --help`` lists them.
+SUBCOMMANDS = [_run]
+
+log = logging.getLogger("vsp")
+
+
+class UserError(Exception):
+    """An error the user can fix; printed as one line."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vsp",
+        description="vsp: real-time visual servoing (IBVS, PBVS, 2 1/2 D, planned) on ViSP, recorded to MCAP.",
+    )
+    parser.add_argument("--version", action="version", version=f"vsp {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for module in SUBCOMMANDS:
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI with ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, --version or a usage error
+        return int(e.code or 0)
+    logging.basicConfig(
+        level=logging.DEBUG if args.debug else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        print("vsp: interrupted", file=sys.stderr)
+        return 130
+    except (UserError, ValueError, FileNotFoundError, OSError, RuntimeError) as e:
+        if args.debug:
+            raise
+        print(f"vsp {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+def console_main() -> None:
+    """Entry point of the ``vsp`` script."""
+    sys.exit(main())

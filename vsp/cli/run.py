@@ -1,0 +1,62 @@
+"""``vsp run SCENARIO [--out FILE.mcap] [--json]``: run a scenario on the simulated camera and robot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from vsp.pipeline.loop import RunSummary, run_scenario
+from vsp.scenario import load_scenario
+from vsp.scenarios import resolve
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help="run a scenario and record it",
+        description="Run a scenario (a TOML file, or a built-in name such as 'default') on the simulated camera "
+        "and robot; every frame and every command is recorded to MCAP.",
+    )
+    p.add_argument("scenario", help="scenario file (TOML) or built-in scenario name")
+    p.add_argument(
+        "--out", type=Path, default=None, help="recording to write (default: out/<scenario name>.mcap)"
+    )
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
+    p.set_defaults(func=_main)
+
+
+def format_summary(s: RunSummary) -> str:
+    """The readable summary ``vsp run`` prints."""
+
+    def f(x: float | None, unit: str, scale: float = 1.0, digits: int = 3) -> str:
+        return "n/a" if x is None or not math.isfinite(x) else f"{x * scale:.{digits}f} {unit}"
+
+    lines = [
+        f"scenario {s.scenario!r} law {s.law}: {s.status} after {s.iterations} iterations"
+        + (f" ({s.reason})" if s.reason else ""),
+        f"  final image error     {f(s.final_error_px, 'px')}",
+        f"  final pose error      {f(s.final_translation_error_m, 'mm', 1e3)}, {f(s.final_rotation_error_deg, 'deg')}",
+        f"  min border margin     {f(s.min_border_margin_px, 'px', digits=1)}",
+        f"  camera path length    {f(s.camera_path_length_m, 'm')}",
+        f"  target distance       {f(s.min_target_distance_m, 'm')} .. {f(s.max_target_distance_m, 'm')}",
+        f"  loop rate             {f(s.loop_rate_hz, 'Hz', digits=1)}",
+        f"  recording             {s.recording}",
+    ]
+    return "\n".join(lines)
+
+
+def _main(args: argparse.Namespace) -> int:
+    path = resolve(args.scenario)
+    scenario = load_scenario(path)
+    out = args.out if args.out is not None else Path("out") / f"{scenario.name}.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    summary = run_scenario(scenario, out)
+    if args.json:
+        json.dump(summary.to_json(), sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(format_summary(summary))
+    return 0 if summary.status == "converged" else 1

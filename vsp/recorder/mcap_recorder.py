@@ -1,0 +1,195 @@
+"""MCAP writer for vsp recordings: Foxglove protobuf schemas for images, annotations, calibration and transforms,
+JSON (with a JSON schema) for vsp's own messages. All messages of one frame share its timestamp."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.message import Message
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from vsp.camera import CameraIntrinsics
+from vsp.geometry import thetau_from_rotation
+from vsp.recorder import schemas, topics
+
+log = logging.getLogger(__name__)
+
+_JSON_TOPICS = {
+    topics.FEATURES: "vsp.Features",
+    topics.ERROR: "vsp.Error",
+    topics.COMMAND: "vsp.Command",
+    topics.TIMING: "vsp.Timing",
+    topics.SCENARIO: "vsp.Scenario",
+    topics.SUMMARY: "vsp.Summary",
+}
+_PROTO_TOPICS: dict[str, type[Message]] = {
+    topics.IMAGE: RawImage,
+    topics.CALIBRATION: CameraCalibration,
+    topics.ANNOTATIONS: ImageAnnotations,
+    topics.TF_CAMERA: FrameTransform,
+    topics.TF_TARGET: FrameTransform,
+}
+
+
+def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation matrix."""
+    tu = thetau_from_rotation(R)
+    theta = float(np.linalg.norm(tu))
+    if theta < 1e-12:
+        return 0.0, 0.0, 0.0, 1.0
+    axis = tu / theta
+    s = np.sin(theta / 2.0)
+    return float(axis[0] * s), float(axis[1] * s), float(axis[2] * s), float(np.cos(theta / 2.0))
+
+
+class Recorder:
+    """Writes one run into an MCAP file.
+
+    Parameters
+    ----------
+    output:
+        File path or binary stream.
+    compression:
+        ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
+    chunk_size:
+        Bytes per chunk: a run killed without warning loses at most the chunk being written.
+    """
+
+    def __init__(self, output: str | Path | IO[bytes], compression: str = "zstd", chunk_size: int = 1 << 20) -> None:
+        kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+        if compression not in kinds:
+            raise ValueError(f"compression must be one of {sorted(kinds)}, got {compression!r}")
+        self.path = Path(output) if isinstance(output, (str, Path)) else None
+        self._stream: IO[bytes] = open(output, "wb") if self.path is not None else output  # type: ignore[assignment]
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=kinds[compression])
+        self._writer.start(profile="", library="vsp")
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._sequence: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        self.closed = False
+
+    # -- channels --------------------------------------------------------------------------------------------------
+    def _channel(self, topic: str) -> int:
+        if topic in self._channels:
+            return self._channels[topic]
+        if topic in _JSON_TOPICS:
+            name = _JSON_TOPICS[topic]
+            if name not in self._schemas:
+                self._schemas[name] = self._writer.register_schema(
+                    name=name, encoding="jsonschema", data=json.dumps(schemas.BY_NAME[name]).encode()
+                )
+            ch = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=self._schemas[name])
+        elif topic in _PROTO_TOPICS:
+            cls = _PROTO_TOPICS[topic]
+            name = cls.DESCRIPTOR.full_name
+            if name not in self._schemas:
+                fds = build_file_descriptor_set(cls)
+                self._schemas[name] = self._writer.register_schema(
+                    name=name, encoding="protobuf", data=fds.SerializeToString()
+                )
+            ch = self._writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=self._schemas[name])
+        else:
+            raise KeyError(f"unknown recording topic {topic!r}")
+        self._channels[topic] = ch
+        return ch
+
+    def _write(self, topic: str, t_ns: int, data: bytes) -> None:
+        if self.closed:
+            raise RuntimeError("recorder is closed")
+        ch = self._channel(topic)
+        seq = self._sequence.get(topic, 0)
+        self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
+        self._sequence[topic] = seq + 1
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def write_json(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
+        """A vsp JSON message (validated by ``vsp check`` against its schema)."""
+        self._write(topic, t_ns, json.dumps(message, allow_nan=False, separators=(",", ":")).encode())
+
+    def write_proto(self, topic: str, t_ns: int, message: Message) -> None:
+        self._write(topic, t_ns, message.SerializeToString())
+
+    # -- Foxglove messages ------------------------------------------------------------------------------------------
+    def image(self, t_ns: int, frame: np.ndarray) -> None:
+        """A mono8 frame."""
+        msg = RawImage(frame_id=topics.FRAME_CAMERA, width=frame.shape[1], height=frame.shape[0], encoding="mono8")
+        msg.timestamp.FromNanoseconds(t_ns)
+        msg.step = int(frame.strides[0]) if frame.flags.c_contiguous else frame.shape[1]
+        msg.data = frame.tobytes()
+        self.write_proto(topics.IMAGE, t_ns, msg)
+
+    def calibration(self, t_ns: int, cam: CameraIntrinsics) -> None:
+        msg = CameraCalibration(frame_id=topics.FRAME_CAMERA, width=cam.width, height=cam.height)
+        msg.timestamp.FromNanoseconds(t_ns)
+        msg.distortion_model = "plumb_bob"
+        msg.D.extend([0.0] * 5)
+        msg.K.extend([cam.px, 0.0, cam.u0, 0.0, cam.py, cam.v0, 0.0, 0.0, 1.0])
+        msg.R.extend([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+        msg.P.extend([cam.px, 0.0, cam.u0, 0.0, 0.0, cam.py, cam.v0, 0.0, 0.0, 0.0, 1.0, 0.0])
+        self.write_proto(topics.CALIBRATION, t_ns, msg)
+
+    def transform(self, topic: str, t_ns: int, parent: str, child: str, parentMchild: np.ndarray) -> None:
+        """Pose of ``child`` in ``parent`` (ViSP's parentMchild) as a foxglove.FrameTransform."""
+        msg = FrameTransform(parent_frame_id=parent, child_frame_id=child)
+        msg.timestamp.FromNanoseconds(t_ns)
+        t = parentMchild[:3, 3]
+        msg.translation.x, msg.translation.y, msg.translation.z = float(t[0]), float(t[1]), float(t[2])
+        q = _quaternion(parentMchild[:3, :3])
+        msg.rotation.x, msg.rotation.y, msg.rotation.z, msg.rotation.w = q
+        self.write_proto(topic, t_ns, msg)
+
+    def annotations(
+        self, t_ns: int, measured: np.ndarray | None, desired: np.ndarray | None, planned: list[np.ndarray] | None = None
+    ) -> None:
+        """Detected corners (green points), desired features (red points) and planned paths (blue lines)."""
+        msg = ImageAnnotations()
+        msg.timestamp.FromNanoseconds(t_ns)
+
+        def add(points: np.ndarray, kind: int, rgba: tuple[float, float, float, float], size: float) -> None:
+            a = msg.points.add()
+            a.timestamp.FromNanoseconds(t_ns)
+            a.type = kind
+            a.thickness = size
+            a.outline_color.r, a.outline_color.g, a.outline_color.b, a.outline_color.a = rgba
+            for u, v in np.asarray(points, dtype=float).reshape(-1, 2):
+                p = a.points.add()
+                p.x, p.y = float(u), float(v)
+
+        if measured is not None and len(measured):
+            add(measured, PointsAnnotation.POINTS, (0.1, 0.9, 0.2, 1.0), 6.0)
+        if desired is not None and len(desired):
+            add(desired, PointsAnnotation.POINTS, (0.95, 0.15, 0.1, 1.0), 6.0)
+        for path in planned or []:
+            add(path, PointsAnnotation.LINE_STRIP, (0.2, 0.4, 1.0, 0.8), 1.5)
+        self.write_proto(topics.ANNOTATIONS, t_ns, msg)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._writer.add_metadata(name, data)
+
+    def close(self) -> None:
+        """Finish the file (summary, index, footer). Safe to call twice."""
+        if self.closed:
+            return
+        self.closed = True
+        self._writer.finish()
+        if self.path is not None:
+            self._stream.close()
+        else:
+            self._stream.flush()
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

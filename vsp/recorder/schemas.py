@@ -1,0 +1,78 @@
+"""JSON schemas (draft 2020-12) of vsp's own messages."""
+
+from __future__ import annotations
+
+from typing import Any
+
+_NUM = {"type": "number"}
+_VEC6 = {"type": "array", "items": _NUM, "minItems": 6, "maxItems": 6}
+_POINTS = {"type": "array", "items": {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}}
+_NUM_OR_NULL = {"type": ["number", "null"]}
+
+
+def _obj(properties: dict[str, Any], required: list[str]) -> dict[str, Any]:
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "type": "object",
+        "properties": properties,
+        "required": required,
+    }
+
+
+FEATURES = _obj(
+    {
+        "frame": {"type": "integer"},
+        "t": _NUM,
+        "indices": {"type": "array", "items": {"type": "integer"}},
+        "tag_ids": {"type": "array", "items": {"type": "integer"}},
+        "uv": _POINTS,
+        "uv_star": _POINTS,
+        "tracker_path": {"type": "string"},
+    },
+    ["frame", "t", "indices", "uv", "uv_star"],
+)
+
+ERROR = _obj(
+    {
+        "frame": {"type": "integer"},
+        "t": _NUM,
+        "error": {"type": "array", "items": _NUM},
+        "norm": _NUM,
+        "max_px": _NUM_OR_NULL,
+    },
+    ["frame", "t", "error", "norm"],
+)
+
+COMMAND = _obj(
+    {
+        "frame": {"type": "integer"},
+        "t": _NUM,
+        "velocity": _VEC6,
+        "status": {"type": "string"},
+        "condition_number": _NUM_OR_NULL,
+        "law": {"type": "string"},
+    },
+    ["frame", "t", "velocity", "status"],
+)
+
+TIMING = _obj(
+    {
+        "frame": {"type": "integer"},
+        "stages_ms": {"type": "object", "additionalProperties": _NUM},
+        "latency_ms": _NUM,
+    },
+    ["frame", "stages_ms"],
+)
+
+SCENARIO = _obj({"scenario": {"type": "object"}, "vsp_version": {"type": "string"}}, ["scenario"])
+
+SUMMARY = _obj({"status": {"type": "string"}, "iterations": {"type": "integer"}}, ["status", "iterations"])
+
+BY_NAME: dict[str, dict[str, Any]] = {
+    "vsp.Features": FEATURES,
+    "vsp.Error": ERROR,
+    "vsp.Command": COMMAND,
+    "vsp.Timing": TIMING,
+    "vsp.Scenario": SCENARIO,
+    "vsp.Summary": SUMMARY,
+}

@@ -1,0 +1,6 @@
+"""Robot stage: what executes the camera velocity screw."""
+
+from vsp.robot.base import Robot
+from vsp.robot.simulated import SimulatedRobot
+
+__all__ = ["Robot", "SimulatedRobot"]

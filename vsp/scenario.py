@@ -1,0 +1,369 @@
+"""The scenario file (TOML): the user's description of one run.
+
+One versioned schema (``schema_version = 1``). Every section is a frozen dataclass; :func:`load_scenario` rejects
+unknown keys, wrong types and out-of-range values with a :class:`ScenarioError` naming the key, e.g.
+``camera.px: must be > 0, got -600.0``. Defaults are the dataclass defaults and are listed in ``docs/scenario.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union, get_args, get_origin
+
+import numpy as np
+
+from vsp.camera import CameraIntrinsics
+from vsp.geometry import pose_from_tu
+from vsp.target import TagSpec, TargetModel
+
+SCHEMA_VERSION = 1
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names the file, the key and the value."""
+
+
+def _range(lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> dict[str, Any]:
+    return {"lo": lo, "hi": hi, "lo_open": lo_open}
+
+
+def positive(required: bool = False) -> dict[str, Any]:
+    return {**_range(0.0, None, lo_open=True), "required": required}
+
+
+def non_negative(required: bool = False) -> dict[str, Any]:
+    return {**_range(0.0, None), "required": required}
+
+
+REQUIRED = {"required": True}
+
+
+@dataclass(frozen=True)
+class CameraSection:
+    """``[camera]``: image size, pinhole intrinsics (pixels) and frame rate."""
+
+    width: int = field(default=640, metadata=positive(required=True))
+    height: int = field(default=480, metadata=positive(required=True))
+    px: float = field(default=600.0, metadata=positive(required=True))
+    py: float = field(default=600.0, metadata=positive(required=True))
+    u0: float = field(default=320.0, metadata=REQUIRED)
+    v0: float = field(default=240.0, metadata=REQUIRED)
+    rate_hz: float = field(default=30.0, metadata=positive(required=True))
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return CameraIntrinsics(self.width, self.height, self.px, self.py, self.u0, self.v0)
+
+
+@dataclass(frozen=True)
+class TagSection:
+    """One entry of ``target.tags``: id, black-square edge (m), centre in the target frame (z must be 0)."""
+
+    id: int = field(default=0, metadata=non_negative(required=True))
+    size: float = field(default=0.1, metadata=positive(required=True))
+    center: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata=REQUIRED)
+
+
+@dataclass(frozen=True)
+class TargetSection:
+    """``[target]``: the AprilTag family and the tags, all on the plane z = 0 of the target frame."""
+
+    family: Literal["tag36h11", "tag25h9", "tag16h5"] = field(default="tag36h11", metadata=REQUIRED)
+    tags: tuple[TagSection, ...] = field(default=(TagSection(),), metadata=REQUIRED)
+
+    @property
+    def model(self) -> TargetModel:
+        return TargetModel(self.family, tuple(TagSpec(t.id, t.size, t.center) for t in self.tags))
+
+
+@dataclass(frozen=True)
+class PoseSpec:
+    """A target pose in the camera frame (cMo): translation (m) and theta-u (degrees)."""
+
+    t: tuple[float, float, float] = field(default=(0.0, 0.0, 0.5), metadata=REQUIRED)
+    tu_deg: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata=REQUIRED)
+
+    @property
+    def cMo(self) -> np.ndarray:
+        return pose_from_tu(self.t, np.radians(self.tu_deg))
+
+
+@dataclass(frozen=True)
+class PoseSection:
+    """``[pose]``: the initial and the desired cMo."""
+
+    initial: PoseSpec = field(default=PoseSpec(t=(0.1, -0.05, 0.6), tu_deg=(10.0, -15.0, 20.0)), metadata=REQUIRED)
+    desired: PoseSpec = field(default=PoseSpec(), metadata=REQUIRED)
+
+
+@dataclass(frozen=True)
+class ErrorsSection:
+    """``[errors]``: what the controller gets wrong (all seeded).
+
+    ``intrinsics_factor``: the controller's (px, py, u0, v0) are the true ones times these; ``depth_factor``: the
+    controller's d^* (or Z^*) is the true one times this; ``pixel_noise_std``: Gaussian noise (px) on measured
+    features; ``image_noise_std`` and ``blur_sigma``: on rendered frames (grey levels, pixels); ``seed``.
+    """
+
+    intrinsics_factor: tuple[float, float, float, float] = field(
+        default=(1.0, 1.0, 1.0, 1.0), metadata=positive()
+    )
+    depth_factor: float = field(default=1.0, metadata=positive())
+    pixel_noise_std: float = field(default=0.0, metadata=non_negative())
+    image_noise_std: float = field(default=0.0, metadata=non_negative())
+    blur_sigma: float = field(default=0.0, metadata=non_negative())
+    seed: int = field(default=0, metadata=non_negative())
+
+
+@dataclass(frozen=True)
+class TrackerSection:
+    """``[tracker]``: vpDetectorAprilTag settings."""
+
+    quad_decimate: float = field(default=1.0, metadata=_range(1.0, 16.0))
+    quad_sigma: float = field(default=0.0, metadata=non_negative())
+    threads: int = field(default=1, metadata=_range(1, 64))
+    refine_edges: bool = True
+    decode_sharpening: float = field(default=0.25, metadata=non_negative())
+
+
+@dataclass(frozen=True)
+class SafetySection:
+    """``[safety]``: bounds that stop the robot.
+
+    ``max_condition_number``: an interaction matrix worse conditioned stops the run ("singular");
+    ``max_target_distance_m``: a target farther than this stops the run ("diverged");
+    ``max_linear_velocity``, ``max_angular_velocity``: saturation of the command (m/s, rad/s; 0 = none).
+    """
+
+    max_condition_number: float = field(default=1e6, metadata=positive())
+    max_target_distance_m: float = field(default=10.0, metadata=positive())
+    max_linear_velocity: float = field(default=0.0, metadata=non_negative())
+    max_angular_velocity: float = field(default=0.0, metadata=non_negative())
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole run. See ``docs/scenario.md`` for every key."""
+
+    name: str = field(default="unnamed", metadata=REQUIRED)
+    law: Literal["ibvs", "ibvs-lines", "pbvs", "hybrid", "hybrid-t", "planned"] = field(
+        default="ibvs", metadata=REQUIRED
+    )
+    gain: float = field(default=0.5, metadata=positive(required=True))
+    max_iterations: int = field(default=1000, metadata=positive(required=True))
+    tolerance_px: float = field(default=0.1, metadata=positive(required=True))
+    interaction: Literal["current", "desired", "mean"] = "current"
+    depth: Literal["true", "pose", "homography", "desired"] = "pose"
+    reference_point: Union[Literal["centroid", "nearest_border"], int] = "centroid"
+    features: Literal["rendered", "ideal"] = "rendered"
+    out_of_view: Literal["stop", "continue"] = "stop"
+    schema_version: int = SCHEMA_VERSION
+    camera: CameraSection = field(default=CameraSection(), metadata=REQUIRED)
+    target: TargetSection = field(default=TargetSection(), metadata=REQUIRED)
+    pose: PoseSection = field(default=PoseSection(), metadata=REQUIRED)
+    errors: ErrorsSection = ErrorsSection()
+    tracker: TrackerSection = TrackerSection()
+    safety: SafetySection = SafetySection()
+
+    @property
+    def dt(self) -> float:
+        """Frame period in seconds."""
+        return 1.0 / self.camera.rate_hz
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (lists for tuples), as written into recordings and accepted by :func:`scenario_from_dict`."""
+        return _to_plain(dataclasses.asdict(self))
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """A copy with top-level keys changed (sections are replaced whole), validated again."""
+        data = self.to_dict()
+        for k, v in changes.items():
+            data[k] = _to_plain(dataclasses.asdict(v)) if dataclasses.is_dataclass(v) else v
+        return scenario_from_dict(data)
+
+
+def _to_plain(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _to_plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_to_plain(v) for v in x]
+    return x
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Validation
+
+
+def _type_name(tp: Any) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(a) for a in get_args(tp))
+    if origin in (Union, types.UnionType):
+        return " | ".join(_type_name(a) for a in get_args(tp))
+    if origin is tuple:
+        args = get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"array of {_type_name(args[0])}"
+        return f"array of {len(args)} numbers"
+    if dataclasses.is_dataclass(tp):
+        return "table"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_range(value: float, meta: typing.Mapping[str, Any], key: str) -> None:
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None:
+        if meta.get("lo_open") and not value > lo:
+            raise ScenarioError(f"{key}: must be > {lo}, got {value!r}")
+        if not meta.get("lo_open") and not value >= lo:
+            raise ScenarioError(f"{key}: must be >= {lo}, got {value!r}")
+    if hi is not None and not value <= hi:
+        raise ScenarioError(f"{key}: must be <= {hi}, got {value!r}")
+
+
+def _convert(value: Any, tp: Any, key: str, meta: typing.Mapping[str, Any]) -> Any:
+    origin = get_origin(tp)
+    if origin is Literal:
+        if value not in get_args(tp) or isinstance(value, bool):
+            raise ScenarioError(f"{key}: must be one of {_type_name(tp)}, got {value!r}")
+        return value
+    if origin in (Union, types.UnionType):
+        errors = []
+        for option in get_args(tp):
+            try:
+                return _convert(value, option, key, meta)
+            except ScenarioError as e:
+                errors.append(str(e))
+        raise ScenarioError(f"{key}: must be {_type_name(tp)}, got {value!r}")
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{key}: must be a table, got {value!r}")
+        return _build(tp, value, key)
+    if origin is tuple:
+        args = get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{key}: must be {_type_name(tp)}, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            if len(value) == 0:
+                raise ScenarioError(f"{key}: must not be empty")
+            return tuple(_convert(v, args[0], f"{key}[{i}]", meta) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ScenarioError(f"{key}: must have {len(args)} elements, got {len(value)}")
+        return tuple(_convert(v, a, f"{key}[{i}]", meta) for i, (v, a) in enumerate(zip(value, args)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{key}: must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{key}: must be an integer, got {value!r}")
+        _check_range(value, meta, key)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{key}: must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ScenarioError(f"{key}: must be finite, got {value!r}")
+        _check_range(value, meta, key)
+        return value
+    if tp is str:
+        if not isinstance(value, str) or not value:
+            raise ScenarioError(f"{key}: must be a non-empty string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported scenario type {tp!r} for {key}")  # a bug in the schema, not in the file
+
+
+def _build(cls: Any, table: dict[str, Any], prefix: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        where = f"{prefix}." if prefix else ""
+        known = ", ".join(sorted(fields))
+        raise ScenarioError(f"{where}{unknown[0]}: unknown key (known keys here: {known})")
+    missing = [f.name for f in fields.values() if f.metadata.get("required") and f.name not in table]
+    if missing:
+        where = f"{prefix}." if prefix else ""
+        raise ScenarioError(f"{where}{missing[0]}: missing key (required here: {', '.join(missing)})")
+    values = {}
+    for name, value in table.items():
+        key = f"{prefix}.{name}" if prefix else name
+        values[name] = _convert(value, hints[name], key, fields[name].metadata)
+    return cls(**values)
+
+
+def _check_semantics(s: Scenario) -> None:
+    if s.schema_version != SCHEMA_VERSION:
+        raise ScenarioError(f"schema_version: this vsp reads version {SCHEMA_VERSION}, got {s.schema_version}")
+    ids = [t.id for t in s.target.tags]
+    if len(set(ids)) != len(ids):
+        raise ScenarioError(f"target.tags: tag ids must be distinct, got {ids}")
+    for i, t in enumerate(s.target.tags):
+        if t.center[2] != 0.0:
+            raise ScenarioError(f"target.tags[{i}].center: tags lie on z = 0, got z = {t.center[2]}")
+    for i, a in enumerate(s.target.tags):
+        for j in range(i):
+            b = s.target.tags[j]
+            gap = (a.size + b.size) / 2.0 * 1.25  # tags need their white quiet zone (1 cell each side)
+            if abs(a.center[0] - b.center[0]) < gap and abs(a.center[1] - b.center[1]) < gap:
+                raise ScenarioError(
+                    f"target.tags[{i}]: tag {a.id} overlaps tag {b.id} (centres closer than their sizes allow)"
+                )
+    n_points = 4 * len(s.target.tags)
+    if isinstance(s.reference_point, int) and not 0 <= s.reference_point < n_points:
+        raise ScenarioError(
+            f"reference_point: corner index must be in 0..{n_points - 1}, got {s.reference_point}"
+        )
+    for which in ("initial", "desired"):
+        spec: PoseSpec = getattr(s.pose, which)
+        pts = _points_in_camera(s, spec.cMo)
+        if np.any(pts[:, 2] <= 0.0):
+            raise ScenarioError(f"pose.{which}: the target is behind the camera (a corner has Z <= 0)")
+        if s.features == "rendered" or s.out_of_view == "stop":
+            uv = s.camera.intrinsics.project(pts)
+            margin = s.camera.intrinsics.border_margin(uv)
+            if margin < 0.0:
+                raise ScenarioError(
+                    f"pose.{which}: the target is outside the image at this pose ({-margin:.1f} px beyond the border)"
+                )
+
+
+def _points_in_camera(s: Scenario, cMo: np.ndarray) -> np.ndarray:
+    P = s.target.model.points
+    return P @ cMo[:3, :3].T + cMo[:3, 3]
+
+
+def scenario_from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    """Validate plain data (as parsed from TOML) into a :class:`Scenario`."""
+    try:
+        s = _build(Scenario, data, "")
+        _check_semantics(s)
+    except ScenarioError as e:
+        raise ScenarioError(f"{source}: {e}") from None
+    return s
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read scenario file ({e.strerror})") from None
+    return loads_scenario(text, source=str(path))
+
+
+def loads_scenario(text: str, source: str = "scenario") -> Scenario:
+    """Parse and validate scenario TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{source}: not valid TOML ({e})") from None
+    return scenario_from_dict(data, source)

@@ -1,0 +1,5 @@
+"""Tracker stage: finds the target's tags in a frame and returns their corners in pixels."""
+
+from vsp.tracker.apriltag import Detections, TagTracker
+
+__all__ = ["Detections", "TagTracker"]
