@@ -1,4 +1,7 @@
-// vsp._core: the per-pixel and geometric work of vsp on ViSP (detection, pose). No control logic here.
+// vsp._core: the per-pixel and geometric work of vsp on ViSP (detection, tracking, pose, homography).
+// No control logic here. The typed interface and its documentation are in vsp/_core.pyi.
+#include <cmath>
+#include <optional>
 #include <stdexcept>
 
 #include <pybind11/numpy.h>
@@ -7,7 +10,10 @@
 
 #include "apriltag.hpp"
 #include "arrays.hpp"
+#include "homography.hpp"
 #include "pose.hpp"
+#include "refine.hpp"
+#include "tracker.hpp"
 
 namespace py = pybind11;
 
@@ -16,17 +22,20 @@ namespace py = pybind11;
 
 namespace {
 
-py::tuple detect(vsp::AprilTagDetector &self, const py::handle &image)
+struct Frame {
+  const unsigned char *pixels;
+  unsigned int height, width;
+};
+
+Frame frame_from(const py::handle &image)
 {
   py::buffer_info buf = vsp::require_gray_image(image, "image");
-  const auto *pixels = static_cast<const unsigned char *>(buf.ptr);
-  const auto height = static_cast<unsigned int>(buf.shape[0]);
-  const auto width = static_cast<unsigned int>(buf.shape[1]);
-  std::vector<vsp::TagDetection> found;
-  {
-    py::gil_scoped_release release;
-    found = self.detect(pixels, height, width);
-  }
+  return Frame{static_cast<const unsigned char *>(buf.ptr), static_cast<unsigned int>(buf.shape[0]),
+               static_cast<unsigned int>(buf.shape[1])};
+}
+
+py::tuple to_numpy(const std::vector<vsp::TagDetection> &found)
+{
   const auto n = static_cast<py::ssize_t>(found.size());
   py::array_t<int32_t> ids(n);
   py::array_t<double> corners({n, py::ssize_t(4), py::ssize_t(2)});
@@ -42,13 +51,120 @@ py::tuple detect(vsp::AprilTagDetector &self, const py::handle &image)
   return py::make_tuple(ids, corners);
 }
 
+py::tuple detect(vsp::AprilTagDetector &self, const py::handle &image)
+{
+  // Validate and keep a reference: the buffer must outlive the GIL-free section.
+  py::object keep = py::reinterpret_borrow<py::object>(image);
+  Frame f = frame_from(image);
+  std::vector<vsp::TagDetection> found;
+  {
+    py::gil_scoped_release release;
+    found = self.detect(f.pixels, f.height, f.width);
+  }
+  return to_numpy(found);
+}
+
+vsp::PixelRect rect_from(const py::handle &roi, const Frame &f)
+{
+  std::vector<long> r;
+  try {
+    r = roi.cast<std::vector<long> >();
+  } catch (const py::cast_error &) {
+    throw py::type_error("roi: expected a sequence of 4 integers (x, y, width, height)");
+  }
+  if (r.size() != 4) throw py::value_error("roi: expected (x, y, width, height)");
+  if (r[0] < 0 || r[1] < 0 || r[2] < 1 || r[3] < 1 || r[0] + r[2] > static_cast<long>(f.width) ||
+      r[1] + r[3] > static_cast<long>(f.height)) {
+    throw py::value_error("roi: (x, y, width, height) must lie inside the " + std::to_string(f.width) + "x" +
+                          std::to_string(f.height) + " image");
+  }
+  vsp::PixelRect out;
+  out.x = static_cast<int>(r[0]);
+  out.y = static_cast<int>(r[1]);
+  out.width = static_cast<int>(r[2]);
+  out.height = static_cast<int>(r[3]);
+  return out;
+}
+
+py::tuple detect_roi(vsp::AprilTagDetector &self, const py::handle &image, const py::handle &roi)
+{
+  py::object keep = py::reinterpret_borrow<py::object>(image);
+  Frame f = frame_from(image);
+  vsp::PixelRect rect = rect_from(roi, f);
+  std::vector<vsp::TagDetection> found;
+  {
+    py::gil_scoped_release release;
+    found = self.detect_roi(f.pixels, f.height, f.width, rect);
+  }
+  return to_numpy(found);
+}
+
+py::tuple track(vsp::TagTrackerCore &self, const py::handle &image)
+{
+  py::object keep = py::reinterpret_borrow<py::object>(image);
+  Frame f = frame_from(image);
+  vsp::TrackResult r;
+  {
+    py::gil_scoped_release release;
+    r = self.process(f.pixels, f.height, f.width);
+  }
+  py::tuple arrays = to_numpy(r.tags);
+  return py::make_tuple(arrays[0], arrays[1], r.path == vsp::SearchPath::Roi ? "roi" : "full");
+}
+
+py::tuple refine_corners(const py::handle &image, const py::handle &corners, const std::string &family)
+{
+  py::object keep = py::reinterpret_borrow<py::object>(image);
+  Frame f = frame_from(image);
+  auto c = vsp::require_points(corners, 2, "corners");
+  if (c.shape(0) != 4) throw py::value_error("corners: expected shape (4, 2)");
+  const int cells = vsp::classic_layout_cells(family);
+  if (cells == 0) {
+    vsp::family_from_name(family); // unknown or unavailable family: its own message
+    throw py::value_error("refine_corners is not supported for family '" + family + "'");
+  }
+  double q[4][2];
+  for (int k = 0; k < 4; ++k) {
+    q[k][0] = c.at(k, 0);
+    q[k][1] = c.at(k, 1);
+  }
+  bool ok;
+  {
+    py::gil_scoped_release release;
+    ok = vsp::refine_tag_corners(f.pixels, f.height, f.width, cells, q);
+  }
+  py::array_t<double> out({py::ssize_t(4), py::ssize_t(2)});
+  auto v = out.mutable_unchecked<2>();
+  for (int k = 0; k < 4; ++k) {
+    v(k, 0) = q[k][0];
+    v(k, 1) = q[k][1];
+  }
+  return py::make_tuple(out, ok);
+}
+
 py::array_t<double> to_numpy(const vpHomogeneousMatrix &M)
 {
   py::array_t<double> out({py::ssize_t(4), py::ssize_t(4)});
   auto v = out.mutable_unchecked<2>();
   for (unsigned int i = 0; i < 4; ++i)
-    for (unsigned int j = 0; j < 4; ++j)
-      v(i, j) = M[i][j];
+    for (unsigned int j = 0; j < 4; ++j) v(i, j) = M[i][j];
+  return out;
+}
+
+py::array_t<double> mat3_to_numpy(const vsp::Mat3 &M)
+{
+  py::array_t<double> out({py::ssize_t(3), py::ssize_t(3)});
+  auto v = out.mutable_unchecked<2>();
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) v(i, j) = M[3 * i + j];
+  return out;
+}
+
+py::array_t<double> vec3_to_numpy(const vsp::Vec3 &a)
+{
+  py::array_t<double> out(3);
+  auto v = out.mutable_unchecked<1>();
+  for (int i = 0; i < 3; ++i) v(i) = a[i];
   return out;
 }
 
@@ -65,15 +181,20 @@ vsp::Intrinsics intrinsics_from(double px, double py, double u0, double v0)
   return vsp::Intrinsics{px, py, u0, v0};
 }
 
+void require_same_length(py::ssize_t a, py::ssize_t b, const char *na, const char *nb)
+{
+  if (a != b) {
+    throw py::value_error(std::string(na) + " and " + nb + " differ in length: " + std::to_string(a) + " vs " +
+                          std::to_string(b));
+  }
+}
+
 py::tuple estimate_pose(const py::handle &object_points, const py::handle &image_points, double px, double py_,
                         double u0, double v0)
 {
   auto obj = vsp::require_points(object_points, 3, "object_points", 4);
   auto img = vsp::require_points(image_points, 2, "image_points", 4);
-  if (obj.shape(0) != img.shape(0)) {
-    throw py::value_error("object_points and image_points differ in length: " + std::to_string(obj.shape(0)) +
-                          " vs " + std::to_string(img.shape(0)));
-  }
+  require_same_length(obj.shape(0), img.shape(0), "object_points", "image_points");
   vsp::Intrinsics cam = intrinsics_from(px, py_, u0, v0);
   vsp::PoseResult r;
   {
@@ -83,11 +204,125 @@ py::tuple estimate_pose(const py::handle &object_points, const py::handle &image
   return py::make_tuple(to_numpy(r.cMo), r.residual_px);
 }
 
+py::list estimate_pose_hypotheses(const py::handle &object_points, const py::handle &image_points, double px,
+                                  double py_, double u0, double v0)
+{
+  auto obj = vsp::require_points(object_points, 3, "object_points", 4);
+  auto img = vsp::require_points(image_points, 2, "image_points", 4);
+  require_same_length(obj.shape(0), img.shape(0), "object_points", "image_points");
+  vsp::Intrinsics cam = intrinsics_from(px, py_, u0, v0);
+  std::vector<vsp::PoseResult> rs;
+  {
+    py::gil_scoped_release release;
+    rs = vsp::estimate_planar_pose_hypotheses(obj.data(), img.data(), static_cast<size_t>(obj.shape(0)), cam);
+  }
+  py::list out;
+  for (const auto &r : rs) out.append(py::make_tuple(to_numpy(r.cMo), r.residual_px));
+  return out;
+}
+
+py::tuple estimate_homography(const py::handle &p_star, const py::handle &p, const std::string &method,
+                              double threshold, int max_iterations, double confidence, uint64_t seed)
+{
+  auto a = vsp::require_points(p_star, 2, "p_star", 4);
+  auto b = vsp::require_points(p, 2, "p", 4);
+  require_same_length(a.shape(0), b.shape(0), "p_star", "p");
+  const size_t n = static_cast<size_t>(a.shape(0));
+  py::array_t<bool> inliers(static_cast<py::ssize_t>(n));
+  auto iv = inliers.mutable_unchecked<1>();
+  vsp::Mat3 G;
+  if (method == "dlt") {
+    {
+      py::gil_scoped_release release;
+      G = vsp::homography_dlt(a.data(), b.data(), n);
+    }
+    for (size_t i = 0; i < n; ++i) iv(static_cast<py::ssize_t>(i)) = true;
+  } else if (method == "ransac") {
+    vsp::RansacParams params;
+    params.threshold = threshold;
+    params.max_iterations = max_iterations;
+    params.confidence = confidence;
+    params.seed = seed;
+    vsp::RobustHomography r;
+    {
+      py::gil_scoped_release release;
+      r = vsp::homography_ransac(a.data(), b.data(), n, params);
+    }
+    G = r.G;
+    for (size_t i = 0; i < n; ++i) iv(static_cast<py::ssize_t>(i)) = r.inliers[i] != 0;
+  } else {
+    throw py::value_error("method must be 'dlt' or 'ransac', got '" + method + "'");
+  }
+  return py::make_tuple(mat3_to_numpy(G), inliers);
+}
+
+py::array_t<double> homography_transfer_errors(const py::handle &G, const py::handle &p_star, const py::handle &p)
+{
+  auto g = vsp::require_points(G, 3, "G");
+  if (g.shape(0) != 3) throw py::value_error("G: expected shape (3, 3)");
+  auto a = vsp::require_points(p_star, 2, "p_star");
+  auto b = vsp::require_points(p, 2, "p");
+  require_same_length(a.shape(0), b.shape(0), "p_star", "p");
+  vsp::Mat3 M;
+  for (int k = 0; k < 9; ++k) M[k] = g.data()[k];
+  std::vector<double> e = vsp::transfer_errors(M, a.data(), b.data(), static_cast<size_t>(a.shape(0)));
+  py::array_t<double> out(static_cast<py::ssize_t>(e.size()));
+  std::copy(e.begin(), e.end(), out.mutable_data());
+  return out;
+}
+
+py::tuple decompose_homography(const py::handle &H, const py::handle &x_star, const py::handle &x,
+                               const py::handle &reference_normal)
+{
+  auto h = vsp::require_points(H, 3, "H");
+  if (h.shape(0) != 3) throw py::value_error("H: expected shape (3, 3)");
+  auto a = vsp::require_points(x_star, 2, "x_star", 1);
+  auto b = vsp::require_points(x, 2, "x", 1);
+  require_same_length(a.shape(0), b.shape(0), "x_star", "x");
+  std::optional<std::array<double, 3> > nref;
+  if (!reference_normal.is_none()) {
+    auto r = vsp::require_points(py::array_t<double, py::array::forcecast>::ensure(reference_normal)
+                                     .attr("reshape")(1, -1),
+                                 3, "reference_normal", 1);
+    if (r.shape(0) != 1) throw py::value_error("reference_normal: expected 3 numbers");
+    nref = std::array<double, 3>{r.at(0, 0), r.at(0, 1), r.at(0, 2)};
+  }
+  vsp::Mat3 M;
+  for (int k = 0; k < 9; ++k) M[k] = h.data()[k];
+  vsp::HomographyDecomposition d;
+  {
+    py::gil_scoped_release release;
+    d = vsp::decompose_homography(M, a.data(), b.data(), static_cast<size_t>(a.shape(0)),
+                                  nref ? nref->data() : nullptr);
+  }
+  py::list sols;
+  for (const auto &s : d.solutions) {
+    sols.append(py::make_tuple(mat3_to_numpy(s.R), vec3_to_numpy(s.t_over_d), vec3_to_numpy(s.n_star),
+                               s.violations));
+  }
+  return py::make_tuple(mat3_to_numpy(d.H), sols, d.pure_rotation);
+}
+
+vsp::DetectorSettings detector_settings(const std::string &family, float quad_decimate, float quad_sigma,
+                                        int threads, bool refine_edges, double decode_sharpening,
+                                        bool refine_corners)
+{
+  vsp::DetectorSettings s;
+  s.family = family;
+  s.quad_decimate = quad_decimate;
+  s.quad_sigma = quad_sigma;
+  s.threads = threads;
+  s.refine_edges = refine_edges;
+  s.decode_sharpening = decode_sharpening;
+  s.refine_corners = refine_corners;
+  return s;
+}
+
 } // namespace
 
 PYBIND11_MODULE(_core, m)
 {
-  m.doc() = "vsp native core: AprilTag detection and pose estimation on ViSP";
+  m.doc() = "vsp native core: AprilTag detection and tracking, pose and homography estimation on ViSP";
 
   py::register_exception_translator([](std::exception_ptr p) {
     try {
@@ -102,28 +337,64 @@ PYBIND11_MODULE(_core, m)
   py::class_<vsp::AprilTagDetector>(m, "AprilTagDetector")
       .def(py::init([](const std::string &family, float quad_decimate, float quad_sigma, int threads,
                        bool refine_edges, double decode_sharpening, bool refine_corners) {
-             vsp::DetectorSettings s;
-             s.family = family;
-             s.quad_decimate = quad_decimate;
-             s.quad_sigma = quad_sigma;
-             s.threads = threads;
-             s.refine_edges = refine_edges;
-             s.decode_sharpening = decode_sharpening;
-             s.refine_corners = refine_corners;
-             return new vsp::AprilTagDetector(s);
+             return new vsp::AprilTagDetector(detector_settings(family, quad_decimate, quad_sigma, threads,
+                                                                refine_edges, decode_sharpening, refine_corners));
            }),
            py::arg("family") = "tag36h11", py::arg("quad_decimate") = 1.0f, py::arg("quad_sigma") = 0.0f,
-           py::arg("threads") = 1, py::arg("refine_edges") = true, py::arg("decode_sharpening") = 0.25, py::arg("refine_corners") = false)
-      .def("detect", &detect, py::arg("image"),
-           "Detect tags in a 2-D uint8 C-contiguous image (not copied). Returns (ids (n,) int32, corners (n, 4, 2) "
-           "float64 pixels).")
+           py::arg("threads") = 1, py::arg("refine_edges") = true, py::arg("decode_sharpening") = 0.25,
+           py::arg("refine_corners") = false)
+      .def("detect", &detect, py::arg("image"))
+      .def("detect_roi", &detect_roi, py::arg("image"), py::arg("roi"))
       .def_property_readonly("family", [](const vsp::AprilTagDetector &d) { return d.settings().family; })
       .def_property_readonly("quad_decimate", [](const vsp::AprilTagDetector &d) { return d.settings().quad_decimate; })
-      .def_property_readonly("threads", [](const vsp::AprilTagDetector &d) { return d.settings().threads; });
+      .def_property_readonly("quad_sigma", [](const vsp::AprilTagDetector &d) { return d.settings().quad_sigma; })
+      .def_property_readonly("threads", [](const vsp::AprilTagDetector &d) { return d.settings().threads; })
+      .def_property_readonly("refine_edges", [](const vsp::AprilTagDetector &d) { return d.settings().refine_edges; })
+      .def_property_readonly("decode_sharpening",
+                             [](const vsp::AprilTagDetector &d) { return d.settings().decode_sharpening; })
+      .def_property_readonly("refine_corners",
+                             [](const vsp::AprilTagDetector &d) { return d.settings().refine_corners; });
 
+  py::class_<vsp::TagTrackerCore>(m, "TagTrackerCore")
+      .def(py::init([](const std::string &family, float quad_decimate, float quad_sigma, int threads,
+                       bool refine_edges, double decode_sharpening, bool refine_corners, bool use_roi,
+                       double roi_margin, double roi_min_margin_px, double roi_max_fraction, bool predict_motion,
+                       float roi_quad_decimate, int redetect_interval) {
+             vsp::TrackerSettings s;
+             s.detector = detector_settings(family, quad_decimate, quad_sigma, threads, refine_edges,
+                                            decode_sharpening, refine_corners);
+             s.use_roi = use_roi;
+             s.roi_margin = roi_margin;
+             s.roi_min_margin_px = roi_min_margin_px;
+             s.roi_max_fraction = roi_max_fraction;
+             s.predict_motion = predict_motion;
+             s.roi_quad_decimate = roi_quad_decimate;
+             s.redetect_interval = redetect_interval;
+             return new vsp::TagTrackerCore(s);
+           }),
+           py::arg("family") = "tag36h11", py::arg("quad_decimate") = 1.0f, py::arg("quad_sigma") = 0.0f,
+           py::arg("threads") = 1, py::arg("refine_edges") = true, py::arg("decode_sharpening") = 0.25,
+           py::arg("refine_corners") = false, py::arg("use_roi") = true, py::arg("roi_margin") = 0.3,
+           py::arg("roi_min_margin_px") = 24.0, py::arg("roi_max_fraction") = 0.6, py::arg("predict_motion") = true,
+           py::arg("roi_quad_decimate") = 0.0f, py::arg("redetect_interval") = 0)
+      .def("process", &track, py::arg("image"))
+      .def("reset", &vsp::TagTrackerCore::reset)
+      .def_property_readonly("frames", &vsp::TagTrackerCore::frames)
+      .def_property_readonly("roi_frames", &vsp::TagTrackerCore::roi_frames)
+      .def_property_readonly("fallbacks", &vsp::TagTrackerCore::fallbacks);
+
+  m.def("apriltag_families", &vsp::available_families);
+  m.def("refine_tag_corners", &refine_corners, py::arg("image"), py::arg("corners"), py::arg("family") = "tag36h11");
   m.def("estimate_pose", &estimate_pose, py::arg("object_points"), py::arg("image_points"), py::arg("px"),
-        py::arg("py"), py::arg("u0"), py::arg("v0"),
-        "Pose cMo (4x4) of a known target from n >= 4 correspondences, and the RMS reprojection error in pixels.");
+        py::arg("py"), py::arg("u0"), py::arg("v0"));
+  m.def("estimate_pose_hypotheses", &estimate_pose_hypotheses, py::arg("object_points"), py::arg("image_points"),
+        py::arg("px"), py::arg("py"), py::arg("u0"), py::arg("v0"));
+  m.def("estimate_homography", &estimate_homography, py::arg("p_star"), py::arg("p"), py::arg("method") = "dlt",
+        py::arg("threshold") = 2.0, py::arg("max_iterations") = 2000, py::arg("confidence") = 0.999,
+        py::arg("seed") = 0);
+  m.def("homography_transfer_errors", &homography_transfer_errors, py::arg("G"), py::arg("p_star"), py::arg("p"));
+  m.def("decompose_homography", &decompose_homography, py::arg("H"), py::arg("x_star"), py::arg("x"),
+        py::arg("reference_normal") = py::none());
 
   m.attr("__version__") = VSP_MACRO_STRINGIFY(VSP_VERSION_INFO);
   m.attr("visp_version") = VSP_VISP_VERSION;
