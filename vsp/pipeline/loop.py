@@ -80,6 +80,48 @@ class _Stats:
     last_error_px: float = math.nan
 
 
+@dataclass
+class StepResult:
+    """What :meth:`ServoLoop.process` made of one frame.
+
+    Attributes
+    ----------
+    frame:
+        The frame processed.
+    detections:
+        The tracker's output.
+    observation:
+        The measured features (with the scenario's pixel noise) as the controller sees them.
+    command:
+        The law's output (its velocity may be non-zero even when ``velocity`` is zero, e.g. converged).
+    velocity:
+        (6,) the screw to send to the robot: the law's velocity, or zero when converged, lost or refused.
+    error_px:
+        Max over measured features of |uv - uv*| (pixels); nan when nothing was measured.
+    outcome:
+        ``"continue"``, ``"converged"``, ``"target_lost"``, or the law's non-ok status (e.g. ``"singular"``).
+    reason:
+        Why the run ends, when it does.
+    timings_ms:
+        Wall-clock milliseconds of the ``detect``, ``features`` and ``law`` stages (informational only).
+    """
+
+    frame: Frame
+    detections: Detections
+    observation: Observation
+    command: Command
+    velocity: np.ndarray
+    error_px: float
+    outcome: str
+    reason: str = ""
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def done(self) -> bool:
+        """True when the run ends at this frame."""
+        return self.outcome != "continue"
+
+
 class ServoLoop:
     """One simulated servo run of a :class:`Scenario`.
 
@@ -144,16 +186,71 @@ class ServoLoop:
         return Goal(uv_star=uv, cdMo=cdMo_est, intrinsics=cam, target=self.target)
 
     # -- one frame -------------------------------------------------------------------------------------------------
-    def _measure(self, frame: Frame) -> tuple[Detections, Observation]:
+    def process(self, frame: Frame) -> StepResult:
+        """Run tracker -> features -> law on one frame and decide what to send; the reusable core of the loop.
+
+        Contract
+        --------
+        - Input: one :class:`Frame` (an image, or none in ideal-feature mode, in which case ``frame.cMo_true`` is
+          required). ``frame.t`` is the time the law sees.
+        - Output: a :class:`StepResult` with the detections, the observation, the law's command, the velocity to
+          send (zero when converged, when the target is lost or the law refuses), the max pixel error, the outcome
+          and the per-stage timings.
+        - Nothing here reads the wall clock for a decision, touches the robot, the source or the recorder: the
+          result depends only on the frame and on the loop's state (tracker state, law state, the seeded pixel-noise
+          generator), so re-running ``process`` on a fresh :class:`ServoLoop` of the same scenario over the recorded
+          frames reproduces the recorded commands bit for bit. ``timings_ms`` is the only wall-clock output and is
+          informational.
+        - Statistics kept by the loop (error, condition-number range) are updated; the ground-truth statistics are
+          not (the caller owns them, see :meth:`run`).
+        """
+        s = self.scenario
+        t1 = time.perf_counter()
         if frame.image is not None:
             detections = self.tracker.process(frame.image)  # type: ignore[arg-type]
         else:
             detections = self.tracker.process(frame)  # type: ignore[arg-type]
+        t2 = time.perf_counter()
         indices, uv = detections.model_points(self.target)
-        if self.scenario.errors.pixel_noise_std > 0 and len(uv):
-            uv = uv + self._noise_rng.normal(0.0, self.scenario.errors.pixel_noise_std, uv.shape)
+        if s.errors.pixel_noise_std > 0 and len(uv):
+            uv = uv + self._noise_rng.normal(0.0, s.errors.pixel_noise_std, uv.shape)
         obs = Observation(indices, uv, self.intrinsics, self.target, cMo_true=frame.cMo_true)
-        return detections, obs
+        t3 = time.perf_counter()
+        lost = len(obs.indices) < 4
+        if lost:
+            cmd = Command.stop(np.zeros(0), "target_lost")
+        elif s.out_of_view == "stop" and len(obs.indices) < len(self.target.points) and s.features == "ideal":
+            cmd = Command.stop(np.zeros(0), "target_lost")
+            lost = True
+        else:
+            cmd = self.law.compute(obs, frame.t)
+        t4 = time.perf_counter()
+        error_px = self._error_px(obs)
+        self.stats.last_error_px = error_px
+        if math.isfinite(cmd.condition_number):
+            self.stats.cond_min = min(self.stats.cond_min, cmd.condition_number)
+            self.stats.cond_max = max(self.stats.cond_max, cmd.condition_number)
+        converged = not lost and obs.complete and error_px < s.tolerance_px
+        velocity = np.zeros(6) if (converged or cmd.status != "ok") else cmd.velocity
+        if lost:
+            outcome, reason = "target_lost", "fewer than 4 target points measured"
+        elif cmd.status != "ok":
+            outcome, reason = cmd.status, str(cmd.extras.get("reason", ""))
+        elif converged:
+            outcome, reason = "converged", ""
+        else:
+            outcome, reason = "continue", ""
+        return StepResult(
+            frame=frame,
+            detections=detections,
+            observation=obs,
+            command=cmd,
+            velocity=velocity,
+            error_px=error_px,
+            outcome=outcome,
+            reason=reason,
+            timings_ms={"detect": (t2 - t1) * 1e3, "features": (t3 - t2) * 1e3, "law": (t4 - t3) * 1e3},
+        )
 
     def _ground_truth_stats(self, cMo: np.ndarray) -> None:
         xy, Z = project_points(cMo, self.target.points)
@@ -182,29 +279,16 @@ class ServoLoop:
                 t0 = time.perf_counter()
                 frame = self.source.grab()
                 t1 = time.perf_counter()
-                detections, obs = self._measure(frame)
-                t2 = time.perf_counter()
-                t_ns = int(round(frame.t * 1e9))
                 if frame.cMo_true is not None:
                     self._ground_truth_stats(frame.cMo_true)
-                lost = len(obs.indices) < 4
-                if lost:
-                    cmd = Command.stop(np.zeros(0), "target_lost")
-                elif s.out_of_view == "stop" and len(obs.indices) < len(self.target.points) and s.features == "ideal":
-                    cmd = Command.stop(np.zeros(0), "target_lost")
-                    lost = True
-                else:
-                    cmd = self.law.compute(obs, frame.t)
+                step = self.process(frame)
                 t3 = time.perf_counter()
-                error_px = self._error_px(obs)
-                self.stats.last_error_px = error_px
-                if math.isfinite(cmd.condition_number):
-                    self.stats.cond_min = min(self.stats.cond_min, cmd.condition_number)
-                    self.stats.cond_max = max(self.stats.cond_max, cmd.condition_number)
-                converged = not lost and obs.complete and error_px < s.tolerance_px
-                velocity = np.zeros(6) if (converged or cmd.status != "ok") else cmd.velocity
+                t_ns = int(round(frame.t * 1e9))
                 if rec is not None:
-                    self._record(rec, t_ns, frame, detections, obs, cmd, velocity, error_px)
+                    self._record(
+                        rec, t_ns, frame, step.detections, step.observation, step.command, step.velocity,
+                        step.error_px,
+                    )
                 t4 = time.perf_counter()
                 if rec is not None:
                     rec.write_json(
@@ -214,24 +298,17 @@ class ServoLoop:
                             "frame": frame.index,
                             "stages_ms": {
                                 "acquire": (t1 - t0) * 1e3,
-                                "detect": (t2 - t1) * 1e3,
-                                "law": (t3 - t2) * 1e3,
+                                **step.timings_ms,
                                 "record": (t4 - t3) * 1e3,
                             },
                             "latency_ms": (t4 - t0) * 1e3,
                         },
                     )
                 iterations = k + 1
-                if lost:
-                    status, reason = "target_lost", "fewer than 4 target points measured"
+                if step.outcome != "continue":
+                    status, reason = step.outcome, step.reason
                     break
-                if cmd.status != "ok":
-                    status, reason = cmd.status, str(cmd.extras.get("reason", ""))
-                    break
-                if converged:
-                    status = "converged"
-                    break
-                self.robot.send_velocity(velocity, dt)
+                self.robot.send_velocity(step.velocity, dt)
                 cMo = self.robot.target_pose()
                 dist = float(np.linalg.norm(cMo[:3, 3]))
                 if not math.isfinite(dist) or dist > s.safety.max_target_distance_m:
