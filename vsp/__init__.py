@@ -6,8 +6,27 @@ with ``recorder`` tapping each stage and ``pipeline`` running the loop at camera
 
 from __future__ import annotations
 
-from vsp._core import AprilTagDetector, estimate_pose, visp_version
+from vsp._core import (
+    AprilTagDetector,
+    apriltag_families,
+    decompose_homography,
+    estimate_homography,
+    estimate_pose,
+    estimate_pose_hypotheses,
+    refine_tag_corners,
+    visp_version,
+)
 
 __version__ = "0.1.0"
 
-__all__ = ["AprilTagDetector", "estimate_pose", "visp_version", "__version__"]
+__all__ = [
+    "AprilTagDetector",
+    "apriltag_families",
+    "decompose_homography",
+    "estimate_homography",
+    "estimate_pose",
+    "estimate_pose_hypotheses",
+    "refine_tag_corners",
+    "visp_version",
+    "__version__",
+]

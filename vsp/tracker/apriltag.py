@@ -1,4 +1,5 @@
-"""AprilTag tracker on the native ViSP detector."""
+"""AprilTag tracker on the native ViSP detector: ROI tracking with a full-frame fallback, sub-pixel corners, and the
+two pose hypotheses of a planar target."""
 
 from __future__ import annotations
 
@@ -7,8 +8,30 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp._core import AprilTagDetector
+from vsp._core import TagTrackerCore, estimate_pose_hypotheses
+from vsp.camera import CameraIntrinsics
 from vsp.target import TargetModel
+
+#: ``roi_quad_decimate`` value of :class:`TagTracker` meaning "choose per frame from the predicted tag size".
+AUTO = "auto"
+#: Smallest tag side, in decimated pixels, that the automatic ROI decimation keeps.
+AUTO_MIN_TAG_SIDE_PX = 48.0
+
+
+@dataclass(frozen=True)
+class PoseHypothesis:
+    """One pose of the target that explains the detected corners.
+
+    Attributes
+    ----------
+    cMo:
+        (4, 4) pose of the target frame in the camera frame.
+    residual_px:
+        RMS reprojection error of the target's corners, pixels.
+    """
+
+    cMo: NDArray[np.float64]
+    residual_px: float
 
 
 @dataclass(frozen=True)
@@ -18,11 +41,13 @@ class Detections:
     Attributes
     ----------
     ids:
-        (n,) tag ids, in detection order.
+        (n,) tag ids, in detection order. Tags not in the target model are reported too.
     corners:
-        (n, 4, 2) corners in pixels, in the model's corner order (see :mod:`vsp.target`).
+        (n, 4, 2) corners in full-image pixels, in the model's corner order (see :mod:`vsp.target`), ViSP's pixel
+        convention (pixel centres at integer coordinates).
     path:
-        How the frame was searched: ``"full"`` (whole frame) or ``"roi"`` (around the predicted corners).
+        How the frame was searched: ``"full"`` (whole frame), ``"roi"`` (around the corners predicted from the
+        previous frame) or ``"ideal"`` (no image: :class:`vsp.tracker.ideal.IdealTracker`).
     """
 
     ids: NDArray[np.int32]
@@ -36,7 +61,7 @@ class Detections:
         -------
         (indices, uv):
             ``indices`` into ``target.points`` (tag position * 4 + corner) and the matching (m, 2) pixels, sorted
-            by index. Tags not in the model are left out.
+            by index. Tags not in the model are left out; a tag id seen twice is used once (its first detection).
         """
         idx: list[int] = []
         uv: list[NDArray[np.float64]] = []
@@ -53,14 +78,64 @@ class Detections:
         order = np.argsort(idx)
         return np.asarray(idx, dtype=np.int64)[order], np.concatenate(uv)[order]
 
+    def pose_hypotheses(self, target: TargetModel, intrinsics: CameraIntrinsics) -> list[PoseHypothesis]:
+        """Both poses of the (planar) target that fit the detected corners, best first.
+
+        A planar target seen small or nearly fronto-parallel has two poses with similar reprojection errors (the
+        "flip" ambiguity); the second hypothesis lets a caller choose, e.g. the one closest to a pose prediction.
+        When ``hypotheses[1].residual_px`` is much larger than ``hypotheses[0].residual_px`` there is no ambiguity.
+
+        Parameters
+        ----------
+        target:
+            The target model; only its tags found in this frame are used.
+        intrinsics:
+            Camera intrinsics (pixels).
+
+        Returns
+        -------
+        list of PoseHypothesis
+            Two hypotheses sorted by residual, or an empty list when no tag of the target was found.
+        """
+        indices, uv = self.model_points(target)
+        if len(indices) == 0:
+            return []
+        cam = intrinsics
+        found = estimate_pose_hypotheses(target.points[indices], uv, cam.px, cam.py, cam.u0, cam.v0)
+        return [PoseHypothesis(cMo, float(res)) for cMo, res in found]
+
 
 class TagTracker:
-    """Detects the target's tags frame after frame.
+    """Finds the target's tags frame after frame.
+
+    After a frame where tags were found, the next frame is first searched inside a region of interest around the
+    predicted corners (the last corners extrapolated with the last image motion, plus a margin); when a tag of the
+    previous frame is not found there, the whole frame is searched. ``Detections.path`` tells which search gave the
+    result. Corners are in full-image coordinates either way.
 
     Parameters
     ----------
     family, quad_decimate, quad_sigma, threads, refine_edges, decode_sharpening:
-        vpDetectorAprilTag settings.
+        vpDetectorAprilTag settings for the full-frame search (``family``: one of
+        :func:`vsp._core.apriltag_families`).
+    refine_corners:
+        Re-measure the four sides of each tag on the full-resolution frame and intersect them (vsp's sub-pixel
+        step, about 5x lower corner error than ViSP's alone; see docs/performance.md). Makes the corners
+        independent of the decimation used to find the tag.
+    tracking:
+        Search around the previous corners first. False: every frame is a full-frame detection.
+    roi_margin, roi_min_margin_px:
+        Margin added around the predicted corners' bounding box: this fraction of its larger side, and at least
+        this many pixels.
+    predict_motion:
+        Extrapolate the corners with their last image motion (constant velocity) to place the ROI.
+    roi_quad_decimate:
+        Quad decimation inside the ROI: ``"auto"`` (the largest integer up to 4 that keeps the smallest predicted tag
+        side at 48 decimated pixels or more; only sensible with ``refine_corners``), ``None`` (same as
+        ``quad_decimate``), or a number >= 1.
+    redetect_interval:
+        When > 0, a full-frame search at least every this many frames, to pick up tags that entered the image
+        outside the ROI.
     """
 
     def __init__(
@@ -71,20 +146,57 @@ class TagTracker:
         threads: int = 1,
         refine_edges: bool = True,
         decode_sharpening: float = 0.25,
+        *,
+        refine_corners: bool = True,
+        tracking: bool = True,
+        roi_margin: float = 0.3,
+        roi_min_margin_px: float = 24.0,
+        predict_motion: bool = True,
+        roi_quad_decimate: float | str | None = AUTO,
+        redetect_interval: int = 0,
     ) -> None:
-        self._detector = AprilTagDetector(
+        if roi_quad_decimate == AUTO:
+            if not refine_corners:
+                roi_quad_decimate = None  # without vsp's refinement, decimation would cost corner accuracy
+                roi_decimate_code = 0.0
+            else:
+                roi_decimate_code = -AUTO_MIN_TAG_SIDE_PX
+        elif roi_quad_decimate is None:
+            roi_decimate_code = 0.0
+        elif isinstance(roi_quad_decimate, str):
+            raise ValueError(f"roi_quad_decimate must be 'auto', None or a number >= 1, got {roi_quad_decimate!r}")
+        else:
+            roi_decimate_code = float(roi_quad_decimate)
+            if not roi_decimate_code >= 1.0:
+                raise ValueError(f"roi_quad_decimate must be 'auto', None or a number >= 1, got {roi_quad_decimate}")
+        self.family = family
+        self._core = TagTrackerCore(
             family=family,
             quad_decimate=quad_decimate,
             quad_sigma=quad_sigma,
             threads=threads,
             refine_edges=refine_edges,
             decode_sharpening=decode_sharpening,
+            refine_corners=refine_corners,
+            use_roi=tracking,
+            roi_margin=roi_margin,
+            roi_min_margin_px=roi_min_margin_px,
+            predict_motion=predict_motion,
+            roi_quad_decimate=roi_decimate_code,
+            redetect_interval=redetect_interval,
         )
 
     def process(self, frame: NDArray[np.uint8]) -> Detections:
-        """Find the tags in ``frame`` (2-D uint8)."""
-        ids, corners = self._detector.detect(frame)
-        return Detections(ids=ids, corners=corners, path="full")
+        """Find the tags in ``frame`` (2-D uint8, C-contiguous; not copied)."""
+        ids, corners, path = self._core.process(frame)
+        return Detections(ids=ids, corners=corners, path=path)
 
     def reset(self) -> None:
-        """Forget any state kept between frames."""
+        """Forget the previous frames: the next frame is searched whole."""
+        self._core.reset()
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Frames processed, frames answered by the ROI search, and ROI searches that fell back to the full frame."""
+        c = self._core
+        return {"frames": c.frames, "roi_frames": c.roi_frames, "fallbacks": c.fallbacks}
