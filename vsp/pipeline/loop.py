@@ -1,14 +1,24 @@
 """The servo loop: frame -> tracker -> features -> law -> robot, once per frame, recorded to MCAP.
 
+:meth:`ServoLoop.process` is one frame's work (tracker, features, law; no clock, no robot, no recorder), reused by
+offline replay. :meth:`ServoLoop.run` drives it: it takes the newest frame from the source (paced by the wall clock
+at the camera rate in real time, as fast as possible in batch), processes it, sends the velocity to the robot and
+hands the frame's messages to the recording thread. Frames the source captured while the loop was busy are counted
+as dropped (the frame index says how many), per-stage times and the capture-to-command latency are measured.
+
 The loop ends when the feature error is below ``tolerance_px`` ("converged"), at ``max_iterations``, when the
-target is lost ("target_lost"), when the law refuses to move ("singular") or the target gets too far ("diverged").
-On every ending the robot gets a zero velocity, the recording is finished and the summary written into it.
+target is lost ("target_lost"), when the law refuses to move ("singular"), the target gets too far ("diverged"),
+the source ends ("end_of_stream"), ``max_duration_s`` of frames have been taken ("max_duration"), or on an
+exception ("error", "interrupted"; re-raised). On every ending the robot is stopped, what is queued is written and
+the summary goes into the recording.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import math
+import platform
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,13 +28,17 @@ import numpy as np
 
 from vsp import __version__
 from vsp.camera import CameraIntrinsics
-from vsp.control.base import Command, ControlLaw, Goal, make_law
+from vsp.control.base import Command, ControlLaw, Goal, desired_depth_estimates, make_law
 from vsp.features.observation import Observation
 from vsp.features.points import project_points
 from vsp.geometry import inverse, pose_error
 from vsp.recorder import Recorder, topics
+from vsp.recorder.writer import BackgroundWriter, RecorderError, WriterStats
+from vsp.robot.base import Robot
+from vsp.robot.null import NullRobot
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario
+from vsp.source.base import FrameClock, FrameSource
 from vsp.source.frame import Frame
 from vsp.source.simulated import IdealSource, RenderedSource
 from vsp.source.synthetic import SyntheticCamera
@@ -37,7 +51,14 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class RunSummary:
-    """What ``vsp run --json`` prints."""
+    """What ``vsp run --json`` prints (and what the recording's ``/vsp/summary`` holds).
+
+    Real-time fields: ``realtime`` (paced by the wall clock) and ``target_rate_hz``; ``achieved_rate_hz`` (processed
+    frames per second between the first and the last command); ``frames`` processed and ``frames_captured`` by the
+    source (``dropped_frames`` = captured but not processed: the loop was still busy when a newer one came);
+    ``latency_ms`` (frame capture to command: p50, p99, max); ``stages_ms`` (per stage: p50, p99, max, mean);
+    ``recorder`` (how the writer thread kept up, see :class:`~vsp.recorder.writer.WriterStats`).
+    """
 
     status: str
     iterations: int
@@ -56,10 +77,41 @@ class RunSummary:
     condition_number_max: float | None = None
     frames: int = 0
     reason: str = ""
+    source: str = "simulated"
+    realtime: bool = False
+    target_rate_hz: float = math.nan
+    achieved_rate_hz: float = math.nan
+    frames_captured: int = 0
+    dropped_frames: int = 0
+    latency_ms: dict[str, float | None] = field(default_factory=dict)
+    stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    recorder: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+        return _finite_or_none(asdict(self))
+
+
+def _finite_or_none(x: Any) -> Any:
+    """JSON-ready copy: non-finite floats become None (JSON has no nan/inf)."""
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite_or_none(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def percentiles(values: list[float]) -> dict[str, float | None]:
+    """p50, p99, max and mean of ``values`` (None when empty)."""
+    if not values:
+        return {"p50": None, "p99": None, "max": None, "mean": None}
+    a = np.asarray(values, dtype=float)
+    p50, p99 = np.percentile(a, [50.0, 99.0])
+    return {"p50": float(p50), "p99": float(p99), "max": float(a.max()), "mean": float(a.mean())}
+
+
+STAGES = ("acquire", "detect", "features", "law", "robot", "record")
 
 
 class TargetLost(Exception):
@@ -123,46 +175,96 @@ class StepResult:
 
 
 class ServoLoop:
-    """One simulated servo run of a :class:`Scenario`.
+    """One servo run of a :class:`Scenario`.
 
     Parameters
     ----------
     scenario:
         The validated scenario.
     recorder:
-        Where frames and commands go (None: not recorded).
+        Where frames and commands go (None: not recorded). The loop writes to it from its recording thread while
+        :meth:`run` runs; the caller closes it.
+    source:
+        Where frames come from (:class:`~vsp.source.base.FrameSource`); default: the synthetic camera (or the ideal
+        projection) looking through the simulated robot, paced by ``realtime``.
+    robot:
+        Where commands go (:class:`~vsp.robot.base.Robot`); default: the simulated robot with the default source,
+        a :class:`~vsp.robot.null.NullRobot` with a given source.
+    realtime:
+        Pace the default source by the wall clock at ``camera.rate_hz`` (newest frame wins, drops counted);
+        False: batch, every frame in turn as fast as the loop runs (deterministic).
+    max_duration_s:
+        Stop before the first frame captured at or after this time (s of frame time).
+    goal_image:
+        Teach the desired features from this grey image instead of rendering the scenario's desired pose.
+    supersample:
+        Samples per pixel and axis of the synthetic camera (4: corner-accurate; 1-2: faster rendering).
+    queue_frames, queue_bytes:
+        Bounds of the recording queue.
     """
 
-    def __init__(self, scenario: Scenario, recorder: Recorder | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        recorder: Recorder | None = None,
+        *,
+        source: FrameSource | None = None,
+        robot: Robot | None = None,
+        realtime: bool = False,
+        max_duration_s: float | None = None,
+        goal_image: np.ndarray | None = None,
+        supersample: int = 4,
+        queue_frames: int = 256,
+        queue_bytes: int = 256 << 20,
+    ) -> None:
         self.scenario = scenario
         self.recorder = recorder
+        self.realtime = bool(realtime)
+        if max_duration_s is not None and not max_duration_s > 0:
+            raise ValueError(f"max_duration_s must be > 0 s, got {max_duration_s!r}")
+        self.max_duration_s = max_duration_s
+        self.queue_frames = int(queue_frames)
+        self.queue_bytes = int(queue_bytes)
         self.true_intrinsics: CameraIntrinsics = scenario.camera.intrinsics
         self.intrinsics: CameraIntrinsics = self.true_intrinsics.scaled(scenario.errors.intrinsics_factor)
         self.target = scenario.target.model
         self.cdMo_true = scenario.pose.desired.cMo
-        self.robot = SimulatedRobot(scenario.pose.initial.cMo)
         self._noise_rng = np.random.default_rng(scenario.errors.seed)
+        self._camera: SyntheticCamera | None = None
         if scenario.features == "rendered":
-            camera = SyntheticCamera(
+            self._camera = SyntheticCamera(
                 self.true_intrinsics,
                 self.target,
+                supersample=supersample,
                 image_noise_std=scenario.errors.image_noise_std,
                 blur_sigma=scenario.errors.blur_sigma,
                 seed=scenario.errors.seed + 1,
             )
-            self.source: RenderedSource | IdealSource = RenderedSource(self.robot, camera, scenario.camera.rate_hz)
             tr = scenario.tracker
             self.tracker: TagTracker | IdealTracker = TagTracker(
                 scenario.target.family, tr.quad_decimate, tr.quad_sigma, tr.threads, tr.refine_edges,
                 tr.decode_sharpening,
             )
-            self._camera = camera
         else:
-            self.source = IdealSource(self.robot, scenario.camera.rate_hz)
+            if source is not None:
+                raise ValueError('features = "ideal" needs the simulated source (it projects the true pose)')
             self.tracker = IdealTracker(
                 self.true_intrinsics, self.target, keep_out_of_view=scenario.out_of_view == "continue"
             )
-            self._camera = None
+        self._owns_source = source is None
+        if source is None:
+            if robot is not None and not isinstance(robot, SimulatedRobot):
+                raise ValueError("the simulated camera needs the simulated robot; give a frame source with a robot")
+            self.robot: Robot = robot if robot is not None else SimulatedRobot(scenario.pose.initial.cMo)
+            clock = FrameClock(scenario.camera.rate_hz, realtime=self.realtime)
+            if self._camera is not None:
+                self.source: FrameSource = RenderedSource(self.robot, self._camera, scenario.camera.rate_hz, clock)
+            else:
+                self.source = IdealSource(self.robot, scenario.camera.rate_hz, clock)
+        else:
+            self.source = source
+            self.robot = robot if robot is not None else NullRobot()
+        self._goal_image = goal_image
         self.goal = self._teach_goal()
         self.law: ControlLaw = make_law(scenario, self.goal)
         self.stats = _Stats()
@@ -172,7 +274,10 @@ class ServoLoop:
         """Desired features taught from the desired view (teach by showing), and the desired pose estimated from
         them with the controller's intrinsics."""
         cdMo = self.cdMo_true
-        if self._camera is not None:
+        if self._goal_image is not None:
+            detections = self.tracker.process(np.ascontiguousarray(self._goal_image))  # type: ignore[arg-type]
+            self.tracker.reset()
+        elif self._camera is not None:
             frame = Frame(-1, 0.0, self._camera.render(cdMo), cdMo)
             detections = self.tracker.process(frame.image)  # type: ignore[arg-type]
             self.tracker.reset()
@@ -183,7 +288,11 @@ class ServoLoop:
             raise TargetLost("the desired view does not show every tag of the target")
         cam = self.intrinsics
         cdMo_est, _ = estimate_pose(self.target.points, uv, cam.px, cam.py, cam.u0, cam.v0)
-        return Goal(uv_star=uv, cdMo=cdMo_est, intrinsics=cam, target=self.target)
+        Z_star, d_star = desired_depth_estimates(self.cdMo_true, self.target, self.scenario.errors.depth_factor)
+        return Goal(
+            uv_star=uv, cdMo=cdMo_est, intrinsics=cam, target=self.target, Z_star_estimate=Z_star,
+            d_star_estimate=d_star, cdMo_true=self.cdMo_true,
+        )
 
     # -- one frame -------------------------------------------------------------------------------------------------
     def process(self, frame: Frame) -> StepResult:
@@ -264,83 +373,192 @@ class ServoLoop:
         self.stats.min_dist = min(self.stats.min_dist, dist)
 
     def run(self) -> RunSummary:
+        """Drive the loop: acquire (paced in real time), :meth:`process`, send to the robot, record; until the run
+        ends. The robot is stopped and everything recorded so far is written, whatever ends the run (an exception
+        included, re-raised after the recording is finished)."""
+        s = self.scenario
+        run = _RunState(time_base_ns=time.time_ns() if getattr(self.source, "live", False) else 0)
+        writer = None
+        if self.recorder is not None:
+            writer = BackgroundWriter(self.queue_frames, self.queue_bytes)
+            rec = self.recorder
+            scenario_msg = {"scenario": s.to_dict(), "vsp_version": __version__}
+            meta = self._run_metadata()
+            t0_ns = run.time_base_ns
+
+            def header() -> None:
+                rec.write_json(topics.SCENARIO, t0_ns, scenario_msg)
+                rec.metadata("scenario", {"toml_json": json.dumps(s.to_dict()), "vsp_version": __version__})
+                rec.metadata("vsp", meta)
+
+            writer.submit(header)
+        try:
+            self._loop(run, writer)
+        except BaseException as e:
+            run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
+            run.reason = f"{type(e).__name__}: {e}"
+            try:
+                self._finish(run, writer, failing=True)
+            except BaseException as e2:  # the original error matters more
+                log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
+            raise
+        return self._finish(run, writer, failing=False)
+
+    def _loop(self, run: "_RunState", writer: BackgroundWriter | None) -> None:
         s = self.scenario
         dt = s.dt
-        rec = self.recorder
-        if rec is not None:
-            rec.write_json(topics.SCENARIO, 0, {"scenario": s.to_dict(), "vsp_version": __version__})
-            rec.metadata("scenario", {"toml_json": __import__("json").dumps(s.to_dict()), "vsp_version": __version__})
-        status = "max_iterations"
-        reason = ""
-        iterations = 0
-        wall_start = time.perf_counter()
-        try:
-            for k in range(s.max_iterations):
-                t0 = time.perf_counter()
-                frame = self.source.grab()
-                t1 = time.perf_counter()
-                if frame.cMo_true is not None:
-                    self._ground_truth_stats(frame.cMo_true)
-                step = self.process(frame)
-                t3 = time.perf_counter()
-                t_ns = int(round(frame.t * 1e9))
-                if rec is not None:
-                    self._record(
-                        rec, t_ns, frame, step.detections, step.observation, step.command, step.velocity,
-                        step.error_px,
-                    )
-                t4 = time.perf_counter()
-                if rec is not None:
-                    rec.write_json(
-                        topics.TIMING,
-                        t_ns,
-                        {
-                            "frame": frame.index,
-                            "stages_ms": {
-                                "acquire": (t1 - t0) * 1e3,
-                                **step.timings_ms,
-                                "record": (t4 - t3) * 1e3,
-                            },
-                            "latency_ms": (t4 - t0) * 1e3,
-                        },
-                    )
-                iterations = k + 1
-                if step.outcome != "continue":
-                    status, reason = step.outcome, step.reason
-                    break
+        perf = time.perf_counter
+        run.wall_start = perf()
+        last_index: int | None = None
+        while run.iterations < s.max_iterations:
+            t_call = perf()
+            frame = self.source.grab()
+            t_got = perf()
+            if frame is None:
+                run.status, run.reason = "end_of_stream", "the source has no more frames"
+                return
+            if self.max_duration_s is not None and frame.t >= self.max_duration_s:
+                run.status, run.reason = "max_duration", f"ran for {self.max_duration_s:g} s"
+                return
+            capture = frame.capture_wall if frame.capture_wall is not None else t_call
+            if last_index is not None:
+                gap = frame.index - last_index - 1
+                if gap < 0:
+                    raise RuntimeError(f"the frame source went back in time: frame {frame.index} after {last_index}")
+                run.dropped += gap
+                dropped_before = gap
+            else:
+                dropped_before = 0
+                run.first_index = frame.index
+            last_index = frame.index
+            run.last_frame = frame
+            wMc = getattr(self.robot, "wMc", None)  # camera pose at capture, before the command moves it
+            if frame.cMo_true is not None:
+                self._ground_truth_stats(frame.cMo_true)
+            step = self.process(frame)
+            run.iterations += 1
+            t_r0 = perf()
+            if step.outcome == "continue":
                 self.robot.send_velocity(step.velocity, dt)
-                cMo = self.robot.target_pose()
+            t_cmd = perf()
+            latency_ms = (t_cmd - capture) * 1e3
+            stages = {"acquire": (t_got - max(t_call, capture)) * 1e3, **step.timings_ms, "robot": (t_cmd - t_r0) * 1e3}
+            if run.t_cmd_first is None:
+                run.t_cmd_first = t_cmd
+            run.t_cmd_last = t_cmd
+            if writer is not None:
+                t_ns = run.time_base_ns + int(round(frame.t * 1e9))
+                stages["record"] = self._submit_frame(writer, t_ns, step, wMc, dropped_before, run.dropped, latency_ms, stages)
+            else:
+                stages["record"] = 0.0
+            run.latency_ms.append(latency_ms)
+            for k in STAGES:
+                run.stages_ms[k].append(stages[k])
+            if step.done:
+                run.status, run.reason = step.outcome, step.reason
+                return
+            cMo = self.robot.target_pose()
+            if cMo is not None:
                 dist = float(np.linalg.norm(cMo[:3, 3]))
                 if not math.isfinite(dist) or dist > s.safety.max_target_distance_m:
-                    status, reason = "diverged", f"target distance {dist:.3g} m beyond {s.safety.max_target_distance_m} m"
-                    break
-        finally:
+                    run.status = "diverged"
+                    run.reason = f"target distance {dist:.3g} m beyond {s.safety.max_target_distance_m} m"
+                    return
+        run.status, run.reason = "max_iterations", ""
+
+    def _finish(self, run: "_RunState", writer: BackgroundWriter | None, failing: bool) -> RunSummary:
+        """Stop the robot, drain the writer, write the summary; raise what went wrong unless already failing."""
+        errors: list[BaseException] = []
+        try:
             self.robot.stop()
-        wall = time.perf_counter() - wall_start
+        except Exception as e:
+            log.error("robot.stop() failed: %s", e)
+            errors.append(e)
+        run.wall_end = time.perf_counter()
+        if self._owns_source:
+            try:
+                self.source.close()
+            except Exception as e:
+                log.error("closing the frame source failed: %s", e)
+        writer_stats = None
+        if writer is not None:
+            writer.close(raise_errors=False)
+            writer_stats = writer.stats
+            if writer.error is not None:
+                errors.append(RecorderError(f"recording failed: {writer.error}"))
+        summary = self._summary(run, writer_stats)
+        rec = self.recorder
+        if rec is not None and (writer is None or writer.error is None):
+            try:
+                t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
+                rec.write_json(topics.SUMMARY, t_ns, summary.to_json())
+                if writer_stats is not None:
+                    rec.metadata("recorder", {k: json.dumps(v) for k, v in writer_stats.to_json().items()})
+            except Exception as e:
+                log.error("writing the summary failed: %s", e)
+                errors.append(e)
+        if errors and not failing:
+            raise errors[0]
+        return summary
+
+    def _summary(self, run: "_RunState", writer_stats: WriterStats | None) -> RunSummary:
+        s = self.scenario
+        wall = run.wall_end - run.wall_start if run.wall_start is not None else math.nan
         cMo = self.robot.target_pose()
-        t_err, r_err = pose_error(cMo, self.cdMo_true)
-        summary = RunSummary(
-            status=status,
-            iterations=iterations,
+        t_err, r_err = pose_error(cMo, self.cdMo_true) if cMo is not None else (math.nan, math.nan)
+        if run.t_cmd_first is not None and run.t_cmd_last is not None and run.iterations > 1:
+            achieved = (run.iterations - 1) / (run.t_cmd_last - run.t_cmd_first)
+        else:
+            achieved = math.nan
+        captured = run.last_frame.index - run.first_index + 1 if run.last_frame is not None else 0
+        latency = percentiles(run.latency_ms)
+        latency.pop("mean")
+        return RunSummary(
+            status=run.status,
+            iterations=run.iterations,
             final_error_px=self.stats.last_error_px,
             final_translation_error_m=t_err,
             final_rotation_error_deg=r_err,
             min_border_margin_px=self.stats.min_margin,
-            camera_path_length_m=self.robot.path_length_m,
+            camera_path_length_m=float(getattr(self.robot, "path_length_m", math.nan)),
             max_target_distance_m=self.stats.max_dist,
             min_target_distance_m=self.stats.min_dist,
-            loop_rate_hz=iterations / wall if wall > 0 else math.nan,
-            recording=str(rec.path) if rec is not None and rec.path is not None else None,
+            loop_rate_hz=run.iterations / wall if wall > 0 else math.nan,
+            recording=str(self.recorder.path) if self.recorder is not None and self.recorder.path is not None else None,
             law=s.law,
             scenario=s.name,
             condition_number_min=_nan_to_none(self.stats.cond_min),
             condition_number_max=_nan_to_none(self.stats.cond_max),
-            frames=iterations,
-            reason=reason,
+            frames=run.iterations,
+            reason=run.reason,
+            source=type(self.source).__name__,
+            realtime=self.realtime or bool(getattr(self.source, "live", False)),
+            target_rate_hz=float(getattr(self.source, "rate_hz", s.camera.rate_hz)),
+            achieved_rate_hz=achieved,
+            frames_captured=captured,
+            dropped_frames=run.dropped,
+            latency_ms=latency,
+            stages_ms={k: percentiles(v) for k, v in run.stages_ms.items()},
+            recorder=writer_stats.to_json() if writer_stats is not None else None,
         )
-        if rec is not None:
-            rec.write_json(topics.SUMMARY, int(round(max(iterations - 1, 0) * dt * 1e9)), summary.to_json())
-        return summary
+
+    def _run_metadata(self) -> dict[str, str]:
+        import cv2
+
+        from vsp._core import visp_version
+
+        live = bool(getattr(self.source, "live", False))
+        return {
+            "vsp_version": __version__,
+            "visp_version": str(visp_version),
+            "opencv_version": cv2.__version__,
+            "numpy_version": np.__version__,
+            "python_version": platform.python_version(),
+            "source": type(self.source).__name__,
+            "mode": "realtime" if (self.realtime or live) else "batch",
+            "clock": "wall (log_time = Unix ns)" if live else "simulated (log_time = ns since the first frame)",
+            "rate_hz": repr(float(getattr(self.source, "rate_hz", self.scenario.camera.rate_hz))),
+        }
 
     def _error_px(self, obs: Observation) -> float:
         if len(obs.indices) == 0:
@@ -348,67 +566,136 @@ class ServoLoop:
         d = obs.uv - self.goal.uv_star[obs.indices]
         return float(np.max(np.abs(d)))
 
-    def _record(
+    def _submit_frame(
         self,
-        rec: Recorder,
+        writer: BackgroundWriter,
         t_ns: int,
-        frame: Frame,
-        detections: Detections,
-        obs: Observation,
-        cmd: Command,
-        velocity: np.ndarray,
-        error_px: float,
-    ) -> None:
-        if frame.image is not None:
-            rec.image(t_ns, frame.image)
-        rec.calibration(t_ns, self.true_intrinsics)
-        rec.annotations(t_ns, obs.uv, self.goal.uv_star)
-        if frame.cMo_true is not None:
-            rec.transform(topics.TF_CAMERA, t_ns, topics.FRAME_WORLD, topics.FRAME_CAMERA, self.robot.wMc)
-            rec.transform(topics.TF_TARGET, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET, frame.cMo_true)
-        rec.write_json(
-            topics.FEATURES,
-            t_ns,
-            {
-                "frame": frame.index,
-                "t": frame.t,
-                "indices": obs.indices.tolist(),
-                "tag_ids": [int(i) for i in detections.ids],
-                "uv": obs.uv.tolist(),
-                "uv_star": self.goal.uv_star.tolist(),
-                "tracker_path": detections.path,
-            },
-        )
-        rec.write_json(
-            topics.ERROR,
-            t_ns,
-            {
-                "frame": frame.index,
-                "t": frame.t,
-                "error": cmd.error.tolist(),
-                "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
-                "max_px": _nan_to_none(error_px),
-            },
-        )
-        rec.write_json(
-            topics.COMMAND,
-            t_ns,
-            {
-                "frame": frame.index,
-                "t": frame.t,
-                "velocity": [float(x) for x in velocity],
-                "status": cmd.status,
-                "condition_number": _nan_to_none(cmd.condition_number),
-                "law": self.law.name,
-            },
-        )
+        step: StepResult,
+        wMc: np.ndarray | None,
+        dropped_before: int,
+        dropped_total: int,
+        latency_ms: float,
+        stages: dict[str, float],
+    ) -> float:
+        """Hand the frame's messages to the writer thread; returns the milliseconds that took (the record stage)."""
+        t0 = time.perf_counter()
+        rec = self.recorder
+        assert rec is not None
+        frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
+        cam, goal, law_name = self.true_intrinsics, self.goal, self.law.name
+        velocity, error_px = step.velocity, step.error_px
+        planned_fn = getattr(self.law, "planned_image_paths", None)
+        planned = planned_fn() if callable(planned_fn) else None
+        queue_frames = writer.queued_frames()
+
+        def write_frame() -> None:
+            if frame.image is not None:
+                rec.image(t_ns, frame.image)
+            rec.calibration(t_ns, cam)
+            rec.annotations(t_ns, obs.uv, goal.uv_star, planned)
+            if wMc is not None:
+                rec.transform(topics.TF_CAMERA, t_ns, topics.FRAME_WORLD, topics.FRAME_CAMERA, wMc)
+            if frame.cMo_true is not None:
+                rec.transform(topics.TF_TARGET, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET, frame.cMo_true)
+            if len(obs.indices) >= 4:
+                try:
+                    cMo_est = obs.pose()
+                except Exception as e:  # a degenerate view: no estimate this frame
+                    log.debug("frame %d: no pose estimate (%s)", frame.index, e)
+                else:
+                    rec.transform(
+                        topics.TF_TARGET_ESTIMATED, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET_ESTIMATED, cMo_est
+                    )
+            rec.write_json(
+                topics.FEATURES,
+                t_ns,
+                {
+                    "frame": frame.index,
+                    "t": frame.t,
+                    "indices": obs.indices.tolist(),
+                    "tag_ids": [int(i) for i in detections.ids],
+                    "uv": obs.uv.tolist(),
+                    "uv_star": goal.uv_star.tolist(),
+                    "tracker_path": detections.path,
+                },
+            )
+            rec.write_json(
+                topics.ERROR,
+                t_ns,
+                {
+                    "frame": frame.index,
+                    "t": frame.t,
+                    "error": cmd.error.tolist(),
+                    "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
+                    "max_px": _nan_to_none(error_px),
+                },
+            )
+            rec.write_json(
+                topics.COMMAND,
+                t_ns,
+                {
+                    "frame": frame.index,
+                    "t": frame.t,
+                    "velocity": [float(x) for x in velocity],
+                    "status": cmd.status,
+                    "condition_number": _nan_to_none(cmd.condition_number),
+                    "law": law_name,
+                },
+            )
+
+        nbytes = frame.image.nbytes if frame.image is not None else 0
+        writer.submit(write_frame, nbytes=nbytes, frame=True)
+        record_ms = (time.perf_counter() - t0) * 1e3
+        timing = {
+            "frame": frame.index,
+            "t": frame.t,
+            "stages_ms": {**stages, "record": record_ms},
+            "latency_ms": latency_ms,
+            "dropped_before": dropped_before,
+            "dropped_total": dropped_total,
+            "queue_frames": queue_frames,
+        }
+
+        def write_timing() -> None:
+            timing["writer_lag_ms"] = writer.last_lag_ms
+            timing["writer_ms"] = writer.last_job_ms
+            rec.write_json(topics.TIMING, t_ns, _finite_or_none(timing))
+
+        writer.submit(write_timing)
+        return record_ms
 
 
-def run_scenario(scenario: Scenario, out: str | Path | None = None) -> RunSummary:
-    """Run ``scenario``, recording to ``out`` (an MCAP path) when given."""
+@dataclass
+class _RunState:
+    """What the loop accumulates over a run."""
+
+    time_base_ns: int = 0
+    status: str = "max_iterations"
+    reason: str = ""
+    iterations: int = 0
+    dropped: int = 0
+    first_index: int = 0
+    last_frame: Frame | None = None
+    wall_start: float | None = None
+    wall_end: float = math.nan
+    t_cmd_first: float | None = None
+    t_cmd_last: float | None = None
+    latency_ms: list[float] = field(default_factory=list)
+    stages_ms: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in STAGES})
+
+
+def run_scenario(
+    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, **loop_options: Any
+) -> RunSummary:
+    """Run ``scenario`` on the simulated camera and robot, recording to ``out`` (an MCAP path) when given.
+
+    ``realtime``: pace the synthetic camera by the wall clock at ``camera.rate_hz`` (default: batch, as fast as
+    possible, deterministic). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
+    file) whatever ends the run.
+    """
     recorder = Recorder(out) if out is not None else None
     try:
-        return ServoLoop(scenario, recorder).run()
+        return ServoLoop(scenario, recorder, realtime=realtime, **loop_options).run()
     finally:
         if recorder is not None:
             recorder.close()

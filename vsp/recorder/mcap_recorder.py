@@ -1,5 +1,9 @@
 """MCAP writer for vsp recordings: Foxglove protobuf schemas for images, annotations, calibration and transforms,
-JSON (with a JSON schema) for vsp's own messages. All messages of one frame share its timestamp."""
+JSON (with a JSON schema) for vsp's own messages. All messages of one frame share its timestamp.
+
+A :class:`Recorder` is used from one thread at a time: the servo loop hands it to a
+:class:`~vsp.recorder.writer.BackgroundWriter` thread while it runs. Topics and schemas: ``docs/recording.md``.
+"""
 
 from __future__ import annotations
 
@@ -38,7 +42,41 @@ _PROTO_TOPICS: dict[str, type[Message]] = {
     topics.ANNOTATIONS: ImageAnnotations,
     topics.TF_CAMERA: FrameTransform,
     topics.TF_TARGET: FrameTransform,
+    topics.TF_TARGET_ESTIMATED: FrameTransform,
 }
+
+
+def _version() -> str:
+    from vsp import __version__
+
+    return __version__
+
+
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def encode_mono8(t_ns: int, frame: np.ndarray) -> bytes:
+    """A serialized ``foxglove.RawImage`` (mono8) of ``frame``, copying the pixels once.
+
+    Protobuf lets a message be the concatenation of its fields, so the small fields are serialized by protobuf and
+    the pixel field (``data``, field 6, length-delimited) is appended as its tag, its length and the raw bytes.
+    """
+    if frame.ndim != 2 or frame.dtype != np.uint8:
+        raise ValueError(f"a mono8 image is a 2-D uint8 array, got {frame.dtype} {frame.shape}")
+    frame = np.ascontiguousarray(frame)
+    head = RawImage(frame_id=topics.FRAME_CAMERA, width=frame.shape[1], height=frame.shape[0], encoding="mono8")
+    head.timestamp.FromNanoseconds(t_ns)
+    head.step = frame.shape[1]
+    return b"".join((head.SerializeToString(), b"\x32", _varint(frame.nbytes), memoryview(frame).cast("B")))
 
 
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -71,8 +109,15 @@ class Recorder:
             raise ValueError(f"compression must be one of {sorted(kinds)}, got {compression!r}")
         self.path = Path(output) if isinstance(output, (str, Path)) else None
         self._stream: IO[bytes] = open(output, "wb") if self.path is not None else output  # type: ignore[assignment]
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=kinds[compression])
-        self._writer.start(profile="", library="vsp")
+        try:
+            self._writer = Writer(
+                self._stream, chunk_size=chunk_size, compression=kinds[compression], enable_data_crcs=True
+            )
+            self._writer.start(profile="", library=f"vsp {_version()}")
+        except BaseException:
+            if self.path is not None:
+                self._stream.close()
+            raise
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
@@ -122,12 +167,8 @@ class Recorder:
 
     # -- Foxglove messages ------------------------------------------------------------------------------------------
     def image(self, t_ns: int, frame: np.ndarray) -> None:
-        """A mono8 frame."""
-        msg = RawImage(frame_id=topics.FRAME_CAMERA, width=frame.shape[1], height=frame.shape[0], encoding="mono8")
-        msg.timestamp.FromNanoseconds(t_ns)
-        msg.step = int(frame.strides[0]) if frame.flags.c_contiguous else frame.shape[1]
-        msg.data = frame.tobytes()
-        self.write_proto(topics.IMAGE, t_ns, msg)
+        """A mono8 frame (2-D uint8)."""
+        self._write(topics.IMAGE, t_ns, encode_mono8(t_ns, frame))
 
     def calibration(self, t_ns: int, cam: CameraIntrinsics) -> None:
         msg = CameraCalibration(frame_id=topics.FRAME_CAMERA, width=cam.width, height=cam.height)
@@ -175,18 +216,22 @@ class Recorder:
         self.write_proto(topics.ANNOTATIONS, t_ns, msg)
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
-        self._writer.add_metadata(name, data)
+        """An MCAP metadata record (string keys and values)."""
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     def close(self) -> None:
-        """Finish the file (summary, index, footer). Safe to call twice."""
+        """Finish the file (last chunk, summary, index, footer) and close it. Safe to call twice; the file is
+        closed even when finishing fails (the error is raised after)."""
         if self.closed:
             return
         self.closed = True
-        self._writer.finish()
-        if self.path is not None:
-            self._stream.close()
-        else:
-            self._stream.flush()
+        try:
+            self._writer.finish()
+        finally:
+            if self.path is not None:
+                self._stream.close()
+            else:
+                self._stream.flush()
 
     def __enter__(self) -> "Recorder":
         return self

@@ -15,16 +15,23 @@ class Frame:
     Attributes
     ----------
     index:
-        Frame number from the start of the run.
+        Frame number from the start of the run, counted by the source: a gap between two processed frames is the
+        number of frames the camera delivered that the loop did not process (dropped).
     t:
-        Capture time in seconds since the start of the run.
+        Capture time in seconds since the start of the run: simulated time ``index / rate_hz`` for simulated and
+        recorded sources, wall-clock time for a live camera.
     image:
         The grayscale frame, or None in ideal-feature mode.
     cMo_true:
         Ground-truth target pose when the source knows it (simulation), else None.
+    capture_wall:
+        ``time.perf_counter()`` seconds at which the frame was captured (its exposure as the pacing clock
+        schedules it, or when a live camera delivered it); the end-to-end latency is measured from here. None when
+        the source does not know (the loop then uses the time it asked for the frame).
     """
 
     index: int
     t: float
     image: NDArray[np.uint8] | None
     cMo_true: NDArray[np.float64] | None = None
+    capture_wall: float | None = None

@@ -1,38 +1,79 @@
 """Frame sources of the simulation: the rendered camera and the ideal (analytic) one, both looking through the
-simulated robot's current pose."""
+simulated robot's current pose.
+
+Frame ``j`` is captured at simulated time ``j / rate_hz``. Before rendering it, the source lets the robot run up to
+that time (:meth:`SimulatedRobot.advance_to`): when frames are dropped in real time, the robot keeps executing the
+last command over the frames it missed, as a velocity-controlled robot does. In batch mode no frame is dropped and
+the run is deterministic; in real time it is deterministic too as long as no frame is dropped.
+"""
 
 from __future__ import annotations
 
+
 from vsp.robot.simulated import SimulatedRobot
+from vsp.source.base import FrameClock
 from vsp.source.frame import Frame
 from vsp.source.synthetic import SyntheticCamera
 
 
-class RenderedSource:
-    """Renders what the camera carried by ``robot`` sees."""
+class _SimulatedSource:
+    live = False
+    simulated = True
 
-    def __init__(self, robot: SimulatedRobot, camera: SyntheticCamera, rate_hz: float) -> None:
+    def __init__(self, robot: SimulatedRobot, rate_hz: float, clock: FrameClock | None) -> None:
         self.robot = robot
-        self.camera = camera
+        self.rate_hz = float(rate_hz)
         self.dt = 1.0 / rate_hz
-        self._index = 0
+        self.clock = clock if clock is not None else FrameClock(rate_hz, realtime=False)
+        self._last: int | None = None
+
+    def _next(self) -> tuple[int, float, float]:
+        index, capture_wall = self.clock.next_frame(self._last)
+        self._last = index
+        t = index * self.dt
+        self.robot.advance_to(t)
+        return index, t, capture_wall
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class RenderedSource(_SimulatedSource):
+    """Renders what the camera carried by ``robot`` sees.
+
+    Parameters
+    ----------
+    robot:
+        The simulated robot carrying the camera.
+    camera:
+        The renderer.
+    rate_hz:
+        Camera frame rate (simulated time step).
+    clock:
+        Pacing: ``FrameClock(rate_hz, realtime=True)`` for a camera paced by the wall clock; default batch.
+    """
+
+    def __init__(
+        self, robot: SimulatedRobot, camera: SyntheticCamera, rate_hz: float, clock: FrameClock | None = None
+    ) -> None:
+        super().__init__(robot, rate_hz, clock)
+        self.camera = camera
 
     def grab(self) -> Frame:
+        index, t, capture_wall = self._next()
         cMo = self.robot.target_pose()
-        frame = Frame(self._index, self._index * self.dt, self.camera.render(cMo), cMo)
-        self._index += 1
-        return frame
+        return Frame(index, t, self.camera.render(cMo), cMo, capture_wall)
 
 
-class IdealSource:
+class IdealSource(_SimulatedSource):
     """No image: the tracker stage projects the model analytically from the true pose (``features = "ideal"``)."""
 
-    def __init__(self, robot: SimulatedRobot, rate_hz: float) -> None:
-        self.robot = robot
-        self.dt = 1.0 / rate_hz
-        self._index = 0
+    def __init__(self, robot: SimulatedRobot, rate_hz: float, clock: FrameClock | None = None) -> None:
+        super().__init__(robot, rate_hz, clock)
 
     def grab(self) -> Frame:
-        frame = Frame(self._index, self._index * self.dt, None, self.robot.target_pose())
-        self._index += 1
-        return frame
+        index, t, capture_wall = self._next()
+        return Frame(index, t, None, self.robot.target_pose(), capture_wall)
+
+
+__all__ = ["IdealSource", "RenderedSource"]

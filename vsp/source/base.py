@@ -1,0 +1,104 @@
+"""The interface every frame source implements, and the clock that paces the simulated ones.
+
+A source hands the loop one :class:`~vsp.source.frame.Frame` per call of ``grab()``, the newest one it has: a
+source that runs on its own clock (a camera, or a synthetic camera paced by the wall clock) skips the frames the loop
+was too slow to take, and says so through the frame index (the loop counts the gaps as dropped frames). ``grab()``
+returns None at the end of the stream (end of a video file or folder).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable, Protocol, runtime_checkable
+
+from vsp.source.frame import Frame
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """A camera, a recorded video or an image folder, as the loop sees it.
+
+    Attributes
+    ----------
+    rate_hz:
+        Nominal frame rate (frames per second of the source's own clock); ``nan`` when unknown.
+    live:
+        True when frames arrive on their own wall-clock schedule (a camera): their timestamps are wall-clock times.
+    simulated:
+        True when the frames are rendered from the simulated robot's pose (closed loop in simulation).
+    """
+
+    rate_hz: float
+    live: bool
+    simulated: bool
+
+    def grab(self) -> Frame | None:
+        """The newest frame not yet returned (waiting for it if none is ready), or None at the end of the stream."""
+        ...
+
+    def close(self) -> None:
+        """Release the device or file; safe to call twice."""
+        ...
+
+
+class FrameClock:
+    """Decides which frame of a camera running at ``rate_hz`` the loop gets next.
+
+    Frame ``j`` of the camera is captured at ``t0 + j / rate_hz`` on ``clock`` (``t0``: the first call). In real
+    time, :meth:`next_frame` waits for the capture of the frame after the last one processed if it is not there yet,
+    and otherwise returns the newest frame already captured: the frames in between were overwritten in the camera's
+    buffer (dropped). In batch mode (``realtime=False``) it never waits nor skips: frame ``j + 1`` follows ``j``,
+    as fast as the loop runs.
+
+    Parameters
+    ----------
+    rate_hz:
+        Camera frame rate.
+    realtime:
+        Pace by ``clock`` (True) or run as fast as possible (False).
+    clock, sleep:
+        Time source in seconds and its sleep function (tests pass a simulated clock).
+    """
+
+    def __init__(
+        self,
+        rate_hz: float,
+        realtime: bool = True,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"frame rate must be a positive number of frames per second, got {rate_hz!r}")
+        self.rate_hz = float(rate_hz)
+        self.realtime = bool(realtime)
+        self.clock = clock
+        self.sleep = sleep
+        self.t0: float | None = None
+
+    def capture_time(self, index: int) -> float:
+        """Clock time at which frame ``index`` is captured (real time only, after the first frame)."""
+        assert self.t0 is not None
+        return self.t0 + index / self.rate_hz
+
+    def next_frame(self, last_index: int | None) -> tuple[int, float]:
+        """Index of the frame to process after ``last_index`` (None: the first) and its capture time on ``clock``."""
+        now = self.clock()
+        if not self.realtime:
+            return (0 if last_index is None else last_index + 1), now
+        if self.t0 is None or last_index is None:
+            if self.t0 is None:
+                self.t0 = now
+            newest = int(math.floor((now - self.t0) * self.rate_hz + 1e-9))
+            return newest, self.capture_time(newest)
+        wanted = last_index + 1
+        newest = int(math.floor((now - self.t0) * self.rate_hz + 1e-9))
+        if newest >= wanted:
+            return newest, self.capture_time(newest)
+        due = self.capture_time(wanted)
+        while now < due:
+            self.sleep(due - now)
+            now = self.clock()
+        # Woken late (a loaded machine): the newest frame still wins.
+        newest = max(wanted, int(math.floor((now - self.t0) * self.rate_hz + 1e-9)))
+        return newest, self.capture_time(newest)
