@@ -122,6 +122,20 @@ class ErrorsSection:
 
 
 @dataclass(frozen=True)
+class AdaptiveGainSection:
+    """``[adaptive_gain]``: replace the constant ``gain`` by lambda(x) = at_infinity + (at_zero - at_infinity)
+    exp(-slope_at_zero x / |at_zero - at_infinity|), x the infinity norm of the law's task error (vpAdaptiveGain's
+    form; see vsp/control/gain.py). ``enabled``: use it; ``at_zero``: lambda at the goal; ``at_infinity``: lambda far
+    from it; ``slope_at_zero``: |d lambda / dx| at the goal.
+    """
+
+    enabled: bool = False
+    at_zero: float = field(default=0.5, metadata=positive())
+    at_infinity: float = field(default=2.0, metadata=positive())
+    slope_at_zero: float = field(default=10.0, metadata=positive())
+
+
+@dataclass(frozen=True)
 class TrackerSection:
     """``[tracker]``: vpDetectorAprilTag settings."""
 
@@ -168,6 +182,7 @@ class Scenario:
     target: TargetSection = field(default=TargetSection(), metadata=REQUIRED)
     pose: PoseSection = field(default=PoseSection(), metadata=REQUIRED)
     errors: ErrorsSection = ErrorsSection()
+    adaptive_gain: AdaptiveGainSection = AdaptiveGainSection()
     tracker: TrackerSection = TrackerSection()
     safety: SafetySection = SafetySection()
 

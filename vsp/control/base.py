@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsp.camera import CameraIntrinsics
+from vsp.control.gain import Gain, saturate_velocity
 from vsp.features.observation import Observation
 from vsp.target import TargetModel
 
@@ -30,12 +31,23 @@ class Goal:
         The controller's intrinsics.
     target:
         The target model.
+    Z_star_estimate:
+        (n,) the controller's guess of the desired depths Z* (the scenario's ``errors.depth_factor`` times the true
+        ones); None: the depths of ``cdMo``.
+    d_star_estimate:
+        The controller's guess d^* of the distance from the desired camera to the target plane (``depth_factor``
+        times the true d*); None: the distance in ``cdMo``.
+    cdMo_true:
+        The true desired pose, for ``depth = "true"`` only (simulation); None elsewhere.
     """
 
     uv_star: Array
     cdMo: Array
     intrinsics: CameraIntrinsics
     target: TargetModel
+    Z_star_estimate: Array | None = None
+    d_star_estimate: float | None = None
+    cdMo_true: Array | None = None
 
     @property
     def xy_star(self) -> Array:
@@ -43,8 +55,31 @@ class Goal:
 
     @property
     def Z_star(self) -> Array:
+        """(n,) the desired depths the controller uses (Z^*)."""
+        if self.Z_star_estimate is not None:
+            return np.asarray(self.Z_star_estimate, dtype=float)
         P = self.target.points @ self.cdMo[:3, :3].T + self.cdMo[:3, 3]
         return P[:, 2]
+
+    @property
+    def d_star(self) -> float:
+        """The distance d^* (m) from the desired camera to the target plane that the controller uses."""
+        if self.d_star_estimate is not None:
+            return float(self.d_star_estimate)
+        return abs(float(self.cdMo[:3, 2] @ self.cdMo[:3, 3]))
+
+
+def desired_depth_estimates(cdMo_true: Array, target: TargetModel, depth_factor: float) -> tuple[Array, float]:
+    """The controller's guesses (Z^*, d^*): the true desired depths and plane distance times ``depth_factor``.
+
+    The error model of the scenario key ``errors.depth_factor`` = d^* / d* (Malis et al. 1998, seed 003, Section 5:
+    d^* is "estimated by hand"); the same factor scales the desired depths Z* used by IBVS.
+    """
+    if not (np.isfinite(depth_factor) and depth_factor > 0):
+        raise ValueError(f"errors.depth_factor must be > 0, got {depth_factor!r}")
+    P = target.points @ cdMo_true[:3, :3].T + cdMo_true[:3, 3]
+    d_star = abs(float(cdMo_true[:3, 2] @ cdMo_true[:3, 3]))
+    return depth_factor * P[:, 2], depth_factor * d_star
 
 
 @dataclass
@@ -112,6 +147,48 @@ def make_law(scenario: Any, goal: Goal) -> ControlLaw:
     except KeyError:
         raise ValueError(f"law {scenario.law!r} is not implemented (available: {sorted(_LAWS)})") from None
     return factory(scenario, goal)
+
+
+def servo_command(
+    L: Array,
+    error: Array,
+    settings: "ServoSettings",
+    **extras: Any,
+) -> Command:
+    """``v = -lambda L^+ e`` with the law's gain, the condition-number bound and the velocity saturation.
+
+    Returns a ``"singular"`` stop (zero velocity) when L's condition number exceeds ``settings.max_condition_number``
+    or is not finite.
+    """
+    error = np.asarray(error, dtype=float).reshape(-1)
+    L_pinv, cond = damped_pinv(L)
+    if not np.isfinite(cond) or cond > settings.max_condition_number:
+        return Command.stop(error, "singular", cond, reason="ill-conditioned interaction matrix", **extras)
+    gain = settings.gain(error)
+    velocity = -gain * L_pinv @ error
+    velocity, factor = saturate_velocity(velocity, settings.max_linear_velocity, settings.max_angular_velocity)
+    return Command(velocity, error, cond, "ok", {"gain": gain, "saturation": factor, **extras})
+
+
+@dataclass(frozen=True)
+class ServoSettings:
+    """What every law shares: the gain (constant or adaptive), the condition-number bound and the saturation."""
+
+    gain: Gain
+    max_condition_number: float = 1e6
+    max_linear_velocity: float = 0.0
+    max_angular_velocity: float = 0.0
+
+    @staticmethod
+    def from_scenario(scenario: Any) -> "ServoSettings":
+        sa = scenario.safety
+        return ServoSettings(
+            Gain.from_scenario(scenario), sa.max_condition_number, sa.max_linear_velocity, sa.max_angular_velocity
+        )
+
+    @staticmethod
+    def constant(gain: float, max_condition_number: float = 1e6) -> "ServoSettings":
+        return ServoSettings(Gain(float(gain)), float(max_condition_number))
 
 
 def damped_pinv(L: Array) -> tuple[Array, float]:

@@ -201,6 +201,9 @@ class ServoLoop:
         Samples per pixel and axis of the synthetic camera (4: corner-accurate; 1-2: faster rendering).
     queue_frames, queue_bytes:
         Bounds of the recording queue.
+    clock:
+        The pacing clock of the default source (default: the wall clock, ``FrameClock(camera.rate_hz, realtime)``);
+        the loop measures latency and stage times on the same clock.
     """
 
     def __init__(
@@ -216,6 +219,7 @@ class ServoLoop:
         supersample: int = 4,
         queue_frames: int = 256,
         queue_bytes: int = 256 << 20,
+        clock: FrameClock | None = None,
     ) -> None:
         self.scenario = scenario
         self.recorder = recorder
@@ -256,7 +260,10 @@ class ServoLoop:
             if robot is not None and not isinstance(robot, SimulatedRobot):
                 raise ValueError("the simulated camera needs the simulated robot; give a frame source with a robot")
             self.robot: Robot = robot if robot is not None else SimulatedRobot(scenario.pose.initial.cMo)
-            clock = FrameClock(scenario.camera.rate_hz, realtime=self.realtime)
+            if clock is None:
+                clock = FrameClock(scenario.camera.rate_hz, realtime=self.realtime)
+            elif clock.realtime != self.realtime:
+                raise ValueError("the pacing clock and realtime disagree")
             if self._camera is not None:
                 self.source: FrameSource = RenderedSource(self.robot, self._camera, scenario.camera.rate_hz, clock)
             else:
@@ -264,6 +271,12 @@ class ServoLoop:
         else:
             self.source = source
             self.robot = robot if robot is not None else NullRobot()
+            clock = clock if clock is not None else getattr(source, "clock", None)
+        # The loop reads the same clock as the pacing (a simulated clock in tests), for latency and stage times.
+        self._now = clock.clock if clock is not None else time.perf_counter
+        self.paced = (
+            self.realtime or bool(getattr(self.source, "live", False)) or (clock is not None and clock.realtime)
+        )
         self._goal_image = goal_image
         self.goal = self._teach_goal()
         self.law: ControlLaw = make_law(scenario, self.goal)
@@ -336,7 +349,7 @@ class ServoLoop:
         t4 = time.perf_counter()
         error_px = self._error_px(obs)
         self.stats.last_error_px = error_px
-        if math.isfinite(cmd.condition_number):
+        if not math.isnan(cmd.condition_number):  # +inf (an exactly singular matrix) belongs to the range
             self.stats.cond_min = min(self.stats.cond_min, cmd.condition_number)
             self.stats.cond_max = max(self.stats.cond_max, cmd.condition_number)
         converged = not lost and obs.complete and error_px < s.tolerance_px
@@ -407,7 +420,7 @@ class ServoLoop:
     def _loop(self, run: "_RunState", writer: BackgroundWriter | None) -> None:
         s = self.scenario
         dt = s.dt
-        perf = time.perf_counter
+        perf = self._now
         run.wall_start = perf()
         last_index: int | None = None
         while run.iterations < s.max_iterations:
@@ -474,7 +487,7 @@ class ServoLoop:
         except Exception as e:
             log.error("robot.stop() failed: %s", e)
             errors.append(e)
-        run.wall_end = time.perf_counter()
+        run.wall_end = self._now()
         if self._owns_source:
             try:
                 self.source.close()
@@ -532,7 +545,7 @@ class ServoLoop:
             frames=run.iterations,
             reason=run.reason,
             source=type(self.source).__name__,
-            realtime=self.realtime or bool(getattr(self.source, "live", False)),
+            realtime=self.paced,
             target_rate_hz=float(getattr(self.source, "rate_hz", s.camera.rate_hz)),
             achieved_rate_hz=achieved,
             frames_captured=captured,
@@ -555,7 +568,7 @@ class ServoLoop:
             "numpy_version": np.__version__,
             "python_version": platform.python_version(),
             "source": type(self.source).__name__,
-            "mode": "realtime" if (self.realtime or live) else "batch",
+            "mode": "realtime" if self.paced else "batch",
             "clock": "wall (log_time = Unix ns)" if live else "simulated (log_time = ns since the first frame)",
             "rate_hz": repr(float(getattr(self.source, "rate_hz", self.scenario.camera.rate_hz))),
         }

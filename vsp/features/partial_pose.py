@@ -1,0 +1,221 @@
+"""The partial pose between the current camera c and the desired camera c*, for a planar target.
+
+Malis, Chaumette & Boudet 1998 (seed 003), eq. (3)-(5): the Euclidean homography of the target plane between the
+desired and the current view (normalized coordinates, ``Z p = Z* H p*``) decomposes as
+
+    H = R + (t / d*) n*^T,      R = cRc*,  t = c t c*,  n* the unit normal of the plane in c* (n*^T X* = d* > 0),
+
+and gives, without knowing the target's size, the ratios
+
+    r = d / d* = 1 + n^T t / d* = det(H)  (n = R n*),      rho = Z / d* = r / (n^T p)      (eq. (4), (5))
+
+and, for a point of the plane whose desired image is p*, ``Z / Z* = (H p*)_z`` and ``Z* / d* = 1 / (n*^T p*)``.
+
+:class:`PartialPose` holds (R, t/d*, n*, H) and these derived quantities. It comes from one of two sources:
+
+- the homography between the current and the desired image (unknown planar target, d* unknown: a law multiplies the
+  ratios by its own estimate d^*), :func:`partial_pose_from_homography`, on the native DLT estimation and
+  decomposition (:class:`vsp.features.homography.HomographyDecomposition`);
+- a pose estimate of the known target, current and desired (d* then is known), :func:`partial_pose_from_poses`;
+  with ``depth = "true"`` the simulation's true poses.
+
+:class:`PartialPoseEstimator` picks the source a scenario's ``depth`` key names and keeps the plane normal from one
+frame to the next (n* is constant; it disambiguates the two physical solutions of the decomposition).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vsp.camera import CameraIntrinsics
+from vsp.features.homography import HomographyDecomposition
+from vsp.features.observation import Observation
+from vsp.geometry import inverse, thetau_from_rotation
+
+Array = NDArray[np.float64]
+
+log = logging.getLogger(__name__)
+
+PARTIAL_POSE_SOURCES = ("homography", "pose", "true")
+
+
+class DegenerateGeometry(ValueError):
+    """The measured points do not determine a partial pose (too few, collinear, the camera on the plane...)."""
+
+
+def _homogeneous(xy: ArrayLike) -> Array:
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return np.column_stack([xy, np.ones(len(xy))])
+
+
+@dataclass(frozen=True)
+class PartialPose:
+    """Rotation, scaled translation and plane between the current and the desired camera.
+
+    Attributes
+    ----------
+    R:
+        cRc*.
+    t_over_d:
+        c t c* / d*.
+    n_star:
+        Unit normal of the target plane in c*, pointing from the camera to the plane.
+    H:
+        The Euclidean homography R + t_over_d n*^T (for the homography source: the measured one, scaled so that
+        ``Z p = Z* H p*``).
+    d_star:
+        The distance d* (m) from c* to the plane when the source knows it (pose sources), else None.
+    source:
+        ``"homography"``, ``"pose"`` or ``"true"``.
+    """
+
+    R: Array
+    t_over_d: Array
+    n_star: Array
+    H: Array
+    d_star: float | None
+    source: str
+
+    @property
+    def n(self) -> Array:
+        """The plane normal in the current camera frame, R n*."""
+        return self.R @ self.n_star
+
+    @property
+    def r(self) -> float:
+        """d / d* = 1 + n^T t / d* (seed 003, eq. (4))."""
+        return float(1.0 + self.n @ self.t_over_d)
+
+    @property
+    def cdRc(self) -> Array:
+        """c*Rc = R^T."""
+        return self.R.T
+
+    @property
+    def cdtc_over_d(self) -> Array:
+        """c*tc / d* = -R^T t / d*: the current camera's position in the desired frame, in units of d*."""
+        return -self.R.T @ self.t_over_d
+
+    @property
+    def thetau(self) -> Array:
+        """theta u of c*Rc (the rotation feature, see :mod:`vsp.features.thetau`)."""
+        return thetau_from_rotation(self.R.T)
+
+    def rho(self, xy: ArrayLike) -> Array:
+        """Z / d* of plane points seen at the current normalized coordinates ``xy`` (n, 2) (seed 003, eq. (5))."""
+        return self.r / (_homogeneous(xy) @ self.n)
+
+    def rho_star(self, xy_star: ArrayLike) -> Array:
+        """Z* / d* of plane points seen at ``xy_star`` (n, 2) in the desired view."""
+        return 1.0 / (_homogeneous(xy_star) @ self.n_star)
+
+    def depth_ratio(self, xy_star: ArrayLike) -> Array:
+        """Z / Z* of plane points whose desired images are ``xy_star`` (n, 2): (H p*)_z."""
+        return (_homogeneous(xy_star) @ self.H.T)[:, 2]
+
+    def transfer(self, xy_star: ArrayLike) -> Array:
+        """Current normalized coordinates (n, 2) of plane points whose desired images are ``xy_star``."""
+        q = _homogeneous(xy_star) @ self.H.T
+        return q[:, :2] / q[:, 2:3]
+
+
+def partial_pose_from_poses(cMo: ArrayLike, cdMo: ArrayLike, source: str = "pose") -> PartialPose:
+    """Partial pose from the current and the desired pose of the target plane z = 0 (known target)."""
+    cMo = np.asarray(cMo, dtype=float)
+    cdMo = np.asarray(cdMo, dtype=float)
+    cMcd = cMo @ inverse(cdMo)
+    n_star = cdMo[:3, 2].copy()
+    d_star = float(n_star @ cdMo[:3, 3])
+    if d_star < 0.0:
+        n_star, d_star = -n_star, -d_star
+    if not d_star > 0.0:
+        raise DegenerateGeometry("the desired camera lies on the target plane (d* = 0)")
+    R = cMcd[:3, :3].copy()
+    t_over_d = cMcd[:3, 3] / d_star
+    return PartialPose(R, t_over_d, n_star, R + np.outer(t_over_d, n_star), d_star, source)
+
+
+def partial_pose_from_homography(
+    uv_star: ArrayLike, uv: ArrayLike, intrinsics: CameraIntrinsics, reference_normal: ArrayLike | None = None
+) -> PartialPose:
+    """Partial pose from the homography between the desired (``uv_star``) and current (``uv``) pixels of the plane.
+
+    :meth:`vsp.features.homography.HomographyDecomposition.from_pixels` estimates ``p ~ G p*`` (native normalised
+    DLT), forms ``H = A^-1 G A`` with the controller's intrinsics ``A`` and decomposes it natively; of the solutions
+    (best first: fewest points behind a camera, then the normal closest to ``reference_normal``, None: the optical
+    axis of c*) the first is taken. Raises :class:`DegenerateGeometry` on degenerate input (fewer than 4 points,
+    collinear points).
+    """
+    uv_star = np.ascontiguousarray(uv_star, dtype=float).reshape(-1, 2)
+    uv = np.ascontiguousarray(uv, dtype=float).reshape(-1, 2)
+    if len(uv) < 4 or len(uv) != len(uv_star):
+        raise DegenerateGeometry(f"a homography needs at least 4 matched points, got {len(uv)} and {len(uv_star)}")
+    try:
+        dec = HomographyDecomposition.from_pixels(uv_star, uv, intrinsics, reference_normal)
+    except ValueError as e:
+        raise DegenerateGeometry(f"homography: {e}") from None
+    if dec.solutions and dec.solutions[0].violations:
+        log.debug("homography decomposition: best solution puts %d point(s) behind a camera",
+                  dec.solutions[0].violations)
+    return PartialPose(np.asarray(dec.R), np.asarray(dec.t_over_d), np.asarray(dec.n_star), np.asarray(dec.H), None,
+                       "homography")
+
+
+class PartialPoseEstimator:
+    """Per-frame partial pose from the source a scenario's ``depth`` key names.
+
+    Parameters
+    ----------
+    source:
+        ``"homography"`` (current vs desired image), ``"pose"`` (pose of the known target, estimated in both views
+        with the controller's intrinsics) or ``"true"`` (simulation ground truth).
+    uv_star:
+        (n, 2) desired pixels of every target point (``target.points`` order), for the homography.
+    cdMo:
+        The controller's estimate of the desired pose (source ``"pose"``).
+    cdMo_true:
+        The true desired pose (source ``"true"``; None otherwise).
+    """
+
+    def __init__(
+        self, source: str, uv_star: ArrayLike, cdMo: ArrayLike | None = None, cdMo_true: ArrayLike | None = None
+    ) -> None:
+        if source not in PARTIAL_POSE_SOURCES:
+            raise ValueError(f"depth: the partial pose comes from {' | '.join(PARTIAL_POSE_SOURCES)}, got {source!r}")
+        if source == "pose" and cdMo is None:
+            raise ValueError("depth = 'pose' needs the desired pose of the known target")
+        if source == "true" and cdMo_true is None:
+            raise ValueError("depth = 'true' needs the true desired pose (simulation only)")
+        self.source = source
+        self.uv_star = np.asarray(uv_star, dtype=float).reshape(-1, 2)
+        self.cdMo = None if cdMo is None else np.asarray(cdMo, dtype=float)
+        self.cdMo_true = None if cdMo_true is None else np.asarray(cdMo_true, dtype=float)
+        self._normal: Array | None = None
+
+    def reset(self) -> None:
+        self._normal = None
+
+    def estimate(self, obs: Observation) -> PartialPose:
+        """The partial pose for the points measured in ``obs`` (cached in the observation)."""
+        key = f"partial_pose:{self.source}"
+        if key in obs._cache:
+            return obs._cache[key]
+        if self.source == "homography":
+            pp = partial_pose_from_homography(self.uv_star[obs.indices], obs.uv, obs.intrinsics, self._normal)
+            self._normal = pp.n_star
+        elif self.source == "pose":
+            try:
+                cMo = obs.pose()
+            except ValueError as e:
+                raise DegenerateGeometry(f"pose estimation: {e}") from None
+            pp = partial_pose_from_poses(cMo, self.cdMo, "pose")  # type: ignore[arg-type]
+        else:
+            if obs.cMo_true is None:
+                raise ValueError("depth = 'true' needs a simulated source that knows the true pose")
+            pp = partial_pose_from_poses(obs.cMo_true, self.cdMo_true, "true")  # type: ignore[arg-type]
+        obs._cache[key] = pp
+        return pp
