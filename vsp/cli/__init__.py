@@ -14,9 +14,11 @@ from collections.abc import Sequence
 
 from vsp import __version__
 from vsp.cli import run as _run
+from vsp.cli import replay as _replay
+from vsp.cli import trajectories as _trajectories
 
 # Subcommand modules, in the order ``vsp --help`` lists them.
-SUBCOMMANDS = [_run]
+SUBCOMMANDS = [_run, _replay, _trajectories]
 
 log = logging.getLogger("vsp")
 

@@ -1,0 +1,117 @@
+"""``vsp replay FILE.mcap [--json] [--out NEW.mcap] [--law ..] [--interaction ..] [--tracker K=V] [--errors K=V]``:
+re-run tracker, features and law on a recording's frames and compare with the recorded commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from vsp.replay.replay import ReplayResult, replay
+
+
+def _value(text: str) -> Any:
+    """A TOML value (number, boolean, string, array); bare words are strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _assignment(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key.strip(), _value(value.strip())
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "replay",
+        help="re-run the pipeline on a recording's frames and compare with the recorded commands",
+        description="Replay a recording open loop: every recorded frame goes through tracker -> features -> law "
+        "again (the live loop's code), and each recomputed velocity is compared bit for bit with the recorded one. "
+        "With what-if options (--law, --interaction, --depth, --gain, --tracker, --errors, --set) the same frames "
+        "go through another configuration; --out writes the recorded messages and the replayed ones (/replay/*) "
+        "to a new MCAP. Exit status: 0 when the replay matches (or a what-if ran) on a complete recording, 1 when "
+        "a plain replay differs or the recording is truncated/corrupted, 2 on bad input.",
+    )
+    p.add_argument("recording", type=Path, help="the recording (MCAP) to replay")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    p.add_argument("--out", type=Path, default=None, metavar="NEW.mcap",
+                   help="write the recorded messages plus the replayed features/error/command on /replay/*")
+    p.add_argument("--law", default=None, help="what-if: another control law (e.g. ibvs, pbvs, hybrid)")
+    p.add_argument("--interaction", default=None, choices=("current", "desired", "mean"),
+                   help="what-if: the interaction matrix the law inverts")
+    p.add_argument("--depth", default=None, help="what-if: depth source (true, pose, homography, desired)")
+    p.add_argument("--gain", type=float, default=None, help="what-if: the law's gain lambda")
+    p.add_argument("--tracker", type=_assignment, action="append", default=[], metavar="KEY=VALUE",
+                   help="what-if: a [tracker] setting, e.g. quad_decimate=2 (repeatable)")
+    p.add_argument("--errors", type=_assignment, action="append", default=[], metavar="KEY=VALUE",
+                   help="what-if: an [errors] setting of the controller, e.g. pixel_noise_std=0.5 (repeatable)")
+    p.add_argument("--set", type=_assignment, action="append", default=[], metavar="KEY=VALUE", dest="settings",
+                   help="what-if: any other replayable scenario key, dotted, e.g. safety.max_condition_number=1e4")
+    p.set_defaults(func=_main)
+
+
+def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The nested override dict the options describe."""
+    out: dict[str, Any] = {}
+    for key in ("law", "interaction", "depth", "gain"):
+        value = getattr(args, key)
+        if value is not None:
+            out[key] = value
+    for section, pairs in (("tracker", args.tracker), ("errors", args.errors)):
+        for k, v in pairs:
+            out.setdefault(section, {})[k] = v
+    for k, v in args.settings:
+        node = out
+        parts = k.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = v
+    return out
+
+
+def format_result(r: ReplayResult) -> str:
+    """The readable report."""
+    names = ("vx", "vy", "vz", "wx", "wy", "wz")
+    kind = "what-if replay" if r.what_if else "replay"
+    lines = [f"{kind} of {r.recording} (law {r.law}): {r.frames_replayed} frames replayed, "
+             f"{r.commands_compared} commands compared"]
+    if r.what_if:
+        lines.append(f"  overrides             {json.dumps(r.overrides)}")
+    if r.identical:
+        lines.append("  commands              identical to the recorded ones, bit for bit")
+    else:
+        lines.append(f"  commands              differ; first at frame {r.first_differing_frame}")
+    lines.append("  max |replayed - rec.| " + "  ".join(f"{n} {d:.3g}" for n, d in zip(names, r.max_abs_diff)))
+    lines.append("  features              " + ("identical" if r.features_identical
+                                                else f"differ; first at frame {r.first_features_differing_frame}"))
+    if r.first_stop is not None:
+        lines.append(f"  would stop            at frame {r.first_stop['frame']}: {r.first_stop['outcome']}"
+                     + (f" ({r.first_stop['reason']})" if r.first_stop.get("reason") else ""))
+    lines.append(f"  speed                 {r.frames_per_s:.0f} frames/s = {r.realtime_factor:.1f}x real time")
+    if r.out:
+        lines.append(f"  written               {r.out}")
+    for note in r.notes:
+        lines.append(f"  note: {note}")
+    return "\n".join(lines)
+
+
+def _main(args: argparse.Namespace) -> int:
+    result = replay(args.recording, overrides_from_args(args), out=args.out)
+    if args.json:
+        json.dump(result.to_json(), sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(format_result(result))
+    if not result.complete:
+        print(f"vsp replay: recording incomplete: {result.read.get('error', '')}", file=sys.stderr)
+        return 1
+    if not result.what_if and not result.identical:
+        return 1
+    return 0

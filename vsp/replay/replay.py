@@ -1,0 +1,526 @@
+"""Open-loop replay of a recording: the recorded frames through tracker -> features -> law again.
+
+The frames are fixed (open loop): each recorded frame goes through :meth:`vsp.pipeline.loop.ServoLoop.process`, the
+very code the live loop runs, on a fresh loop built from the recording's scenario (the goal is taught again from
+the rendered desired view, the pixel-noise generator starts from the scenario's seed), and the velocity it would
+send is compared bit for bit with the recorded one.
+
+What-if replay: the same frames through another configuration (law, interaction matrix, depth, gain, tracker
+settings, ``[errors]`` of the controller); the commands it would have sent are written to a new MCAP next to the
+recorded messages, on ``/replay/*`` topics.
+
+Frames are read in a background thread while the main thread processes the previous ones (decompression and the
+native detector both release the GIL).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import math
+import queue
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vsp import __version__
+from vsp.analysis.recording import (
+    MissingChannels,
+    ReadReport,
+    RecordedFrame,
+    RecordingError,
+    RecordingHeader,
+    iter_frames,
+)
+from vsp.pipeline.loop import ServoLoop, StepResult
+from vsp.recorder import schemas, topics
+from vsp.scenario import Scenario, ScenarioError, scenario_from_dict
+from vsp.source.frame import Frame
+
+log = logging.getLogger(__name__)
+
+#: Topics a replay writes next to the recorded ones (same JSON layout and schema as their ``/vsp/*`` namesakes).
+REPLAY_TOPICS = {
+    "features": ("/replay/features", "vsp.Features"),
+    "error": ("/replay/error", "vsp.Error"),
+    "command": ("/replay/command", "vsp.Command"),
+    "scenario": ("/replay/scenario", "vsp.Scenario"),
+    "summary": ("/replay/summary", "vsp.Summary"),
+}
+
+#: Scenario keys a what-if may change: they act on what the controller makes of the frames, not on the frames.
+OVERRIDABLE = {
+    "law", "gain", "interaction", "depth", "reference_point", "out_of_view", "tolerance_px", "tracker", "errors",
+    "safety", "adaptive_gain", "planning",
+}
+#: Keys that shape the recorded frames themselves: changing them in an open-loop replay would be meaningless.
+FIXED = {
+    "camera": "the frames were taken with the recorded camera",
+    "target": "the frames show the recorded target",
+    "pose": "the frames were taken along the recorded camera path (the goal is taught from pose.desired)",
+    "features": "rendered or ideal is how the frames were made",
+    "name": "it names the recording",
+    "schema_version": "it is the file format",
+    "max_iterations": "replay goes through every recorded frame",
+    "errors.image_noise_std": "image noise is in the recorded frames already",
+    "errors.blur_sigma": "blur is in the recorded frames already",
+}
+
+
+@dataclass
+class ReplayResult:
+    """What a replay found (``vsp replay --json`` prints :meth:`to_json`).
+
+    Attributes
+    ----------
+    frames_replayed:
+        Frames that went through the pipeline.
+    commands_compared:
+        Of those, frames whose recorded command was there to compare with.
+    identical:
+        Every recomputed velocity equals the recorded one bit for bit (and at least one was compared).
+    max_abs_diff:
+        Per velocity component (vx, vy, vz, wx, wy, wz), the largest |replayed - recorded|.
+    first_differing_frame:
+        The first frame whose velocity differs (None when none does).
+    features_identical, first_features_differing_frame:
+        The same comparison for the measured features (indices and pixels).
+    goal_identical:
+        The desired features taught again equal the recorded ones.
+    outcomes:
+        How many frames ended with each outcome (``continue``, ``converged``, ...).
+    first_stop:
+        The first frame at which the replayed configuration would have stopped the robot, and why.
+    what_if:
+        True when overrides were given.
+    """
+
+    recording: str
+    law: str
+    overrides: dict[str, Any]
+    what_if: bool
+    frames_replayed: int = 0
+    commands_compared: int = 0
+    identical: bool = False
+    max_abs_diff: list[float] = field(default_factory=lambda: [0.0] * 6)
+    first_differing_frame: int | None = None
+    features_compared: int = 0
+    features_identical: bool = True
+    first_features_differing_frame: int | None = None
+    goal_identical: bool | None = None
+    outcomes: dict[str, int] = field(default_factory=dict)
+    first_stop: dict[str, Any] | None = None
+    complete: bool = False
+    read: dict[str, Any] = field(default_factory=dict)
+    out: str | None = None
+    wall_s: float = 0.0
+    frames_per_s: float = 0.0
+    realtime_factor: float = 0.0
+    recorded_vsp_version: str | None = None
+    vsp_version: str = __version__
+    notes: list[str] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        for k in ("wall_s", "frames_per_s", "realtime_factor"):
+            v = d[k]
+            d[k] = v if math.isfinite(v) else None
+        return d
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Scenario of the replay
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def replay_scenario(recorded: dict[str, Any], overrides: dict[str, Any] | None) -> Scenario:
+    """The scenario to replay: the recorded one with ``overrides`` (nested dict, e.g. ``{"law": "pbvs",
+    "tracker": {"quad_decimate": 2.0}}``) applied and validated.
+
+    Raises
+    ------
+    ScenarioError
+        An override of a key that shapes the recorded frames (see :data:`FIXED`), or an invalid value.
+    """
+    data = copy.deepcopy(recorded)
+    for key, value in _flatten(overrides or {}).items():
+        top = key.split(".")[0]
+        if key in FIXED or top in FIXED:
+            reason = FIXED.get(key, FIXED.get(top, ""))
+            raise ScenarioError(f"replay: {key} cannot be changed in a replay: {reason}")
+        if top not in OVERRIDABLE:
+            raise ScenarioError(f"replay: unknown or unsupported override {key!r} (allowed: {sorted(OVERRIDABLE)})")
+        node = data
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ScenarioError(f"replay: {key}: {p} is not a table")
+        node[parts[-1]] = value
+    try:
+        return scenario_from_dict(data)
+    except ScenarioError as e:
+        raise ScenarioError(f"replay: {e}") from e
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Output file
+
+
+class _ReplayWriter:
+    """A new MCAP: every recorded message copied as it was, plus the replay's messages on ``/replay/*``."""
+
+    def __init__(self, path: Path) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self.path = path
+        self._file = open(path, "wb")
+        self._writer = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"vsp {__version__} replay")
+        self._schemas: dict[tuple[str, str, bytes], int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+
+    def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
+        key = (name, encoding, data)
+        if key not in self._schemas:
+            self._schemas[key] = self._writer.register_schema(name=name, encoding=encoding, data=data)
+        return self._schemas[key]
+
+    def _channel_id(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
+        if topic not in self._channels:
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding=message_encoding, schema_id=schema_id, metadata=metadata
+            )
+        return self._channels[topic]
+
+    def copy(self, raw: Any) -> None:
+        """A recorded message, byte for byte."""
+        sid = 0
+        if raw.schema is not None:
+            sid = self._schema_id(raw.schema.name, raw.schema.encoding, raw.schema.data)
+        ch = self._channel_id(raw.channel.topic, raw.channel.message_encoding, sid, dict(raw.channel.metadata))
+        m = raw.message
+        self._writer.add_message(channel_id=ch, log_time=m.log_time, publish_time=m.publish_time, data=m.data,
+                                 sequence=m.sequence)
+
+    def write_json(self, kind: str, t_ns: int, obj: dict[str, Any]) -> None:
+        topic, schema_name = REPLAY_TOPICS[kind]
+        sid = self._schema_id(schema_name, "jsonschema", json.dumps(schemas.BY_NAME[schema_name]).encode())
+        ch = self._channel_id(topic, "json", sid, {})
+        seq = self._sequence.get(ch, 0)
+        self._sequence[ch] = seq + 1
+        data = json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
+        self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._writer.add_metadata(name, data)
+
+    def close(self) -> None:
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+
+def _none_if_nan(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _write_step(w: _ReplayWriter, fr: RecordedFrame, step: StepResult, loop: ServoLoop) -> None:
+    """The replay's messages of one frame, in the layout the loop records (``docs/recording.md``)."""
+    obs, cmd = step.observation, step.command
+    base = {"frame": fr.index, "t": fr.t}
+    w.write_json("features", fr.t_ns, {
+        **base,
+        "indices": obs.indices.tolist(),
+        "tag_ids": [int(i) for i in step.detections.ids],
+        "uv": obs.uv.tolist(),
+        "uv_star": loop.goal.uv_star.tolist(),
+        "tracker_path": step.detections.path,
+    })
+    w.write_json("error", fr.t_ns, {
+        **base,
+        "error": cmd.error.tolist(),
+        "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
+        "max_px": _none_if_nan(step.error_px),
+    })
+    w.write_json("command", fr.t_ns, {
+        **base,
+        "velocity": [float(x) for x in step.velocity],
+        "status": cmd.status,
+        "condition_number": _none_if_nan(cmd.condition_number),
+        "law": loop.law.name,
+        "outcome": step.outcome,
+    })
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Reading ahead
+
+
+_END = object()
+
+
+def _prefetch(frames: Iterator[RecordedFrame], depth: int = 8) -> Iterator[RecordedFrame]:
+    """``frames`` read by a background thread, ``depth`` frames ahead; its exceptions re-raised here."""
+    q: queue.Queue[Any] = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def work() -> None:
+        try:
+            for fr in frames:
+                while not stop.is_set():
+                    try:
+                        q.put(fr, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put(_END)
+        except BaseException as e:  # noqa: BLE001  (handed to the consumer)
+            q.put(e)
+
+    thread = threading.Thread(target=work, name="vsp-replay-reader", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = q.get()
+            if item is _END:
+                break
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join()
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Replay
+
+
+class _GroundTruth:
+    """The exact ground-truth pose of each recorded frame of a simulated run.
+
+    The recording holds the true pose as a ``foxglove.FrameTransform`` (a quaternion), which rounds it in the last
+    bits. The simulated world is deterministic, so the exact pose is the replay loop's own
+    :class:`~vsp.robot.simulated.SimulatedRobot`, started at the scenario's initial pose and driven by the recorded
+    velocities exactly as the live loop drove it (the source lets the robot run up to the frame's time, then the
+    command is sent for one period). Each re-simulated pose is checked against the recorded one; past the first
+    disagreement (a recording not made by the simulated robot) the recorded poses are used, and a note says so.
+    """
+
+    TOLERANCE = 1e-9  # m and rotation-matrix entries: rounding is ~1e-16, a wrong re-simulation is far larger
+
+    def __init__(self, loop: ServoLoop, dt: float) -> None:
+        self.robot = getattr(loop, "robot", None)
+        self.dt = dt
+        self.enabled = self.robot is not None and hasattr(self.robot, "advance_to")
+        self.note = ""
+
+    def pose(self, fr: RecordedFrame) -> np.ndarray | None:
+        if fr.cMo_true is None or not self.enabled:
+            return fr.cMo_true
+        assert self.robot is not None
+        self.robot.advance_to(fr.t)
+        cMo = self.robot.target_pose()
+        gap = float(np.max(np.abs(cMo - fr.cMo_true)))
+        if not gap <= self.TOLERANCE:
+            self.enabled = False
+            self.note = (
+                f"frame {fr.index}: the re-simulated ground-truth pose differs from /tf/target by {gap:.3g}; "
+                "using the recorded (quaternion-rounded) poses from there on"
+            )
+            log.info(self.note)
+            return fr.cMo_true
+        return cMo
+
+    def after(self, fr: RecordedFrame) -> None:
+        if self.enabled and fr.command is not None:
+            assert self.robot is not None
+            self.robot.send_velocity(np.asarray(fr.command["velocity"], dtype=np.float64), self.dt)
+
+
+def _bits_equal(a: np.ndarray, b: np.ndarray) -> bool:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def replay(
+    path: str | Path,
+    overrides: dict[str, Any] | None = None,
+    out: str | Path | None = None,
+    prefetch: bool = True,
+) -> ReplayResult:
+    """Replay the recording at ``path`` (see the module doc).
+
+    Parameters
+    ----------
+    path:
+        The recording.
+    overrides:
+        What-if changes to the recorded scenario (nested dict; see :func:`replay_scenario`).
+    out:
+        Write a new MCAP here: the recorded messages and the replay's ``/replay/*`` messages.
+    prefetch:
+        Read frames in a background thread.
+
+    Raises
+    ------
+    MissingChannels
+        The recording has no scenario, no commands, or neither images nor ground-truth poses.
+    RecordingError
+        Not a recording, or nothing could be read.
+    ScenarioError
+        A bad override.
+    """
+    p = Path(path)
+    report = ReadReport(str(p), 0)
+    header = RecordingHeader()
+    overrides = overrides or {}
+    writer: _ReplayWriter | None = None
+    out_path = Path(out) if out is not None else None
+    if out_path is not None and out_path.resolve() == p.resolve():
+        raise RecordingError(f"{p}: --out must be a new file, not the recording being replayed")
+    frames: Iterator[RecordedFrame] = iter_frames(p, report, header, images=True, keep_messages=out is not None)
+    if prefetch:
+        frames = _prefetch(frames)
+    loop: ServoLoop | None = None
+    truth: _GroundTruth | None = None
+    result: ReplayResult | None = None
+    recorded_v: list[np.ndarray] = []
+    replayed_v: list[np.ndarray] = []
+    last_t_ns = 0
+    start = time.perf_counter()
+    try:
+        for fr in frames:
+            last_t_ns = fr.t_ns
+            if loop is None:
+                scenario, loop, result = _start(p, header, fr, overrides)
+                truth = _GroundTruth(loop, scenario.dt)
+                if out_path is not None:
+                    writer = _ReplayWriter(out_path)
+                    for raw in header.pre_frame_messages:
+                        writer.copy(raw)
+                    writer.write_json("scenario", 0, {"scenario": scenario.to_dict(), "vsp_version": __version__,
+                                                      "overrides": overrides, "replay_of": str(p)})
+            assert result is not None
+            if writer is not None:
+                for raw in fr.messages:
+                    writer.copy(raw)
+            if fr.features is None and fr.command is None:
+                continue  # a frame cut off by the end of the readable data: its image only
+            if scenario.features == "rendered" and fr.image is None:
+                raise RecordingError(f"{p}: frame {fr.index} has no image to replay")
+            if scenario.features == "ideal" and fr.cMo_true is None:
+                raise RecordingError(f"{p}: frame {fr.index} has no ground-truth pose to replay")
+            step = loop.process(Frame(fr.index, fr.t, fr.image, truth.pose(fr)))
+            truth.after(fr)
+            result.frames_replayed += 1
+            result.outcomes[step.outcome] = result.outcomes.get(step.outcome, 0) + 1
+            if step.outcome != "continue" and result.first_stop is None:
+                result.first_stop = {"frame": fr.index, "outcome": step.outcome, "reason": step.reason}
+            if fr.command is not None:
+                rv = np.asarray(fr.command["velocity"], dtype=np.float64)
+                recorded_v.append(rv)
+                replayed_v.append(np.asarray(step.velocity, dtype=np.float64))
+                if result.first_differing_frame is None and not _bits_equal(rv, step.velocity):
+                    result.first_differing_frame = fr.index
+            if fr.features is not None:
+                result.features_compared += 1
+                same = _bits_equal(np.asarray(fr.features.get("indices", []), dtype=np.float64),
+                                   step.observation.indices.astype(np.float64)) and _bits_equal(
+                    np.asarray(fr.features.get("uv", []), dtype=np.float64).reshape(-1, 2), step.observation.uv)
+                if not same and result.first_features_differing_frame is None:
+                    result.first_features_differing_frame = fr.index
+                    result.features_identical = False
+                if result.goal_identical is None and "uv_star" in fr.features:
+                    result.goal_identical = _bits_equal(np.asarray(fr.features["uv_star"], dtype=np.float64),
+                                                        loop.goal.uv_star)
+            if writer is not None:
+                _write_step(writer, fr, step, loop)
+    except BaseException:
+        if writer is not None:
+            writer.close()
+        raise
+    wall = time.perf_counter() - start
+    if result is None:
+        if report.lost:
+            raise RecordingError(f"no frame could be read: {report.describe()}")
+        raise RecordingError(f"{p}: the recording holds no frame")
+    if writer is not None:
+        for raw in header.post_frame_messages:
+            writer.copy(raw)
+    result.commands_compared = len(recorded_v)
+    if recorded_v:
+        diff = np.abs(np.asarray(replayed_v) - np.asarray(recorded_v))
+        result.max_abs_diff = [float(x) for x in diff.max(axis=0)]
+    result.identical = result.commands_compared > 0 and result.first_differing_frame is None
+    result.complete = report.complete
+    result.read = report.to_json()
+    result.wall_s = wall
+    result.frames_per_s = result.frames_replayed / wall if wall > 0 else math.nan
+    rate = float((header.scenario or {}).get("camera", {}).get("rate_hz", math.nan))
+    result.realtime_factor = result.frames_per_s / rate if rate > 0 else math.nan
+    result.recorded_vsp_version = header.vsp_version
+    if header.vsp_version is not None and header.vsp_version != __version__:
+        result.notes.append(
+            f"recorded with vsp {header.vsp_version}, replayed with vsp {__version__}: bit-identity is only "
+            "expected with the same build"
+        )
+    if truth is not None and truth.note:
+        result.notes.append(truth.note)
+    if report.lost:
+        result.notes.append(f"recording incomplete: {report.describe()}")
+    if writer is not None:
+        summary = {"status": (result.first_stop or {}).get("outcome", "max_iterations"),
+                   "iterations": result.frames_replayed, **result.to_json()}
+        writer.write_json("summary", last_t_ns, summary)
+        writer.metadata("replay", {"replay_of": str(p), "overrides": json.dumps(overrides),
+                                   "vsp_version": __version__})
+        writer.close()
+        result.out = str(out_path)
+    return result
+
+
+def _start(
+    p: Path, header: RecordingHeader, first: RecordedFrame, overrides: dict[str, Any]
+) -> tuple[Scenario, ServoLoop, ReplayResult]:
+    """The replay's scenario and loop, once the first frame is in (the scenario message comes before it)."""
+    missing = []
+    if header.scenario is None:
+        missing.append(topics.SCENARIO)
+    if topics.COMMAND not in header.channels:
+        missing.append(topics.COMMAND)
+    if header.scenario is not None:
+        features = header.scenario.get("features", "rendered")
+        if features == "rendered" and topics.IMAGE not in header.channels:
+            missing.append(topics.IMAGE)
+        if features == "ideal" and topics.TF_TARGET not in header.channels:
+            missing.append(topics.TF_TARGET)
+    if missing:
+        raise MissingChannels(p, missing, header.channels, "replay")
+    assert header.scenario is not None
+    scenario = replay_scenario(header.scenario, overrides)
+    loop = ServoLoop(scenario, recorder=None)
+    result = ReplayResult(recording=str(p), law=scenario.law, overrides=overrides, what_if=bool(overrides))
+    return scenario, loop, result
