@@ -1,10 +1,24 @@
 # vsp: `make demo` and `make test` install what is missing (Debian packages, the Python package with its native
 # module), then run the default simulated servo / the whole test suite.
+#
+# Python: the `python3` on PATH. When that interpreter is Debian's own (PEP 668 "externally managed"), vsp is
+# installed into a virtual environment .venv/ instead, and python3-venv/python3-dev come from apt.
 
-PYTHON ?= python3
-PIP ?= $(PYTHON) -m pip
+SYSTEM_PYTHON ?= python3
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 APT_PACKAGES := libvisp-dev g++ cmake make
+EXTERNALLY_MANAGED := $(shell $(SYSTEM_PYTHON) -c "import os, sys, sysconfig; \
+  print(int(sys.prefix == sys.base_prefix and os.path.exists(os.path.join(sysconfig.get_path('stdlib'), 'EXTERNALLY-MANAGED'))))" 2>/dev/null)
+
+ifeq ($(EXTERNALLY_MANAGED),1)
+  APT_PACKAGES += python3-venv python3-dev
+  PYTHON := .venv/bin/python
+  VENV := .venv/bin/python
+else
+  PYTHON ?= $(SYSTEM_PYTHON)
+  VENV :=
+endif
+PIP := $(PYTHON) -m pip
 STAMP := build/.vsp-installed
 NATIVE := $(wildcard native/*.cpp native/*.hpp)
 
@@ -19,7 +33,10 @@ deps:
 	  $(SUDO) apt-get update -q && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q --no-install-recommends $$missing; \
 	fi
 
-$(STAMP): pyproject.toml CMakeLists.txt $(NATIVE) | deps
+.venv/bin/python: | deps
+	$(SYSTEM_PYTHON) -m venv .venv
+
+$(STAMP): pyproject.toml CMakeLists.txt $(NATIVE) | deps $(VENV)
 	$(PIP) install -q "scikit-build-core>=0.10" "pybind11>=2.11"
 	$(PIP) install -q --no-build-isolation -e ".[test]"
 	@mkdir -p build && touch $(STAMP)
