@@ -19,6 +19,7 @@ import json
 import logging
 import math
 import platform
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -112,6 +113,7 @@ def percentiles(values: list[float]) -> dict[str, float | None]:
 
 
 STAGES = ("acquire", "detect", "features", "law", "robot", "record")
+_PACED_SWITCH_INTERVAL_S = 5e-4
 
 
 class TargetLost(Exception):
@@ -393,8 +395,9 @@ class ServoLoop:
         run = _RunState(time_base_ns=time.time_ns() if getattr(self.source, "live", False) else 0)
         writer = None
         if self.recorder is not None:
-            writer = BackgroundWriter(self.queue_frames, self.queue_bytes)
             rec = self.recorder
+            rec.prepare(self._recorded_topics())
+            writer = BackgroundWriter(self.queue_frames, self.queue_bytes)
             scenario_msg = {"scenario": s.to_dict(), "vsp_version": __version__}
             meta = self._run_metadata()
             t0_ns = run.time_base_ns
@@ -405,6 +408,11 @@ class ServoLoop:
                 rec.metadata("vsp", meta)
 
             writer.submit(header)
+        # The writer thread runs Python too: hand the GIL back and forth every 0.5 ms rather than every 5 ms, so the
+        # loop thread waking up for a frame does not wait for the writer's time slice to end.
+        switch_interval = sys.getswitchinterval()
+        if self.paced:
+            sys.setswitchinterval(min(switch_interval, _PACED_SWITCH_INTERVAL_S))
         try:
             self._loop(run, writer)
         except BaseException as e:
@@ -415,7 +423,19 @@ class ServoLoop:
             except BaseException as e2:  # the original error matters more
                 log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
             raise
+        finally:
+            sys.setswitchinterval(switch_interval)
         return self._finish(run, writer, failing=False)
+
+    def _recorded_topics(self) -> list[str]:
+        """The topics this run writes (registered before the first frame)."""
+        names = [topics.SCENARIO, topics.CALIBRATION, topics.ANNOTATIONS, topics.FEATURES, topics.ERROR,
+                 topics.COMMAND, topics.TIMING, topics.SUMMARY, topics.TF_TARGET_ESTIMATED]
+        if self.scenario.features == "rendered":
+            names.append(topics.IMAGE)
+        if getattr(self.source, "simulated", False):
+            names += [topics.TF_CAMERA, topics.TF_TARGET]
+        return names
 
     def _loop(self, run: "_RunState", writer: BackgroundWriter | None) -> None:
         s = self.scenario

@@ -149,6 +149,12 @@ class Recorder:
         self._channels[topic] = ch
         return ch
 
+    def prepare(self, names: list[str] | tuple[str, ...]) -> None:
+        """Register the channels (and schemas) of ``names`` now, so that the first message of each costs no more
+        than the others (building a protobuf descriptor set takes milliseconds)."""
+        for topic in names:
+            self._channel(topic)
+
     def _write(self, topic: str, t_ns: int, data: bytes) -> None:
         if self.closed:
             raise RuntimeError("recorder is closed")

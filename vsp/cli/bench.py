@@ -1,0 +1,240 @@
+"""``vsp bench [--size WxH] [--rate HZ] [--seconds N] [--json]``: the real-time rate test.
+
+Runs the full loop (synthetic camera -> AprilTag tracker -> features -> IBVS -> simulated robot) with recording to
+MCAP, paced by the wall clock at each rate, for N seconds of frames, and prints one row per configuration: achieved
+rate, dropped frames, capture-to-command latency, per-stage milliseconds, CPU use and recording throughput. Without
+``--size``/``--rate`` it runs the matrix of issue 5 and checks its targets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from vsp.pipeline.loop import ServoLoop
+from vsp.recorder import Recorder
+from vsp.scenario import Scenario, load_scenario
+from vsp.scenarios import resolve
+
+# (width, height, rate) of the issue's matrix; None = batch (as fast as possible).
+MATRIX: list[tuple[int, int, float | None]] = [
+    (640, 480, 30.0), (640, 480, 60.0), (640, 480, 120.0), (640, 480, 240.0),
+    (1280, 720, 30.0), (1280, 720, 60.0), (1280, 720, 120.0),
+    (1920, 1080, 30.0), (1920, 1080, 60.0),
+    (640, 480, None),
+]
+# Real-time targets: zero drops and p99 latency under one period. Batch target: loop iterations per second.
+REALTIME_TARGETS = {(640, 480, 240.0), (1280, 720, 120.0), (1920, 1080, 60.0)}
+BATCH_TARGET_HZ = {(640, 480): 400.0}
+# Simulated time step of batch runs (only the servo's speed per iteration depends on it).
+BATCH_FRAME_RATE_HZ = 240.0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="real-time rate test of the full loop with recording",
+        description="Run the full loop with recording on synthetic video at given sizes and rates and print "
+        "achieved rate, dropped frames, latency (p50/p99/max), per-stage ms, CPU use and recording MB/s. "
+        "Without --size/--rate: the standard matrix (640x480 at 30/60/120/240 Hz, 1280x720 at 30/60/120 Hz, "
+        "1920x1080 at 30/60 Hz, 640x480 batch) with its targets.",
+    )
+    p.add_argument("--size", action="append", default=None, metavar="WxH", help="image size (repeatable)")
+    p.add_argument(
+        "--rate", action="append", default=None, metavar="HZ",
+        help="camera rate in Hz, or 'batch' for as fast as possible (repeatable)",
+    )
+    p.add_argument("--seconds", type=float, default=5.0, help="seconds of frames per configuration (default 5)")
+    p.add_argument("--json", action="store_true", help="print the rows as one JSON array instead of a table")
+    p.add_argument(
+        "--supersample", type=int, default=2,
+        help="synthetic-camera samples per pixel and axis (default 2; the renderer's cost, not the pipeline's)",
+    )
+    p.add_argument(
+        "--decimate", type=float, default=None,
+        help="AprilTag quad_decimate (default: 1 up to 640 px wide, 2 above)",
+    )
+    p.add_argument("--out-dir", type=Path, default=None, help="keep the recordings here (default: a temp dir)")
+    p.add_argument("--scenario", default="default", help="scenario the runs are derived from (default: default)")
+    p.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
+    p.set_defaults(func=_main)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--size: expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise ValueError(f"--size: {w}x{h} is outside 16..8192 pixels")
+    return w, h
+
+
+def parse_rate(text: str) -> float | None:
+    if text.strip().lower() == "batch":
+        return None
+    try:
+        rate = float(text)
+    except ValueError:
+        raise ValueError(f"--rate: expected a number of Hz or 'batch', got {text!r}") from None
+    if not (math.isfinite(rate) and 0 < rate <= 10_000):
+        raise ValueError(f"--rate: must be in (0, 10000] Hz, got {text!r}")
+    return rate
+
+
+def bench_scenario(base: Scenario, width: int, height: int, rate_hz: float, decimate: float | None) -> Scenario:
+    """``base`` at another image size (focal length scaled with the width, principal point centred) and rate, with a
+    gain low enough that the servo is still moving after the run (0.2 /s), never stopping on convergence early."""
+    scale = width / base.camera.width
+    camera = dataclasses.replace(
+        base.camera, width=width, height=height, px=base.camera.px * scale, py=base.camera.py * scale,
+        u0=(width - 1) / 2.0, v0=(height - 1) / 2.0, rate_hz=rate_hz,
+    )
+    tracker = dataclasses.replace(
+        base.tracker, quad_decimate=decimate if decimate is not None else (1.0 if width <= 640 else 2.0)
+    )
+    return base.replace(camera=camera, tracker=tracker, gain=0.2, max_iterations=10_000_000, name="bench")
+
+
+def _cpu_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def run_one(
+    base: Scenario, width: int, height: int, rate_hz: float | None, seconds: float, supersample: int,
+    decimate: float | None, out_dir: Path,
+) -> dict[str, Any]:
+    """One configuration; returns its row."""
+    realtime = rate_hz is not None
+    s = bench_scenario(base, width, height, rate_hz if realtime else BATCH_FRAME_RATE_HZ, decimate)
+    if not realtime:
+        s = s.replace(max_iterations=max(200, int(round(seconds * 500))))
+    path = out_dir / f"bench_{width}x{height}_{'batch' if not realtime else f'{rate_hz:g}hz'}.mcap"
+    recorder = Recorder(path)
+    try:
+        loop = ServoLoop(
+            s, recorder, realtime=realtime, max_duration_s=seconds if realtime else None, supersample=supersample
+        )
+        cpu0, wall0 = _cpu_seconds(), time.perf_counter()
+        summary = loop.run()
+        wall, cpu = time.perf_counter() - wall0, _cpu_seconds() - cpu0
+    finally:
+        recorder.close()
+    size_mb = path.stat().st_size / 1e6
+    lat, st = summary.latency_ms, summary.stages_ms
+    row: dict[str, Any] = {
+        "size": f"{width}x{height}",
+        "mode": "realtime" if realtime else "batch",
+        "target_hz": rate_hz,
+        "achieved_hz": summary.achieved_rate_hz if realtime else summary.loop_rate_hz,
+        "processed": summary.frames,
+        "captured": summary.frames_captured,
+        "dropped": summary.dropped_frames,
+        "latency_p50_ms": lat.get("p50"),
+        "latency_p99_ms": lat.get("p99"),
+        "latency_max_ms": lat.get("max"),
+        "stages_ms": {k: v.get("mean") for k, v in st.items()},
+        "stages_p99_ms": {k: v.get("p99") for k, v in st.items()},
+        "cpu_percent": 100.0 * cpu / wall if wall > 0 else math.nan,
+        "record_mb_s": size_mb / wall if wall > 0 else math.nan,
+        "recording_mb": size_mb,
+        "writer_max_lag_ms": (summary.recorder or {}).get("max_lag_ms"),
+        "writer_blocked_ms": (summary.recorder or {}).get("blocked_ms"),
+        "status": summary.status,
+        "supersample": supersample,
+        "quad_decimate": s.tracker.quad_decimate,
+        "wall_s": wall,
+    }
+    row["target"], row["met"] = _target(row, width, height, rate_hz)
+    return row
+
+
+def _target(row: dict[str, Any], width: int, height: int, rate_hz: float | None) -> tuple[str | None, bool | None]:
+    if rate_hz is None:
+        goal = BATCH_TARGET_HZ.get((width, height))
+        if goal is None:
+            return None, None
+        return f">= {goal:g} it/s", bool(row["achieved_hz"] >= goal)
+    if (width, height, rate_hz) not in REALTIME_TARGETS:
+        return None, None
+    period_ms = 1e3 / rate_hz
+    p99 = row["latency_p99_ms"]
+    return f"0 drops, p99 < {period_ms:.2f} ms", bool(row["dropped"] == 0 and p99 is not None and p99 < period_ms)
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    """The rows as a Markdown table (what docs/performance.md shows)."""
+
+    def f(x: Any, digits: int = 1) -> str:
+        return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}f}"
+
+    head = (
+        "| size | target Hz | achieved Hz | processed | dropped | latency p50 / p99 / max ms "
+        "| acquire | detect | features | law | robot | record ms | CPU % | rec MB/s | target | met |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in rows:
+        st = r["stages_ms"]
+        met = "" if r["met"] is None else ("yes" if r["met"] else "**no**")
+        lines.append(
+            f"| {r['size']} | {'batch' if r['target_hz'] is None else f(r['target_hz'], 0)} "
+            f"| {f(r['achieved_hz'])} | {r['processed']} | {r['dropped']} "
+            f"| {f(r['latency_p50_ms'], 2)} / {f(r['latency_p99_ms'], 2)} / {f(r['latency_max_ms'], 2)} "
+            f"| {f(st['acquire'], 2)} | {f(st['detect'], 2)} | {f(st['features'], 2)} | {f(st['law'], 2)} "
+            f"| {f(st['robot'], 2)} | {f(st['record'], 2)} | {f(r['cpu_percent'], 0)} | {f(r['record_mb_s'], 1)} "
+            f"| {r['target'] or ''} | {met} |"
+        )
+    return "\n".join(lines)
+
+
+def _main(args: argparse.Namespace) -> int:
+    if not (math.isfinite(args.seconds) and 0 < args.seconds <= 3600):
+        raise ValueError(f"--seconds: must be in (0, 3600], got {args.seconds}")
+    if args.supersample < 1:
+        raise ValueError(f"--supersample: must be >= 1, got {args.supersample}")
+    if args.size is None and args.rate is None:
+        configs = list(MATRIX)
+    else:
+        sizes = [parse_size(x) for arg in (args.size or ["640x480"]) for x in arg.split(",")]
+        rates = [parse_rate(x) for arg in (args.rate or ["30"]) for x in arg.split(",")]
+        configs = [(w, h, r) for (w, h) in sizes for r in rates]
+    base = load_scenario(resolve(args.scenario))
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="vsp-bench-") as tmp:
+        out_dir = args.out_dir if args.out_dir is not None else Path(tmp)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for w, h, r in configs:
+            if not args.json:
+                print(f"running {w}x{h} {'batch' if r is None else f'{r:g} Hz'} ...", file=sys.stderr, flush=True)
+            rows.append(run_one(base, w, h, r, args.seconds, args.supersample, args.decimate, out_dir))
+    if args.json:
+        json.dump(_finite_or_none(rows), sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(
+            f"vsp bench: {args.seconds:g} s per configuration, synthetic camera supersample {args.supersample}, "
+            f"{os.cpu_count()} CPUs; stage columns are means, latency is frame capture to command"
+        )
+        print(format_table(rows))
+    missed = [r for r in rows if r["met"] is False]
+    return 1 if (missed and args.strict) else 0
+
+
+def _finite_or_none(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite_or_none(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
