@@ -1,0 +1,97 @@
+"""The outcome classes of an atlas run and the per-iteration classifier.
+
+Every run ends in exactly one class, decided at the first iteration where one of these holds, checked in this order
+(the order of :class:`vsp.pipeline.loop.ServoLoop`):
+
+1. ``left_image``: a target point is behind the camera, or (``out_of_view = "stop"``) outside the image;
+2. ``singular``: the law refused to move (``Command.status != "ok"``: ill-conditioned interaction matrix, depth <= 0);
+3. ``converged``: the largest pixel error is below ``tolerance_px``;
+4. ``local_minimum``: the camera has (almost) stopped while the error is above tolerance: ``|v| / (gain |e|)`` below
+   ``local_minimum_ratio`` for ``local_minimum_patience`` iterations in a row (``|v|`` the norm of the velocity screw
+   sent, ``|e|`` the norm of the image error in normalized coordinates). Near a regular convergence this ratio stays
+   of the order of the depth (``v = -gain L^+ e`` with ``|L^+| >= 1/|L|``), while at a local minimum ``e`` lies in the
+   kernel of the law and the ratio goes to zero;
+5. ``diverged``: after the motion, the target origin is farther than ``safety.max_target_distance_m`` (or the pose is
+   no longer finite);
+6. ``iteration_limit``: none of the above within ``max_iterations``.
+
+``invalid_start`` marks a sampled start with the target not fully in view; it is no run and no success-rate
+denominator counts it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+CONVERGED = "converged"
+LEFT_IMAGE = "left_image"
+LOCAL_MINIMUM = "local_minimum"
+SINGULAR = "singular"
+DIVERGED = "diverged"
+ITERATION_LIMIT = "iteration_limit"
+INVALID_START = "invalid_start"
+
+#: Run outcomes, in the order plots and tables list them.
+OUTCOMES = (CONVERGED, LEFT_IMAGE, LOCAL_MINIMUM, SINGULAR, DIVERGED, ITERATION_LIMIT)
+
+
+@dataclass
+class OutcomeClassifier:
+    """Decides, iteration by iteration, whether a run has ended and how.
+
+    Parameters
+    ----------
+    tolerance_px:
+        Convergence threshold on the largest pixel error.
+    max_target_distance_m:
+        Beyond this target distance the run has diverged.
+    gain:
+        The law's gain lambda (scales the local-minimum ratio).
+    local_minimum_ratio, local_minimum_patience:
+        See the module docstring.
+    """
+
+    tolerance_px: float
+    max_target_distance_m: float
+    gain: float
+    local_minimum_ratio: float = 1e-2
+    local_minimum_patience: int = 10
+    _slow: int = 0
+    last_ratio: float = math.nan
+
+    def before_motion(
+        self,
+        in_front: bool,
+        in_image: bool,
+        stop_out_of_view: bool,
+        law_status: str,
+        error_px: float,
+        error_norm: float,
+        speed: float,
+    ) -> str | None:
+        """The outcome decided by this iteration's measurement and command, or None to go on.
+
+        ``error_px``: largest pixel error; ``error_norm``: norm of the image error in normalized coordinates;
+        ``speed``: norm of the velocity screw the law asks for.
+        """
+        if not in_front or (stop_out_of_view and not in_image):
+            return LEFT_IMAGE
+        if law_status != "ok":
+            return SINGULAR
+        if error_px < self.tolerance_px:
+            return CONVERGED
+        self.last_ratio = speed / (self.gain * error_norm) if error_norm > 0 else math.inf
+        if self.last_ratio < self.local_minimum_ratio:
+            self._slow += 1
+            if self._slow >= self.local_minimum_patience:
+                return LOCAL_MINIMUM
+        else:
+            self._slow = 0
+        return None
+
+    def after_motion(self, target_distance_m: float) -> str | None:
+        """``diverged`` when the target got too far (or the pose is not finite), else None."""
+        if not math.isfinite(target_distance_m) or target_distance_m > self.max_target_distance_m:
+            return DIVERGED
+        return None

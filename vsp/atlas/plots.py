@@ -1,0 +1,150 @@
+"""Figures of an atlas (matplotlib, Agg): success-rate maps, outcome-class bars, path-length distributions."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vsp.atlas.outcome import CONVERGED, INVALID_START, OUTCOMES
+from vsp.atlas.sweep import Sweep
+
+_OUTCOME_COLOURS = {
+    "converged": "#2a9d3f",
+    "left_image": "#e9a23b",
+    "local_minimum": "#8e44ad",
+    "singular": "#d62728",
+    "diverged": "#1f3b73",
+    "iteration_limit": "#7f7f7f",
+}
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _edges(sweep: Sweep, values: Sequence[float], name: str, n_random: int) -> np.ndarray:
+    """Bin edges: one bin per grid value (grid sampling), else ``n_random`` equal bins over the sampled range."""
+    p = sweep.poses
+    lo, hi = getattr(p, name)
+    steps = p.rotation_steps if name == "rotation_deg" else p.distance_steps
+    if p.sampling == "grid" and steps > 1:
+        centres = np.linspace(lo, hi, steps)
+        half = (centres[1] - centres[0]) / 2.0
+        return np.concatenate([centres - half, [centres[-1] + half]])
+    if hi <= lo:
+        return np.array([lo - 0.5 * max(abs(lo), 1e-3) * 0.1, hi + 0.5 * max(abs(hi), 1e-3) * 0.1])
+    return np.linspace(lo, hi, n_random + 1)
+
+
+def success_rate_maps(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """Success rate over (rotation angle, distance): one panel per law, one row of panels per error model."""
+    plt = _pyplot()
+    rows = [r for r in rows if r["outcome"] != INVALID_START]
+    r_edges = _edges(sweep, [r["rotation_deg"] for r in rows], "rotation_deg", 12)
+    d_edges = _edges(sweep, [r["distance_m"] for r in rows], "distance_m", 6)
+    n_l, n_e = len(sweep.laws), len(sweep.errors)
+    fig, axes = plt.subplots(n_e, n_l, figsize=(2.6 * n_l + 1.2, 2.4 * n_e + 0.6), squeeze=False, sharex=True,
+                             sharey=True, constrained_layout=True)
+    image = None
+    for ei, err in enumerate(sweep.errors):
+        for li, law in enumerate(sweep.laws):
+            ax = axes[ei][li]
+            g = [r for r in rows if r["law"] == law.label and r["errors"] == err.label]
+            rot = np.array([r["rotation_deg"] for r in g], dtype=float)
+            dist = np.array([r["distance_m"] for r in g], dtype=float)
+            ok = np.array([r["outcome"] == CONVERGED for r in g], dtype=float)
+            total, _, _ = np.histogram2d(dist, rot, bins=[d_edges, r_edges])
+            good, _, _ = np.histogram2d(dist, rot, bins=[d_edges, r_edges], weights=ok)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rate = np.where(total > 0, good / total, np.nan)
+            image = ax.pcolormesh(r_edges, d_edges, rate, vmin=0.0, vmax=1.0, cmap="viridis", shading="flat")
+            if ei == 0:
+                ax.set_title(law.label, fontsize=9)
+            if li == 0:
+                ax.set_ylabel(f"{err.label}\ndistance (m)", fontsize=8)
+            if ei == n_e - 1:
+                ax.set_xlabel("rotation (deg)", fontsize=8)
+            ax.tick_params(labelsize=7)
+    if image is not None:
+        fig.colorbar(image, ax=axes, shrink=0.8, label="success rate")
+    fig.suptitle(f"{sweep.name}: converged fraction", fontsize=10)
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def outcome_bars(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """Stacked bars of the outcome classes, one bar per law x error model."""
+    plt = _pyplot()
+    labels, fractions = [], []
+    for err in sweep.errors:
+        for law in sweep.laws:
+            g = [r for r in rows if r["law"] == law.label and r["errors"] == err.label and r["outcome"] != INVALID_START]
+            n = max(len(g), 1)
+            labels.append(f"{law.label}\n{err.label}" if len(sweep.errors) > 1 else law.label)
+            fractions.append([sum(r["outcome"] == o for r in g) / n for o in OUTCOMES])
+    f = np.array(fractions).reshape(len(labels), len(OUTCOMES))
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.75 * len(labels) + 2.5), 3.8), constrained_layout=True)
+    bottom = np.zeros(len(labels))
+    x = np.arange(len(labels))
+    for j, o in enumerate(OUTCOMES):
+        ax.bar(x, f[:, j], bottom=bottom, color=_OUTCOME_COLOURS[o], label=o.replace("_", " "), width=0.75)
+        bottom += f[:, j]
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, fontsize=7, rotation=45 if len(labels) > 6 else 0, ha="right" if len(labels) > 6 else "center")
+    ax.set_ylabel("fraction of runs")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.25 if len(labels) > 6 else -0.12))
+    ax.set_title(f"{sweep.name}: outcome classes", fontsize=10)
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def path_length_distribution(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
+    """Distribution of camera path length / straight-line distance over converged runs, one curve per law, one panel
+    per error model."""
+    plt = _pyplot()
+    n_e = len(sweep.errors)
+    fig, axes = plt.subplots(1, n_e, figsize=(4.6 * n_e, 3.4), squeeze=False, sharey=True, constrained_layout=True)
+    conv = [r for r in rows if r["outcome"] == CONVERGED and math.isfinite(r["path_ratio"])]
+    ratios = [r["path_ratio"] for r in conv]
+    hi = max(2.0, float(np.percentile(ratios, 99))) if ratios else 2.0
+    bins = np.linspace(1.0, hi, 40)
+    for ei, err in enumerate(sweep.errors):
+        ax = axes[0][ei]
+        for law in sweep.laws:
+            x = [r["path_ratio"] for r in conv if r["law"] == law.label and r["errors"] == err.label]
+            if x:
+                ax.hist(np.clip(x, bins[0], bins[-1]), bins=bins, histtype="step", label=f"{law.label} ({len(x)})",
+                        density=True, linewidth=1.2)
+        ax.set_xlabel("camera path / straight line")
+        ax.set_title(err.label, fontsize=9)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("density (converged runs)")
+    fig.suptitle(f"{sweep.name}: path length", fontsize=10)
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def all_plots(sweep: Sweep, rows: Sequence[dict[str, Any]], out_dir: str | Path) -> list[Path]:
+    """The three figures into ``out_dir`` (``success_rate.png``, ``outcomes.png``, ``path_length.png``)."""
+    d = Path(out_dir)
+    return [
+        success_rate_maps(sweep, rows, d / "success_rate.png"),
+        outcome_bars(sweep, rows, d / "outcomes.png"),
+        path_length_distribution(sweep, rows, d / "path_length.png"),
+    ]
