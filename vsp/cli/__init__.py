@@ -14,12 +14,13 @@ from collections.abc import Sequence
 
 from vsp import __version__
 from vsp.cli import run as _run
+from vsp.cli import sweep as _sweep
 from vsp.cli import replay as _replay
 from vsp.cli import trajectories as _trajectories
 from vsp.cli import bench as _bench
 
 # Subcommand modules, in the order ``vsp --help`` lists them.
-SUBCOMMANDS = [_run, _replay, _trajectories, _bench]
+SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench]
 
 log = logging.getLogger("vsp")
 
