@@ -141,9 +141,15 @@ std::vector<TagDetection> AprilTagDetector::run(const unsigned char *pixels, uns
                                                 int dx, int dy, const unsigned char *full_pixels,
                                                 unsigned int full_height, unsigned int full_width)
 {
+  std::vector<TagDetection> out;
+  // The AprilTag library crashes on images of fewer than 3 (decimated) rows (measured for decimations 1 to 8); no
+  // tag fits in so few pixels anyway.
+  const double decimate = m_settings.quad_decimate;
+  if (height < kMinFramePx || width < kMinFramePx || height / decimate < 4.0 || width / decimate < 4.0) {
+    return out;
+  }
   // vpImage wraps the buffer (copyData = false): it neither copies nor frees it, and detection only reads.
   vpImage<unsigned char> image(const_cast<unsigned char *>(pixels), height, width, false);
-  std::vector<TagDetection> out;
   if (!m_detector.detect(image)) {
     return out;
   }

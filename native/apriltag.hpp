@@ -38,6 +38,9 @@ std::vector<std::string> available_families();
 // tag36h11), or 0 for layouts where it is not (tagStandard41h12, tagCircle21h7): vsp's corner refinement needs it.
 int classic_layout_cells(const std::string &family);
 
+// Frames (or ROIs) smaller than this on a side, or under 4 pixels once decimated, have no detection.
+constexpr unsigned int kMinFramePx = 8;
+
 class AprilTagDetector
 {
 public:

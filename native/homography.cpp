@@ -264,9 +264,11 @@ RobustHomography homography_ransac(const double *p_star, const double *p, size_t
       }
     }
   }
-  if (best_count < 4) {
-    throw std::runtime_error("RANSAC found no consensus of 4 correspondences within threshold " +
-                             std::to_string(thr));
+  // A 4-point sample always explains itself: with more points, a consensus must include at least one more.
+  const size_t min_consensus = std::min<size_t>(n, 5);
+  if (best_count < min_consensus) {
+    throw std::runtime_error("RANSAC found no consensus of " + std::to_string(min_consensus) +
+                             " correspondences within threshold " + std::to_string(thr));
   }
   RobustHomography out;
   out.iterations = it;
@@ -287,7 +289,7 @@ RobustHomography homography_ransac(const double *p_star, const double *p, size_t
     size_t count = 0;
     std::vector<uint8_t> inl(n);
     for (size_t i = 0; i < n; ++i) count += (inl[i] = e[i] < thr);
-    if (count < 4) break;
+    if (count < min_consensus) break;
     out.inliers = inl;
   }
   if (out.G == Mat3{}) {

@@ -30,7 +30,8 @@ struct RobustHomography {
 };
 
 // RANSAC on minimal 4-point samples (samples with three collinear points are skipped), then normalised DLT on the
-// consensus set, twice (the inliers re-measured with the refit). Throws std::runtime_error without a consensus of 4.
+// consensus set, twice (the inliers re-measured with the refit). Throws std::runtime_error without a consensus of
+// min(n, 5) correspondences (a 4-point sample always explains itself).
 RobustHomography homography_ransac(const double *p_star, const double *p, std::size_t n, const RansacParams &params);
 
 // Transfer error |p - G p_star| of every correspondence.
