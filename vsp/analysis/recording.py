@@ -31,7 +31,7 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from numpy.typing import NDArray
 
 from vsp.recorder import topics
@@ -242,6 +242,17 @@ def iter_messages(
             except StopIteration:
                 break
             except (EndOfFile, McapError, ValueError, struct.error) as e:
+                if isinstance(e, CRCValidationError) and isinstance(e.record, DataEnd):
+                    # Every chunk passed its own CRC, so every message is intact: the damage is elsewhere (the
+                    # chunks' headers or message indexes).
+                    data_end_seen = True
+                    report.bytes_read = f.tell()
+                    report.warning = (
+                        f"the data section's CRC does not match ({e}), but every chunk passed its own CRC: "
+                        "no message is damaged"
+                    )
+                    log.info("%s: %s", p, report.warning)
+                    break
                 if data_end_seen:
                     report.warning = f"the summary section (an index, no messages) is damaged at byte {start}: {e}"
                     log.info("%s: %s", p, report.warning)
