@@ -162,6 +162,30 @@ class SafetySection:
 
 
 @dataclass(frozen=True)
+class PlanningSection:
+    """``[planning]``: the image-space path planner and its tracking law (law ``planned``, seed 002).
+
+    ``target``: ``"known"`` (model known: Y_i from the poses) or ``"planar"`` (unknown planar target: Y_i from the
+    homography, t known up to d*); ``margin_px``: planned points stay this far inside the image border;
+    ``influence_px``: the repulsive potential acts within this distance beyond the margin; ``alpha``: weight of the
+    attractive potential (the repulsive one has weight 1); ``step``: planner step eps in Y; ``max_steps``: planner
+    gives up after this many steps; ``duration_s``: time the planned trajectories take; ``final_gain``: gain of
+    the servo on the final s* once the plan has ended; ``feed_forward``: ds*/dt by the seed's backward difference
+    (s*_k - s*_{k-1})/dt or by the forward one (s*_{k+1} - s*_k)/dt.
+    """
+
+    target: Literal["known", "planar"] = "known"
+    margin_px: float = field(default=10.0, metadata=non_negative())
+    influence_px: float = field(default=80.0, metadata=positive())
+    alpha: float = field(default=100.0, metadata=positive())
+    step: float = field(default=0.01, metadata=positive())
+    max_steps: int = field(default=5000, metadata=positive())
+    duration_s: float = field(default=10.0, metadata=positive())
+    final_gain: float = field(default=0.3, metadata=positive())
+    feed_forward: Literal["backward", "forward"] = "backward"
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole run. See ``docs/scenario.md`` for every key."""
 
@@ -185,6 +209,7 @@ class Scenario:
     adaptive_gain: AdaptiveGainSection = AdaptiveGainSection()
     tracker: TrackerSection = TrackerSection()
     safety: SafetySection = SafetySection()
+    planning: PlanningSection = PlanningSection()
 
     @property
     def dt(self) -> float:

@@ -1,0 +1,531 @@
+"""Image-space path planning by potential field (Mezouar & Chaumette 2000, seed 002, Sections 2 and 3).
+
+Configuration
+    Y = (t, theta-u) of the current camera c relative to the desired camera c*: ``t = c*tc`` and theta-u of
+    ``c*Rc`` (seed Section 2). For an unknown planar target only ``t / d*`` is known (Section 3.2) and Y = (t/d*,
+    theta-u). The path starts at Y_i (from the initial and desired images) and ends at Y = 0.
+
+Steps
+    Y_{k+1} = Y_k + eps F(Y_k) / ||F(Y_k)|| (seed eq. (1)) with F = F_a + F_r (:mod:`vsp.planning.potential`),
+    F_r = -M^T L^T (dV_r/ds)^T. M is the Jacobian from Y to the camera velocity screw, T = M dY/dt (seed, after
+    eq. (4), and eq. (10) for the planar target):
+
+        M = [[d c*Rc^T, 0], [0, L_w^-1]],
+        L_w = I + theta/2 [u]x + (1 - sinc(theta) / sinc^2(theta/2)) [u]x^2,
+
+    with d = 1 for a known target (t in metres) and d = d^* for the planar target (t in units of d*). The sign of
+    the [u]x term is the one for theta-u of c*Rc with the angular velocity in the current frame (checked against
+    finite differences in ``tests/test_planning.py``).
+
+Images along the path
+    Known target: the model seen from Y_k, ``X = c*Rc^T (X* - t)`` (seed Section 2, "2D trajectories").
+    Planar target: x_k ~ H_k x* with H_k = c*Rc^T - c*Rc^T (t/d*) n*^T (seed eq. (11)); the depths are
+    Z = rho d^* with rho = (H_k x*)_z / (n*^T x*) (seed eq. (8)). For the planar target d^* enters only L and M and
+    cancels in L M, so the planned image trajectories do not depend on d^* (seed Section 3.2, "Influence of d*").
+
+Output
+    :class:`PlannedPath` (one sample per step) and, resampled at the camera rate by :func:`resample_in_time`,
+    :class:`TimedPlan` with the planned pixels s*(t) and depths Z*(t) of every point.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vsp.camera import CameraIntrinsics
+from vsp.features.points import point_interaction_matrix
+from vsp.geometry import homogeneous, inverse, rotation_from_thetau, skew, thetau_from_rotation, transform_points
+from vsp.planning.potential import ImageBorderPotential, attractive_force, repulsive_force
+
+log = logging.getLogger(__name__)
+
+Array = NDArray[np.float64]
+
+
+class PlanningError(RuntimeError):
+    """The planner cannot produce a path (bad start or goal, local minimum, too many steps)."""
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Configuration and its Jacobian
+
+
+def _sinc(x: float) -> float:
+    return 1.0 if abs(x) < 1e-12 else math.sin(x) / x
+
+
+def thetau_jacobian(tu: ArrayLike) -> Array:
+    """L_w with d(theta-u)/dt = L_w w, for theta-u of c*Rc and w the angular velocity in the current camera frame.
+
+    L_w = I + theta/2 [u]x + (1 - sinc(theta) / sinc^2(theta/2)) [u]x^2 (seed 002, after eq. (4); Malis 1998).
+    """
+    tu = np.asarray(tu, dtype=float).reshape(3)
+    theta = float(np.linalg.norm(tu))
+    if theta < 1e-9:
+        return np.eye(3) + 0.5 * skew(tu)
+    K = skew(tu / theta)
+    return np.eye(3) + 0.5 * theta * K + (1.0 - _sinc(theta) / _sinc(theta / 2.0) ** 2) * K @ K
+
+
+def configuration_jacobian(Y: ArrayLike, translation_scale: float = 1.0) -> Array:
+    """M (6x6) with T = M dY/dt: M = [[d c*Rc^T, 0], [0, L_w^-1]] (seed 002, after eq. (4) and eq. (10)).
+
+    Parameters
+    ----------
+    Y:
+        (t, theta-u), t in units of ``translation_scale`` metres.
+    translation_scale:
+        d: 1 for a known target (t in metres), d^* for the planar target (t = t/d*).
+    """
+    Y = np.asarray(Y, dtype=float).reshape(6)
+    M = np.zeros((6, 6))
+    M[:3, :3] = float(translation_scale) * rotation_from_thetau(Y[3:]).T
+    M[3:, 3:] = np.linalg.inv(thetau_jacobian(Y[3:]))
+    return M
+
+
+def configuration_from_pose(cdMc: ArrayLike, translation_scale: float = 1.0) -> Array:
+    """Y = (c*tc / d, theta-u(c*Rc)) of the current camera seen from the desired one."""
+    cdMc = np.asarray(cdMc, dtype=float)
+    return np.concatenate([cdMc[:3, 3] / float(translation_scale), thetau_from_rotation(cdMc[:3, :3])])
+
+
+def pose_from_configuration(Y: ArrayLike, translation_scale: float = 1.0) -> Array:
+    """c*Mc of a configuration Y (inverse of :func:`configuration_from_pose`)."""
+    Y = np.asarray(Y, dtype=float).reshape(6)
+    return homogeneous(rotation_from_thetau(Y[3:]), Y[:3] * float(translation_scale))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# What the planner projects
+
+
+class PlanningScene(Protocol):
+    """The target as the planner sees it: the image of its points at a configuration Y."""
+
+    translation_scale: float
+    """Metres per unit of Y's translation (1, or d^* for the planar target); enters M."""
+
+    def image(self, Y: Array) -> tuple[Array, Array]:
+        """Normalized coordinates (n, 2) and depths Z (n,) in metres (using the depth estimate d^* if needed)."""
+        ...
+
+
+class KnownTargetScene:
+    """A target whose model is known: its points in the desired camera frame (seed 002, Section 2).
+
+    Parameters
+    ----------
+    points_cd:
+        (n, 3) target points in the desired camera frame c*, metres (``cdMo`` applied to the model).
+    """
+
+    translation_scale = 1.0
+
+    def __init__(self, points_cd: ArrayLike) -> None:
+        P = np.asarray(points_cd, dtype=float)
+        if P.ndim != 2 or P.shape[1] != 3 or len(P) < 3:
+            raise ValueError(f"points_cd must be (n >= 3, 3), got shape {P.shape}")
+        if np.any(P[:, 2] <= 0.0):
+            raise ValueError("a target point is behind the desired camera (Z* <= 0)")
+        self.points_cd = P
+
+    @classmethod
+    def from_poses(cls, cMo: ArrayLike, cdMo: ArrayLike, points_o: ArrayLike) -> tuple["KnownTargetScene", Array]:
+        """The scene and the start Y_i from the initial and desired poses of the target (seed 002, Section 2):
+        c*Rc = c*Ro cRo^T, c*tc = -c*Rc ct_o + c*t_o."""
+        cdMc = np.asarray(cdMo, dtype=float) @ inverse(cMo)
+        return cls(transform_points(cdMo, points_o)), configuration_from_pose(cdMc)
+
+    def image(self, Y: Array) -> tuple[Array, Array]:
+        """The model seen from Y: X = c*Rc^T (X* - c*tc)."""
+        R = rotation_from_thetau(Y[3:])
+        P = (self.points_cd - Y[:3]) @ R
+        return P[:, :2] / P[:, 2:3], P[:, 2].copy()
+
+
+class PlanarTargetScene:
+    """An unknown planar target known through its desired image and the plane normal n* (seed 002, Section 3).
+
+    Parameters
+    ----------
+    xy_star:
+        (n, 2) desired normalized coordinates of the points (controller's intrinsics).
+    n_star:
+        Unit normal of the plane in c*, pointing from the camera to the plane (n*^T X* = d* > 0).
+    d_star:
+        The controller's estimate of d^*, the distance from c* to the plane (metres); it enters L and M only.
+    """
+
+    def __init__(self, xy_star: ArrayLike, n_star: ArrayLike, d_star: float) -> None:
+        xy = np.asarray(xy_star, dtype=float)
+        if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 4:
+            raise ValueError(f"xy_star must be (n >= 4, 2), got shape {xy.shape}")
+        n = np.asarray(n_star, dtype=float).reshape(3)
+        norm = float(np.linalg.norm(n))
+        if not (math.isfinite(norm) and norm > 0.0):
+            raise ValueError(f"n_star must be a non-zero vector, got {n}")
+        if not (math.isfinite(d_star) and d_star > 0.0):
+            raise ValueError(f"d_star must be > 0, got {d_star}")
+        self.p_star = np.column_stack([xy, np.ones(len(xy))])
+        self.n_star = n / norm
+        self.translation_scale = float(d_star)
+        self._nx = self.p_star @ self.n_star  # n*^T x*_j = d* / Z*_j
+        if np.any(self._nx <= 0.0):
+            raise ValueError("the plane normal n* does not face the desired camera (n*^T x* <= 0 for a point)")
+
+    @classmethod
+    def from_homography(
+        cls, cRcd: ArrayLike, t_over_d: ArrayLike, n_star: ArrayLike, xy_star: ArrayLike, d_star: float
+    ) -> tuple["PlanarTargetScene", Array]:
+        """The scene and Y_i from a decomposition H = cRc* + (ct_c*/d*) n*^T (seed 002, eq. (7)):
+        c*Rc = cRc*^T, c*tc / d* = -cRc*^T (ct_c* / d*)."""
+        R = np.asarray(cRcd, dtype=float)
+        t = np.asarray(t_over_d, dtype=float).reshape(3)
+        Y_i = np.concatenate([-R.T @ t, thetau_from_rotation(R.T)])
+        return cls(xy_star, n_star, d_star), Y_i
+
+    def homography(self, Y: Array) -> Array:
+        """H_k = c*Rc^T - c*Rc^T (t_k/d*) n*^T with x_k ~ H_k x* (seed 002, eq. (7) and (11))."""
+        Rt = rotation_from_thetau(Y[3:]).T
+        return Rt - Rt @ np.outer(Y[:3], self.n_star)
+
+    def image(self, Y: Array) -> tuple[Array, Array]:
+        """x_k ~ H_k x* (seed eq. (11)) and Z = rho d^* with rho = (H_k x*)_z / (n*^T x*) (seed eq. (8))."""
+        p = self.p_star @ self.homography(Y).T
+        rho = p[:, 2] / self._nx
+        return p[:, :2] / p[:, 2:3], rho * self.translation_scale
+
+
+def pixel_jacobian(scene: PlanningScene, Y: Array, intrinsics: CameraIntrinsics) -> Array:
+    """ds/dY (2n, 6) in pixels: diag(px, py) L(s, Z) M (seed 002, the product M^T L^T of F_r)."""
+    xy, Z = scene.image(Y)
+    L = point_interaction_matrix(xy, Z)
+    J = L @ configuration_jacobian(Y, scene.translation_scale)
+    J[0::2] *= intrinsics.px
+    J[1::2] *= intrinsics.py
+    return J
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The planner
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Parameters of the potential-field planner.
+
+    Attributes
+    ----------
+    alpha:
+        Weight of the attractive potential (the repulsive one has weight 1).
+    step:
+        eps, the length of one step in Y (metres or d* units, and radians, mixed as in the seed).
+    max_steps:
+        The planner gives up (local minimum) after this many steps.
+    margin_px:
+        Planned points stay at least this far inside the image border (the barrier of V_r).
+    influence_px:
+        V_r acts within this distance beyond the barrier (capped for each point and border at the desired image,
+        so that Y = 0 stays the minimum of V_a + V_r).
+    max_turn_deg:
+        A step is shortened while the force at its end turns by more than this from its direction.
+    """
+
+    alpha: float = 100.0
+    step: float = 0.01
+    max_steps: int = 5000
+    margin_px: float = 10.0
+    influence_px: float = 80.0
+    max_turn_deg: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("alpha", "step", "influence_px", "max_turn_deg"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"planner {name} must be > 0, got {value}")
+        if not (math.isfinite(self.margin_px) and self.margin_px >= 0.0):
+            raise ValueError(f"planner margin_px must be >= 0, got {self.margin_px}")
+        if self.max_steps < 1:
+            raise ValueError(f"planner max_steps must be >= 1, got {self.max_steps}")
+
+
+@dataclass
+class PlannedPath:
+    """The planner's output, one sample per step k = 0..K (Y_0 = Y_i, Y_K = 0).
+
+    Attributes
+    ----------
+    Y:
+        (K+1, 6) configurations.
+    xy, uv:
+        (K+1, n, 2) normalized and pixel coordinates of every point.
+    depth:
+        (K+1, n) depths Z (metres; for the planar target rho times the d^* estimate).
+    repulsive_steps:
+        Number of steps where the repulsive force was non-zero.
+    min_margin_px:
+        Smallest distance of a planned point to the image border.
+    """
+
+    Y: Array
+    xy: Array
+    uv: Array
+    depth: Array
+    repulsive_steps: int
+    min_margin_px: float
+
+    @property
+    def steps(self) -> int:
+        return len(self.Y) - 1
+
+
+def _border_potential(
+    intrinsics: CameraIntrinsics, settings: PlannerSettings, uv_goal: Array
+) -> ImageBorderPotential:
+    potential = ImageBorderPotential(intrinsics.width, intrinsics.height, settings.margin_px, settings.influence_px)
+    d_goal = potential.distances(uv_goal)
+    if np.any(d_goal <= 0.0):
+        j = int(np.argmin(d_goal.min(axis=1)))
+        raise PlanningError(
+            f"the desired image has point {j} at {intrinsics.border_margin(uv_goal[j:j + 1]):.1f} px from the border, "
+            f"closer than planning.margin_px = {settings.margin_px}"
+        )
+    return potential.capped_at(uv_goal)
+
+
+def planning_force(
+    scene: PlanningScene,
+    Y: Array,
+    uv: Array,
+    intrinsics: CameraIntrinsics,
+    potential: ImageBorderPotential,
+    alpha: float,
+) -> tuple[Array, bool]:
+    """F(Y) = F_a + F_r = -alpha Y - M^T L^T (dV_r/ds)^T (seed 002, eq. (2) and the force after eq. (3)).
+
+    Parameters
+    ----------
+    uv:
+        (n, 2) the pixels of the points at Y (``scene.image(Y)`` through ``intrinsics``).
+
+    Returns
+    -------
+    force, repulsive
+        The 6-vector F and whether the repulsive force is non-zero.
+    """
+    F = attractive_force(Y, alpha)
+    g = potential.gradient(uv)
+    if not np.any(g != 0.0):
+        return F, False
+    return F + repulsive_force(g, pixel_jacobian(scene, Y, intrinsics)), True
+
+
+def plan_path(
+    scene: PlanningScene, Y_initial: ArrayLike, intrinsics: CameraIntrinsics, settings: PlannerSettings
+) -> PlannedPath:
+    """Plan Y_0 = Y_i ... Y_K = 0 by normalized gradient steps Y_{k+1} = Y_k + eps_k F / ||F|| (seed 002, eq. (1)).
+
+    eps_k is ``settings.step`` (or twice the previous step when that was shorter), halved (down to 1/1024 of
+    ``step``) while the step would put a point on or beyond the
+    barrier or behind the camera, or while the force at the new configuration turns by more than
+    ``settings.max_turn_deg`` from the step's direction. The second rule keeps the path from zig-zagging across
+    the valley where the attractive and repulsive forces balance (a fixed-length step overshoots it at every step,
+    and a zig-zag path in Y is a jagged image trajectory that the tracking cannot follow). When ||Y_k|| <= eps the
+    last step goes to Y = 0.
+
+    Raises
+    ------
+    PlanningError
+        When the initial or the desired image has a point within ``margin_px`` of the border, when the planner
+        stalls (a local minimum of V_a + V_r) or does not reach Y = 0 within ``max_steps``.
+    """
+    Y = np.asarray(Y_initial, dtype=float).reshape(6).copy()
+    if not np.all(np.isfinite(Y)):
+        raise PlanningError(f"the initial configuration is not finite: {Y}")
+    xy_goal, Z_goal = scene.image(np.zeros(6))
+    if np.any(Z_goal <= 0.0):
+        raise PlanningError("a target point is behind the desired camera")
+    potential = _border_potential(intrinsics, settings, intrinsics.to_pixels(xy_goal))
+
+    def sample(Yk: Array) -> tuple[Array, Array, Array] | None:
+        xy, Z = scene.image(Yk)
+        if np.any(Z <= 0.0) or not np.all(np.isfinite(xy)):
+            return None
+        uv = intrinsics.to_pixels(xy)
+        if not potential.admissible(uv):
+            return None
+        return xy, Z, uv
+
+    first = sample(Y)
+    if first is None:
+        xy, Z = scene.image(Y)
+        where = "a point is behind the camera" if np.any(Z <= 0.0) else (
+            f"a point is {intrinsics.border_margin(intrinsics.to_pixels(xy)):.1f} px from the border, closer than "
+            f"planning.margin_px = {settings.margin_px}"
+        )
+        raise PlanningError(f"cannot plan from the initial image: {where}")
+    Ys, xys, Zs, uvs = [Y.copy()], [first[0]], [first[1]], [first[2]]
+    eps = settings.step
+    min_length = eps / 1024.0
+    cos_max_turn = math.cos(math.radians(settings.max_turn_deg))
+    F, repulsive = planning_force(scene, Y, first[2], intrinsics, potential, settings.alpha)
+    repulsive_steps = 0
+    reached = False
+    length = eps
+    for _ in range(settings.max_steps):
+        if float(np.linalg.norm(Y)) <= eps:
+            final = sample(np.zeros(6))
+            assert final is not None  # the goal was checked admissible above
+            Y = np.zeros(6)
+            Ys.append(Y.copy()), xys.append(final[0]), Zs.append(final[1]), uvs.append(final[2])
+            reached = True
+            break
+        norm = float(np.linalg.norm(F))
+        if not (math.isfinite(norm) and norm > 0.0):
+            raise PlanningError(f"the planning force vanished at ||Y|| = {np.linalg.norm(Y):.3g} (a local minimum)")
+        direction = F / norm
+        repulsive_steps += int(repulsive)
+        length = min(eps, 2.0 * length)  # grow back after shortened steps
+        while True:
+            candidate = Y + length * direction
+            nxt = sample(candidate)
+            if nxt is not None:
+                F_next, rep_next = planning_force(scene, candidate, nxt[2], intrinsics, potential, settings.alpha)
+                n_next = float(np.linalg.norm(F_next))
+                turn_ok = n_next > 0.0 and float(F_next @ direction) >= cos_max_turn * n_next
+                if turn_ok or length <= min_length:
+                    break
+            elif length <= min_length:
+                raise PlanningError(
+                    f"the planner is stuck against the image border at ||Y|| = {np.linalg.norm(Y):.3g}"
+                )
+            length *= 0.5
+        Y, F, repulsive = candidate, F_next, rep_next
+        Ys.append(Y.copy()), xys.append(nxt[0]), Zs.append(nxt[1]), uvs.append(nxt[2])
+    if not reached:
+        raise PlanningError(
+            f"the planner did not reach the goal in planning.max_steps = {settings.max_steps} steps "
+            f"(||Y|| = {np.linalg.norm(Y):.3g} left; a local minimum of the potential? try a larger alpha "
+            f"or a smaller influence_px)"
+        )
+    uv_all = np.array(uvs)
+    return PlannedPath(
+        Y=np.array(Ys),
+        xy=np.array(xys),
+        uv=uv_all,
+        depth=np.array(Zs),
+        repulsive_steps=repulsive_steps,
+        min_margin_px=intrinsics.border_margin(uv_all.reshape(-1, 2)),
+    )
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Time
+
+
+def min_jerk(tau: ArrayLike) -> Array:
+    """The time scaling 10 tau^3 - 15 tau^4 + 6 tau^5 on [0, 1]: zero velocity and acceleration at both ends."""
+    tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
+    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+
+
+@dataclass
+class TimedPlan:
+    """The planned trajectories sampled at the camera rate: t_k = k dt, k = 0..N-1, t_{N-1} >= duration.
+
+    Attributes
+    ----------
+    t:
+        (N,) times (s since the start of the plan).
+    Y:
+        (N, 6) configurations.
+    xy, uv:
+        (N, n, 2) planned normalized and pixel coordinates s*(t_k) of every point.
+    depth:
+        (N, n) planned depths Z*(t_k) (metres; planar target: rho times the d^* estimate).
+    duration:
+        The time the plan takes (s).
+    path:
+        The planner's step-by-step output.
+    image_size:
+        (width, height) of the image the pixels refer to.
+    """
+
+    t: Array
+    Y: Array
+    xy: Array
+    uv: Array
+    depth: Array
+    duration: float
+    path: PlannedPath
+
+    image_size: tuple[int, int]
+
+    @property
+    def min_margin_px(self) -> float:
+        """Smallest distance of a planned point to the image border over the resampled trajectories."""
+        w, h = self.image_size
+        u, v = self.uv[..., 0], self.uv[..., 1]
+        return float(min(u.min(), (w - 1) - u.max(), v.min(), (h - 1) - v.max()))
+
+    def at(self, t: float) -> tuple[Array, Array]:
+        """s*(t) (normalized, (n, 2)) and Z*(t) ((n,)), linearly interpolated; held at the ends."""
+        if t <= self.t[0]:
+            return self.xy[0], self.depth[0]
+        if t >= self.t[-1]:
+            return self.xy[-1], self.depth[-1]
+        dt = self.t[1] - self.t[0]
+        k = min(int(t // dt), len(self.t) - 2)
+        w = (t - self.t[k]) / dt
+        return (1.0 - w) * self.xy[k] + w * self.xy[k + 1], (1.0 - w) * self.depth[k] + w * self.depth[k + 1]
+
+
+def resample_in_time(
+    path: PlannedPath, scene: PlanningScene, intrinsics: CameraIntrinsics, duration_s: float, dt: float
+) -> TimedPlan:
+    """Spread the planned path over ``duration_s`` seconds at the camera period ``dt``.
+
+    The arc length along the path in Y grows as ``min_jerk(t / duration)``, so the planned motion starts and stops
+    with zero velocity; Y(t) is interpolated linearly between the steps and projected by ``scene``.
+    """
+    if not (math.isfinite(duration_s) and duration_s > 0.0):
+        raise ValueError(f"duration_s must be > 0, got {duration_s}")
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be > 0, got {dt}")
+    seg = np.linalg.norm(np.diff(path.Y, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    n_samples = int(math.ceil(duration_s / dt - 1e-9)) + 1
+    t = np.arange(n_samples) * dt
+    s = arc[-1] * min_jerk(t / duration_s)
+    Y = np.stack([np.interp(s, arc, path.Y[:, i]) for i in range(6)], axis=1)
+    Y[-1] = path.Y[-1]
+    xy = np.empty((n_samples, path.xy.shape[1], 2))
+    depth = np.empty((n_samples, path.xy.shape[1]))
+    for k in range(n_samples):
+        xy[k], depth[k] = scene.image(Y[k])
+    return TimedPlan(
+        t=t, Y=Y, xy=xy, uv=intrinsics.to_pixels(xy), depth=depth, duration=float(duration_s), path=path,
+        image_size=(intrinsics.width, intrinsics.height),
+    )
+
+
+def plan_image_trajectories(
+    scene: PlanningScene,
+    Y_initial: ArrayLike,
+    intrinsics: CameraIntrinsics,
+    settings: PlannerSettings,
+    duration_s: float,
+    dt: float,
+) -> TimedPlan:
+    """:func:`plan_path` then :func:`resample_in_time`: the planned image trajectories s*(t) at the camera rate."""
+    path = plan_path(scene, Y_initial, intrinsics, settings)
+    log.debug("planned %d steps (%d with repulsion), min margin %.1f px", path.steps, path.repulsive_steps,
+              path.min_margin_px)
+    return resample_in_time(path, scene, intrinsics, duration_s, dt)
