@@ -18,9 +18,11 @@ from vsp.cli import sweep as _sweep
 from vsp.cli import replay as _replay
 from vsp.cli import trajectories as _trajectories
 from vsp.cli import bench as _bench
+from vsp.cli import check as _check
+from vsp.cli import info as _info
 
 # Subcommand modules, in the order ``vsp --help`` lists them.
-SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench]
+SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check]
 
 log = logging.getLogger("vsp")
 
