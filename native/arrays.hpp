@@ -47,24 +47,31 @@ inline py::buffer_info require_gray_image(const py::handle &obj, const char *nam
 inline py::array_t<double, py::array::c_style> require_points(const py::handle &obj, py::ssize_t cols,
                                                               const char *name, py::ssize_t min_rows = 0)
 {
+  auto type_error = [&](const std::string &what) {
+    return py::type_error(std::string(name) + ": expected a real-valued array of shape (N, " + std::to_string(cols) +
+                          ")" + what);
+  };
+  // Lists and tuples go through numpy.asarray first, so that their dtype is checked like an array's.
+  py::object as_array;
+  try {
+    as_array = py::module_::import("numpy").attr("asarray")(obj);
+  } catch (const py::error_already_set &) {
+    throw type_error("");
+  }
+  py::dtype dt = py::reinterpret_borrow<py::array>(as_array).dtype();
+  const char kind = dt.kind();
+  if (kind != 'f' && kind != 'i' && kind != 'u') {
+    throw type_error(", got dtype " + py::str(dt).cast<std::string>());
+  }
   py::array_t<double, py::array::c_style> arr;
   try {
-    arr = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(obj);
+    arr = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(as_array);
   } catch (const py::error_already_set &) {
     arr = py::array_t<double, py::array::c_style>();
   }
   if (!arr) {
     PyErr_Clear();
-    throw py::type_error(std::string(name) + ": expected a real-valued array of shape (N, " + std::to_string(cols) +
-                         ")");
-  }
-  if (py::isinstance<py::array>(obj)) {
-    py::dtype dt = py::reinterpret_borrow<py::array>(obj).dtype();
-    char kind = dt.kind();
-    if (kind != 'f' && kind != 'i' && kind != 'u') {
-      throw py::type_error(std::string(name) + ": expected a real-valued array, got dtype " +
-                           py::str(dt).cast<std::string>());
-    }
+    throw type_error("");
   }
   if (arr.ndim() != 2 || arr.shape(1) != cols) {
     std::string shape = "(";

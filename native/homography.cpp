@@ -140,6 +140,17 @@ Mat3 dlt_core(const double *p_star, const double *p, const std::vector<size_t> &
   }
   Mat3 Gn;
   for (int k = 0; k < 9; ++k) Gn[k] = V[k][8];
+  // A homography is invertible; a singular fit means points collinear in one image but not in the other.
+  {
+    vpMatrix Gm(3, 3), Ug, Vg;
+    vpColVector wg;
+    for (int k = 0; k < 9; ++k) Gm[k / 3][k % 3] = Gn[k];
+    sorted_svd(Gm, Ug, wg, Vg);
+    if (!(wg[2] > 1e-8 * wg[0])) {
+      throw std::invalid_argument("degenerate correspondences (points collinear in one image and not in the "
+                                  "other): no invertible homography maps them");
+    }
+  }
   Mat3 G = mul(inverse_similarity(Tb), mul(Gn, Ta));
   // Scale: unit Frobenius norm, G[8] >= 0 when it is not ~0.
   double f = 0;
