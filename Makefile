@@ -45,6 +45,7 @@ install: deps $(STAMP)
 
 demo: install
 	$(PYTHON) -m vsp run default --out out/demo.mcap
+	$(PYTHON) -m vsp info out/demo.mcap
 
 test: install
 	$(PYTHON) -m pytest -q

@@ -113,7 +113,7 @@ def percentiles(values: list[float]) -> dict[str, float | None]:
 
 
 STAGES = ("acquire", "detect", "features", "law", "robot", "record")
-_PACED_SWITCH_INTERVAL_S = 5e-4
+_LOOP_SWITCH_INTERVAL_S = 5e-4
 
 
 class TargetLost(Exception):
@@ -409,10 +409,10 @@ class ServoLoop:
 
             writer.submit(header)
         # The writer thread runs Python too: hand the GIL back and forth every 0.5 ms rather than every 5 ms, so the
-        # loop thread waking up for a frame does not wait for the writer's time slice to end.
+        # loop thread (waking up for a frame, or back from a native call) does not wait for the writer's slice to end.
         switch_interval = sys.getswitchinterval()
-        if self.paced:
-            sys.setswitchinterval(min(switch_interval, _PACED_SWITCH_INTERVAL_S))
+        if writer is not None or self.paced:
+            sys.setswitchinterval(min(switch_interval, _LOOP_SWITCH_INTERVAL_S))
         try:
             self._loop(run, writer)
         except BaseException as e:
@@ -466,8 +466,6 @@ class ServoLoop:
             last_index = frame.index
             run.last_frame = frame
             wMc = getattr(self.robot, "wMc", None)  # camera pose at capture, before the command moves it
-            if frame.cMo_true is not None:
-                self._ground_truth_stats(frame.cMo_true)
             step = self.process(frame)
             run.iterations += 1
             t_r0 = perf()
@@ -475,6 +473,8 @@ class ServoLoop:
                 self.robot.send_velocity(step.velocity, dt)
             t_cmd = perf()
             latency_ms = (t_cmd - capture) * 1e3
+            if frame.cMo_true is not None:  # statistics only: after the command, off the latency path
+                self._ground_truth_stats(frame.cMo_true)
             stages = {"acquire": (t_got - max(t_call, capture)) * 1e3, **step.timings_ms, "robot": (t_cmd - t_r0) * 1e3}
             if run.t_cmd_first is None:
                 run.t_cmd_first = t_cmd

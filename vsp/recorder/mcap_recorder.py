@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from pathlib import Path
 from typing import IO, Any
 
@@ -23,7 +24,6 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from vsp.camera import CameraIntrinsics
-from vsp.geometry import thetau_from_rotation
 from vsp.recorder import schemas, topics
 
 log = logging.getLogger(__name__)
@@ -80,14 +80,34 @@ def encode_mono8(t_ns: int, frame: np.ndarray) -> bytes:
 
 
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation matrix."""
-    tu = thetau_from_rotation(R)
-    theta = float(np.linalg.norm(tu))
-    if theta < 1e-12:
-        return 0.0, 0.0, 0.0, 1.0
-    axis = tu / theta
-    s = np.sin(theta / 2.0)
-    return float(axis[0] * s), float(axis[1] * s), float(axis[2] * s), float(np.cos(theta / 2.0))
+    """(x, y, z, w) of a rotation matrix, w >= 0 (Shepperd's method: from the largest of w, x, y, z, so it is
+    accurate at every angle, 180 degrees included)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (
+        (float(R[0, 0]), float(R[0, 1]), float(R[0, 2])),
+        (float(R[1, 0]), float(R[1, 1]), float(R[1, 2])),
+        (float(R[2, 0]), float(R[2, 1]), float(R[2, 2])),
+    )
+    trace = r00 + r11 + r22
+    if trace >= max(r00, r11, r22):
+        w = 0.5 * math.sqrt(max(1.0 + trace, 0.0))
+        f = 0.25 / w
+        x, y, z = (r21 - r12) * f, (r02 - r20) * f, (r10 - r01) * f
+    elif r00 >= r11 and r00 >= r22:
+        x = 0.5 * math.sqrt(max(1.0 + r00 - r11 - r22, 0.0))
+        f = 0.25 / x
+        w, y, z = (r21 - r12) * f, (r01 + r10) * f, (r02 + r20) * f
+    elif r11 >= r22:
+        y = 0.5 * math.sqrt(max(1.0 - r00 + r11 - r22, 0.0))
+        f = 0.25 / y
+        w, x, z = (r02 - r20) * f, (r01 + r10) * f, (r12 + r21) * f
+    else:
+        z = 0.5 * math.sqrt(max(1.0 - r00 - r11 + r22, 0.0))
+        f = 0.25 / z
+        w, x, y = (r10 - r01) * f, (r02 + r20) * f, (r12 + r21) * f
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return x / n, y / n, z / n, w / n
 
 
 class Recorder:
@@ -123,6 +143,7 @@ class Recorder:
         self._sequence: dict[str, int] = {}
         self.counts: dict[str, int] = {}
         self.closed = False
+        self._calibration_cache: tuple[CameraIntrinsics, bytes] | None = None
 
     # -- channels --------------------------------------------------------------------------------------------------
     def _channel(self, topic: str) -> int:
@@ -177,14 +198,26 @@ class Recorder:
         self._write(topics.IMAGE, t_ns, encode_mono8(t_ns, frame))
 
     def calibration(self, t_ns: int, cam: CameraIntrinsics) -> None:
+        """The pinhole calibration (no distortion) as a foxglove.CameraCalibration."""
+        # Everything but the timestamp is the same every frame: serialized once; a protobuf message may be the
+        # concatenation of its fields, so the timestamp is serialized alone and prepended.
+        cached = self._calibration_cache
+        if cached is None or cached[0] != cam:
+            cached = (cam, self._calibration_body(cam))
+            self._calibration_cache = cached
+        stamp = CameraCalibration()
+        stamp.timestamp.FromNanoseconds(t_ns)
+        self._write(topics.CALIBRATION, t_ns, stamp.SerializeToString() + cached[1])
+
+    @staticmethod
+    def _calibration_body(cam: CameraIntrinsics) -> bytes:
         msg = CameraCalibration(frame_id=topics.FRAME_CAMERA, width=cam.width, height=cam.height)
-        msg.timestamp.FromNanoseconds(t_ns)
         msg.distortion_model = "plumb_bob"
         msg.D.extend([0.0] * 5)
         msg.K.extend([cam.px, 0.0, cam.u0, 0.0, cam.py, cam.v0, 0.0, 0.0, 1.0])
         msg.R.extend([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
         msg.P.extend([cam.px, 0.0, cam.u0, 0.0, 0.0, cam.py, cam.v0, 0.0, 0.0, 0.0, 1.0, 0.0])
-        self.write_proto(topics.CALIBRATION, t_ns, msg)
+        return msg.SerializeToString()
 
     def transform(self, topic: str, t_ns: int, parent: str, child: str, parentMchild: np.ndarray) -> None:
         """Pose of ``child`` in ``parent`` (ViSP's parentMchild) as a foxglove.FrameTransform."""

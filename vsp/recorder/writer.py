@@ -41,6 +41,8 @@ class WriterStats:
         How often / how long the loop waited for room in a full queue.
     drain_ms:
         Time to write what was still queued when the run ended.
+    busy_ms:
+        Total time the writer spent writing (wall clock on its thread).
     capacity_frames, capacity_mb:
         The queue's bounds.
     """
@@ -53,6 +55,7 @@ class WriterStats:
     blocked_count: int = 0
     blocked_ms: float = 0.0
     drain_ms: float = 0.0
+    busy_ms: float = 0.0
     capacity_frames: int = 0
     capacity_mb: float = 0.0
 
@@ -176,8 +179,10 @@ class BackgroundWriter:
                 except BaseException as e:  # kept; the loop sees it on its next submit or at close
                     log.error("recording failed: %s", e)
                     self._error = e
+            job_ms = (time.perf_counter() - t_start) * 1e3
+            self.stats.busy_ms += job_ms
             if frame:
-                self.last_job_ms = (time.perf_counter() - t_start) * 1e3
+                self.last_job_ms = job_ms
             with self._cond:
                 self._bytes -= nbytes
                 if frame:
