@@ -1,6 +1,7 @@
 #include "apriltag.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <map>
 #include <stdexcept>
@@ -133,8 +134,25 @@ std::vector<TagDetection> AprilTagDetector::detect_roi(const unsigned char *pixe
   for (size_t r = 0; r < rh; ++r) {
     std::memcpy(&m_crop[r * rw], pixels + (static_cast<size_t>(roi.y) + r) * width + static_cast<size_t>(roi.x), rw);
   }
-  return run(m_crop.data(), static_cast<unsigned int>(rh), static_cast<unsigned int>(rw), roi.x, roi.y, pixels, height,
-             width);
+  std::vector<TagDetection> found = run(m_crop.data(), static_cast<unsigned int>(rh), static_cast<unsigned int>(rw),
+                                       roi.x, roi.y, pixels, height, width);
+  // A tag cut by the ROI's border can still decode, with a corner on the cut: drop tags with a corner within
+  // kRoiBorderPx of an ROI side that is not a side of the frame (the caller searches the whole frame instead).
+  const double lo_u = roi.x > 0 ? roi.x + kRoiBorderPx : -INFINITY;
+  const double lo_v = roi.y > 0 ? roi.y + kRoiBorderPx : -INFINITY;
+  const double hi_u = static_cast<unsigned int>(roi.x + roi.width) < width ? roi.x + roi.width - 1 - kRoiBorderPx
+                                                                           : INFINITY;
+  const double hi_v = static_cast<unsigned int>(roi.y + roi.height) < height ? roi.y + roi.height - 1 - kRoiBorderPx
+                                                                             : INFINITY;
+  std::vector<TagDetection> inside;
+  for (const auto &d : found) {
+    bool ok = true;
+    for (int k = 0; k < 4; ++k) {
+      ok &= d.corners[k][0] >= lo_u && d.corners[k][0] <= hi_u && d.corners[k][1] >= lo_v && d.corners[k][1] <= hi_v;
+    }
+    if (ok) inside.push_back(d);
+  }
+  return inside;
 }
 
 std::vector<TagDetection> AprilTagDetector::run(const unsigned char *pixels, unsigned int height, unsigned int width,

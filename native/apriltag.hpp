@@ -40,6 +40,7 @@ int classic_layout_cells(const std::string &family);
 
 // Frames (or ROIs) smaller than this on a side, or under 4 pixels once decimated, have no detection.
 constexpr unsigned int kMinFramePx = 8;
+constexpr double kRoiBorderPx = 3.0;
 
 class AprilTagDetector
 {
@@ -50,7 +51,8 @@ public:
   std::vector<TagDetection> detect(const unsigned char *pixels, unsigned int height, unsigned int width);
 
   // Detects tags inside `roi` of the frame only (the rectangle is copied into an internal buffer, the frame is not);
-  // corners are returned in frame coordinates. `roi` must lie inside the frame.
+  // corners are returned in frame coordinates. `roi` must lie inside the frame. Tags with a corner closer than
+  // kRoiBorderPx to an ROI side inside the frame are dropped (a tag cut by the ROI decodes with a wrong corner).
   std::vector<TagDetection> detect_roi(const unsigned char *pixels, unsigned int height, unsigned int width,
                                        const PixelRect &roi);
 

@@ -172,6 +172,29 @@ def test_detect_roi_returns_full_image_coordinates(vga):
     assert np.abs(roi_corners - corners).max() < 0.2
 
 
+def test_a_tag_cut_by_the_roi_border_is_not_reported_from_the_roi(vga):
+    """A cut tag can still decode, with a corner on the cut: it must not be reported (the tracker then falls back)."""
+    cMo = pose_from_tu((0.0, 0.0, 0.5), (0.2, 0.1, 0.3))
+    frame = SyntheticCamera(vga, SINGLE).render(cMo)
+    truth = true_corners(vga, SINGLE, cMo)[0]
+    det = vsp.AprilTagDetector()
+    lo = np.floor(truth.min(axis=0)).astype(int) - 30
+    hi = np.ceil(truth.max(axis=0)).astype(int) + 30
+    hazards = 0
+    for cut in range(2, 30, 3):  # the bottom side of the ROI moves up into the tag
+        bottom = int(truth[:, 1].max()) - cut
+        ids, corners = det.detect_roi(frame, (int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), bottom - int(lo[1])))
+        for c in corners:
+            assert np.abs(c - truth).max() < 0.3
+        # the bare crop, searched as a frame of its own, shows the hazard
+        crop_ids, crop_corners = det.detect(np.ascontiguousarray(frame[lo[1] : bottom, lo[0] : hi[0]]))
+        hazards += sum(np.abs(c + lo - truth).max() > 1.0 for c in crop_corners)
+    assert hazards > 0
+    # and the same tag at the frame's own border is still found when the ROI side is the frame side
+    ids, _ = det.detect_roi(frame, (0, 0, 640, 480))
+    assert ids.tolist() == [3]
+
+
 @pytest.mark.parametrize("family", ["tag36h11", "tag25h9", "tag16h5"])
 def test_each_rendered_family_is_detected_and_tracked_with_refined_corners(vga, family):
     target = TargetModel(family, (TagSpec(2, 0.1, (0.0, 0.0, 0.0)),))
