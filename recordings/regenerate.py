@@ -34,6 +34,7 @@ def reference_values(path: Path) -> dict[str, Any]:
     commands: list[dict[str, Any]] = []
     cMo_t: list[list[float]] = []
     summary: dict[str, Any] = {}
+    planned: list[dict[str, Any]] = []
     images = 0
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
@@ -49,10 +50,9 @@ def reference_values(path: Path) -> dict[str, Any]:
                 cMo_t.append([tr.x, tr.y, tr.z])
             elif topic == "/camera/image":
                 images += 1
+            elif topic == "/vsp/tracking":
+                planned.append(json.loads(message.data))
     velocities = [c["velocity"] for c in commands]
-    plan_present = any("uv_plan" in f for f in features) or any(
-        "uv_planned" in c.get("extras", {}) for c in commands
-    )
     return {
         "file": path.name,
         "size": path.stat().st_size,
@@ -72,7 +72,9 @@ def reference_values(path: Path) -> dict[str, Any]:
         "sum_abs_velocity": [sum(abs(v[j]) for v in velocities) for j in range(6)],
         "first_cMo_t": cMo_t[0],
         "last_cMo_t": cMo_t[-1],
-        "has_plan": plan_present,
+        "has_plan": bool(planned),
+        "first_uv_plan": planned[0]["uv_planned"] if planned else None,
+        "last_uv_plan": planned[-1]["uv_planned"] if planned else None,
     }
 
 

@@ -1,9 +1,9 @@
 """Reading a vsp recording (MCAP) back: one linear pass over the file, tolerant of truncated and corrupted files.
 
-The file is read record by record with mcap's :class:`~mcap.stream_reader.StreamReader` (chunks decompressed and
-CRC-checked one at a time), so a file cut short by a killed run, or damaged in the middle, yields every message of
-the chunks before the damage; :class:`ReadReport` says what was read and where reading stopped. The same pass
-serves complete files (a seeking reader would decompress every chunk anyway: every chunk holds features).
+The file is read record by record (:mod:`vsp.analysis.mcap_scan`: chunks decompressed and CRC-checked one at a
+time), so a file cut short by a killed run, or damaged in the middle, yields every message of the chunks before the
+damage; :class:`ReadReport` says what was read and where reading stopped. The same pass serves complete files (a
+seeking reader would decompress every chunk anyway: every chunk holds features).
 
 Two levels:
 
@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,19 +27,20 @@ from typing import Any
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, DataEnd, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
+from mcap.records import Channel, Message, Schema
 from numpy.typing import NDArray
 
+from vsp.analysis.mcap_scan import MAGIC as MCAP_MAGIC
+from vsp.analysis.mcap_scan import ScanState, scan
 from vsp.recorder import topics
 
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: Law "planned": s*(t) per frame (``{frame, t, phase, indices, uv_planned, error_px}``), and the plan, once.
+TRACKING = getattr(topics, "TRACKING", "/vsp/tracking")
+PLAN = getattr(topics, "PLAN", "/vsp/plan")
 
 #: The topics of one recording source: what ``vsp run`` records, or what ``vsp replay --out`` adds next to it.
 SOURCE_TOPICS: dict[str, dict[str, str]] = {
@@ -48,6 +48,7 @@ SOURCE_TOPICS: dict[str, dict[str, str]] = {
         "features": topics.FEATURES,
         "command": topics.COMMAND,
         "error": topics.ERROR,
+        "tracking": TRACKING,
         "scenario": topics.SCENARIO,
         "summary": topics.SUMMARY,
     },
@@ -55,6 +56,7 @@ SOURCE_TOPICS: dict[str, dict[str, str]] = {
         "features": "/replay/features",
         "command": "/replay/command",
         "error": "/replay/error",
+        "tracking": "/replay/tracking",
         "scenario": "/replay/scenario",
         "summary": "/replay/summary",
     },
@@ -203,6 +205,7 @@ def iter_messages(
     report: ReadReport | None = None,
     topics_wanted: Iterable[str] | None = None,
     metadata: dict[str, dict[str, str]] | None = None,
+    topics_skipped: Iterable[str] | None = None,
 ) -> Iterator[RawMessage]:
     """Every intact message of the recording, in file order.
 
@@ -213,8 +216,9 @@ def iter_messages(
     report:
         Filled while reading (see :class:`ReadReport`); when the file is truncated or corrupted, iteration ends at
         the damage and ``report.error`` says why.
-    topics_wanted:
-        Only these topics (None: all). Chunks are decompressed anyway; unwanted messages are not yielded.
+    topics_wanted, topics_skipped:
+        Only these topics (None: all) / all but these. Chunks are decompressed anyway; unwanted messages are not
+        even copied out (they are counted in ``report.messages``).
     metadata:
         Filled with the file's metadata records (name -> key/value map).
 
@@ -227,123 +231,29 @@ def iter_messages(
     if report is None:
         report = ReadReport(str(p), size)
     report.path, report.file_size = str(p), size
-    wanted = None if topics_wanted is None else set(topics_wanted)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    with open(p, "rb") as f:
-        # A record can never be longer than the file: a larger length is corruption, not a reason to allocate.
-        reader = StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=size)
-        records = reader.records
-        data_end_seen = False  # every message is in the data section, which ends with a DataEnd record
-        while True:
-            start = f.tell()
-            try:
-                record = next(records)
-            except StopIteration:
-                break
-            except (EndOfFile, McapError, ValueError, struct.error) as e:
-                if isinstance(e, CRCValidationError) and isinstance(e.record, DataEnd):
-                    # Every chunk passed its own CRC, so every message is intact: the damage is elsewhere (the
-                    # chunks' headers or message indexes).
-                    data_end_seen = True
-                    report.bytes_read = f.tell()
-                    report.warning = (
-                        f"the data section's CRC does not match ({e}), but every chunk passed its own CRC: "
-                        "no message is damaged"
-                    )
-                    log.info("%s: %s", p, report.warning)
-                    break
-                if data_end_seen:
-                    report.warning = f"the summary section (an index, no messages) is damaged at byte {start}: {e}"
-                    log.info("%s: %s", p, report.warning)
-                    break
-                if isinstance(e, RecordLengthLimitExceeded):
-                    truncated = _runs_past_end(f, start, size)
-                    report.stopped_at = start
-                    if truncated:
-                        report.error = f"truncated: {truncated}"
-                    else:
-                        report.error = f"corrupted record at byte {start}: {e}"
-                    return
-                if not isinstance(e, (EndOfFile, struct.error)):
-                    # bad magic, CRC mismatch, bad record fields
-                    report.stopped_at = start
-                    report.error = f"corrupted record at byte {start}: {e}"
-                    return
-                report.stopped_at = start
-                if start == 0:
-                    report.error = "truncated: the file ends inside the MCAP header"
-                elif start >= size:
-                    report.error = f"truncated: the file ends at byte {size}, before the end of its data section"
-                else:
-                    report.error = f"truncated: the file ends inside the record that starts at byte {start}"
-                return
-            if isinstance(record, Chunk):
-                try:
-                    inner = [_handle(r, schemas, channels) for r in breakup_chunk(record, validate_crc=True)]
-                except Exception as e:  # noqa: BLE001  (zstd/lz4 errors have no common base class)
-                    report.stopped_at = start
-                    report.error = f"corrupted chunk at byte {start}: {type(e).__name__}: {e}"
-                    return
-                report.chunks += 1
-                for m in inner:
-                    if m is not None:
-                        report.messages[m.topic] = report.messages.get(m.topic, 0) + 1
-                        if wanted is None or m.topic in wanted:
-                            yield m
-            elif isinstance(record, Metadata):
-                if metadata is not None:
-                    metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, DataEnd):
-                data_end_seen = True
-            elif isinstance(record, (Schema, Channel, Message)):
-                try:
-                    m = _handle(record, schemas, channels)
-                except RecordingError as e:
-                    report.stopped_at = start
-                    report.error = f"corrupted record at byte {start}: {e}"
-                    return
-                if m is not None:
-                    report.messages[m.topic] = report.messages.get(m.topic, 0) + 1
-                    if wanted is None or m.topic in wanted:
-                        yield m
-            report.bytes_read = f.tell()
-        report.complete = data_end_seen
-        if not data_end_seen:
-            report.stopped_at = report.bytes_read
-            report.error = report.error or "the file ends without the end of its data section"
+    wanted = None if topics_wanted is None else frozenset(topics_wanted)
+    skipped = frozenset(topics_skipped or ())
+    state = ScanState()
 
+    def accept(channel: Channel) -> bool:
+        return (wanted is None or channel.topic in wanted) and channel.topic not in skipped
 
-def _runs_past_end(f: Any, start: int, size: int) -> str:
-    """Why the record at ``start`` is a truncated one ("" when its header looks corrupted instead)."""
-    f.seek(start)
-    head = f.read(9)
-    if len(head) < 9:
-        return f"the file ends inside the record that starts at byte {start}"
-    opcode, length = head[0], struct.unpack("<Q", head[1:])[0]
     try:
-        name = Opcode(opcode).name
-    except ValueError:
-        return ""
-    if length > 4 * 2**30:
-        return ""
-    return (
-        f"the {name} record at byte {start} holds {length} bytes, but the file ends {size - start - 9} bytes "
-        f"after its header"
-    )
+        for schema, channel, message in scan(str(p), state, report.messages, accept, metadata):
+            yield RawMessage(channel, schema, message)
+    finally:
+        report.bytes_read = state.bytes_read
+        report.chunks = state.chunks
+        report.complete = state.data_end
+        report.warning = state.warning
+        if state.damage is not None:
+            report.stopped_at = state.damage.offset
+            report.error = str(state.damage)
+        elif not state.data_end:
+            report.stopped_at = state.bytes_read
+        if report.warning:
+            log.info("%s: %s", p, report.warning)
 
-
-def _handle(record: Any, schemas: dict[int, Schema], channels: dict[int, Channel]) -> RawMessage | None:
-    if isinstance(record, Schema):
-        schemas[record.id] = record
-    elif isinstance(record, Channel):
-        channels[record.id] = record
-    elif isinstance(record, Message):
-        channel = channels.get(record.channel_id)
-        if channel is None:
-            raise RecordingError(f"message on unknown channel id {record.channel_id}")
-        return RawMessage(channel, schemas.get(channel.schema_id), record)
-    return None
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -413,8 +323,9 @@ class RecordedFrame:
         Frame number and time (s, as the law saw it; ns, the messages' timestamp).
     image:
         The frame (decoded only when asked for), or None.
-    features, command, error:
-        The JSON payloads of ``/vsp/features``, ``/vsp/command``, ``/vsp/error`` (None when missing).
+    features, command, error, tracking:
+        The JSON payloads of ``/vsp/features``, ``/vsp/command``, ``/vsp/error``, ``/vsp/tracking`` (law
+        ``planned``: s*(t)); None when missing.
     cMo_true, wMc:
         Ground truth from ``/tf/target`` and ``/tf/camera`` (None when missing).
     messages:
@@ -428,6 +339,7 @@ class RecordedFrame:
     features: dict[str, Any] | None = None
     command: dict[str, Any] | None = None
     error: dict[str, Any] | None = None
+    tracking: dict[str, Any] | None = None
     cMo_true: Array | None = None
     wMc: Array | None = None
     has_image: bool = False
@@ -470,7 +382,7 @@ def iter_frames(
         Filled while reading: the scenario as soon as its message is read (it comes before the first frame), the
         summary at the end, the channels seen.
     images:
-        Decode ``/camera/image`` into ``RecordedFrame.image`` (else only ``has_image`` is set).
+        Decode ``/camera/image`` into ``RecordedFrame.image`` (else images are skipped, not even copied out).
     keep_messages:
         Keep every raw message in ``RecordedFrame.messages`` (to copy the recording).
     source:
@@ -478,25 +390,22 @@ def iter_frames(
     """
     names = SOURCE_TOPICS[source]
     once = {names["scenario"], names["summary"]} | _ONCE_TOPICS
-    current: RecordedFrame | None = None
     pending: list[RawMessage] = []  # messages of the frame being assembled
     p = str(path)
 
-    def finish(frame_msgs: list[RawMessage]) -> RecordedFrame | None:
+    def finish(frame_msgs: list[RawMessage]) -> RecordedFrame:
         fr = _assemble(frame_msgs, names, images, p)
-        if fr is None:
-            return None
         if keep_messages:
             fr.messages = frame_msgs
-        return fr
-
-    def emit(fr: RecordedFrame) -> None:
         if fr.index < 0:  # a frame cut before its features/command: it follows the previous one
             fr.index = (report.last_frame + 1) if report.last_frame is not None else 0
         report.frames += 1
         report.last_frame, report.last_t = fr.index, fr.t
+        return fr
 
-    for raw in iter_messages(path, report, metadata=header.metadata):
+    # Images are the bulk of a recording: not even copied out of their chunk unless needed.
+    skip = None if (images or keep_messages) else [topics.IMAGE]
+    for raw in iter_messages(path, report, topics_skipped=skip, metadata=header.metadata):
         topic = raw.topic
         if topic not in header.channels:
             header.channels[topic] = raw.schema.name if raw.schema is not None else ""
@@ -514,17 +423,13 @@ def iter_frames(
                 header.pre_frame_messages.append(raw)
             continue
         if pending and raw.log_time != pending[0].log_time:
-            fr = finish(pending)
+            yield finish(pending)
             pending = []
-            if fr is not None:
-                emit(fr)
-                yield fr
         pending.append(raw)
     if pending:
-        fr = finish(pending)
-        if fr is not None:
-            emit(fr)
-            yield fr
+        yield finish(pending)
+    for topic in report.messages:  # skipped topics too
+        header.channels.setdefault(topic, "")
     if header.scenario is None and "scenario" in header.metadata:
         try:
             header.scenario = json.loads(header.metadata["scenario"].get("toml_json", ""))
@@ -533,9 +438,9 @@ def iter_frames(
             pass
 
 
-def _assemble(msgs: list[RawMessage], names: dict[str, str], images: bool, path: str) -> RecordedFrame | None:
-    """One frame out of the messages sharing a timestamp (None when there is no features/command/image)."""
-    features = command = error = None
+def _assemble(msgs: list[RawMessage], names: dict[str, str], images: bool, path: str) -> RecordedFrame:
+    """One frame out of the messages sharing a timestamp."""
+    features = command = error = tracking = None
     cMo = wMc = None
     image_data: bytes | None = None
     for raw in msgs:
@@ -546,6 +451,8 @@ def _assemble(msgs: list[RawMessage], names: dict[str, str], images: bool, path:
             command = decode_json(raw, path)
         elif topic == names["error"]:
             error = decode_json(raw, path)
+        elif topic == names["tracking"]:
+            tracking = decode_json(raw, path)
         elif topic == topics.TF_TARGET:
             cMo = decode_transform(raw.data)
         elif topic == topics.TF_CAMERA:
@@ -553,8 +460,6 @@ def _assemble(msgs: list[RawMessage], names: dict[str, str], images: bool, path:
         elif topic == topics.IMAGE:
             image_data = raw.data
     t_ns = msgs[0].log_time
-    if features is None and command is None and image_data is None:
-        return None
     index: int | None = None
     t: float | None = None
     for obj in (features, command, error):
@@ -567,7 +472,7 @@ def _assemble(msgs: list[RawMessage], names: dict[str, str], images: bool, path:
     if t is None:
         t = t_ns * 1e-9
     fr = RecordedFrame(index=index, t=t, t_ns=t_ns, features=features, command=command, error=error,
-                       cMo_true=cMo, wMc=wMc, has_image=image_data is not None)
+                       tracking=tracking, cMo_true=cMo, wMc=wMc, has_image=image_data is not None)
     if images and image_data is not None:
         try:
             fr.image = decode_image(image_data)
@@ -598,7 +503,7 @@ class Recording:
     uv, uv_star:
         (n, N, 2) measured and desired pixels.
     uv_plan:
-        (n, N, 2) the planned features s*(t) when the law records one, else None.
+        (n, N, 2) the planned features s*(t) (law ``planned``, from ``/vsp/tracking``), else None.
     tracker_path:
         (n,) how each frame was searched (``full``, ``roi``, ``ideal``).
     velocity:
@@ -722,9 +627,13 @@ def load_recording(path: str | Path, source: str = "recorded") -> Recording:
             uv[k, idx] = m
         s = np.asarray(f.get("uv_star", []), dtype=float).reshape(-1, 2)
         uv_star[k, : len(s)] = s
-        if "uv_plan" in f and f["uv_plan"] is not None:
-            pl = np.asarray(f["uv_plan"], dtype=float).reshape(-1, 2)
-            uv_plan[k, : len(pl)] = pl
+        tr = fr.tracking
+        if tr is not None and "uv_planned" in tr:
+            pl = np.asarray(tr["uv_planned"], dtype=float).reshape(-1, 2)
+            pidx = np.asarray(tr.get("indices", f.get("indices", [])), dtype=np.int64)
+            if len(pidx) != len(pl):
+                raise RecordingError(f"{p}: frame {fr.index}: {len(pidx)} indices but {len(pl)} planned points")
+            uv_plan[k, pidx] = pl
             has_plan = True
         paths.append(str(f.get("tracker_path", "")))
         c = fr.command

@@ -50,6 +50,7 @@ REPLAY_TOPICS = {
     "features": ("/replay/features", "vsp.Features"),
     "error": ("/replay/error", "vsp.Error"),
     "command": ("/replay/command", "vsp.Command"),
+    "tracking": ("/replay/tracking", "vsp.Tracking"),
     "scenario": ("/replay/scenario", "vsp.Scenario"),
     "summary": ("/replay/summary", "vsp.Summary"),
 }
@@ -261,6 +262,9 @@ def _write_step(w: _ReplayWriter, fr: RecordedFrame, step: StepResult, loop: Ser
         "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
         "max_px": _none_if_nan(step.error_px),
     })
+    tracking = cmd.extras.get("tracking")
+    if tracking is not None and REPLAY_TOPICS["tracking"][1] in schemas.BY_NAME:
+        w.write_json("tracking", fr.t_ns, {**base, **tracking})
     w.write_json("command", fr.t_ns, {
         **base,
         "velocity": [float(x) for x in step.velocity],
