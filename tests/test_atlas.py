@@ -110,6 +110,21 @@ def test_180deg_optical_axis_ibvs_mean_is_singular_and_179deg_converges(default_
     assert _run(_from(s, (0.0, 0.0, 179.0))).outcome == "converged"
 
 
+@pytest.mark.parametrize("law", ["ibvs-lines", "pbvs", "hybrid", "hybrid-t"])
+def test_180deg_optical_axis_lines_pbvs_and_hybrid_rotate_in_place_and_converge(
+    default_scenario: Scenario, law: str
+) -> None:
+    # Seed 001 (Fig. 2.c, 3): with lines the 180 deg case is a pure rotation about the optical axis; PBVS and the
+    # 2 1/2 D laws control theta-u directly and do the same. The camera centre does not move.
+    s = _from(_ideal(default_scenario, law=law), (0.0, 0.0, 180.0))
+    end = _run(s)
+    assert end.outcome == "converged"
+    assert end.camera_path_length_m < 1e-3
+    assert end.max_target_distance_m == pytest.approx(0.5, abs=1e-3)
+    # far from the local-minimum threshold all along: |v| / (gain |e|) stays of the order of the depth
+    assert end.min_velocity_ratio > 0.1
+
+
 def test_iteration_limit_when_the_run_is_too_short(default_scenario: Scenario) -> None:
     s = _ideal(default_scenario).replace(max_iterations=20)
     end = _run(s)

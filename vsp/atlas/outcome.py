@@ -59,6 +59,7 @@ class OutcomeClassifier:
     local_minimum_patience: int = 10
     _slow: int = 0
     last_ratio: float = math.nan
+    min_ratio: float = math.inf
 
     def before_motion(
         self,
@@ -82,6 +83,7 @@ class OutcomeClassifier:
         if error_px < self.tolerance_px:
             return CONVERGED
         self.last_ratio = speed / (self.gain * error_norm) if error_norm > 0 else math.inf
+        self.min_ratio = min(self.min_ratio, self.last_ratio)
         if self.last_ratio < self.local_minimum_ratio:
             self._slow += 1
             if self._slow >= self.local_minimum_patience:

@@ -38,7 +38,7 @@ COLUMNS = (
     "distance_m", "rotation_deg", "tilt_deg", "axis_x", "axis_y", "axis_z", "lateral_x_m", "lateral_y_m",
     "straight_line_m", "outcome", "reason", "iterations", "initial_error_px", "final_error_px",
     "final_translation_error_m", "final_rotation_error_deg", "min_border_margin_px", "camera_path_length_m",
-    "path_ratio", "max_target_distance_m", "max_condition_number",
+    "path_ratio", "max_target_distance_m", "max_condition_number", "min_velocity_ratio",
 )
 
 
@@ -71,6 +71,7 @@ class RunOutcome:
     camera_path_length_m: float
     max_target_distance_m: float
     max_condition_number: float
+    min_velocity_ratio: float
 
 
 def teach_goal(scenario: Scenario, target: TargetModel | None = None) -> Goal:
@@ -210,6 +211,7 @@ def run_ideal(
         camera_path_length_m=path,
         max_target_distance_m=max_dist,
         max_condition_number=max_cond if max_cond > -math.inf else math.nan,
+        min_velocity_ratio=classify.min_ratio if classify.min_ratio < math.inf else math.nan,
     )
 
 
@@ -317,7 +319,7 @@ class SweepRunner:
             "straight_line_m": pose.straight_line_m,
         }
         if not pose.valid:
-            end = RunOutcome(INVALID_START, "no draw put the whole target in view", 0, *([math.nan] * 8))
+            end = RunOutcome(INVALID_START, "no draw put the whole target in view", 0, *([math.nan] * 9))
         else:
             scenario = with_initial_pose(self.scenario(key.law, key.errors), pose.spec, seed)
             end = run_ideal(
