@@ -356,6 +356,11 @@ def _check_semantics(s: Scenario) -> None:
                 raise ScenarioError(
                     f"target.tags[{i}]: tag {a.id} overlaps tag {b.id} (centres closer than their sizes allow)"
                 )
+    if 2.0 * s.planning.margin_px >= min(s.camera.width, s.camera.height) - 1:
+        raise ScenarioError(
+            f"planning.margin_px: {s.planning.margin_px} px leaves no free region in a "
+            f"{s.camera.width} x {s.camera.height} image"
+        )
     n_points = 4 * len(s.target.tags)
     if isinstance(s.reference_point, int) and not 0 <= s.reference_point < n_points:
         raise ScenarioError(

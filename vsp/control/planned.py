@@ -127,8 +127,7 @@ class PlannedIBVS(ControlLaw):
         self.planning_error: str = ""
         self._t_start = 0.0
 
-    @property
-    def planned_uv_paths(self) -> list[Array] | None:
+    def planned_image_paths(self) -> list[Array] | None:
         """The planned trajectory of every point in pixels, one polyline per point (at most
         ``MAX_DRAWN_VERTICES`` vertices, first and last included, for drawing), or None before planning."""
         if self.plan is None:
@@ -223,10 +222,16 @@ class PlannedIBVS(ControlLaw):
             gain, phase = self.final_gain, "final"
         cam = self.goal.intrinsics
         uv_k = cam.to_pixels(xy_k[idx])
+        error_px = obs.uv - uv_k
         extras: dict[str, Any] = {
-            "phase": phase,
-            "uv_planned": uv_k.tolist(),
-            "tracking_error_px": float(np.max(np.abs(obs.uv - uv_k))) if len(idx) else 0.0,
+            "tracking": {
+                "phase": phase,
+                "t_plan": tau,
+                "indices": idx.tolist(),
+                "uv_planned": uv_k.tolist(),
+                "error_px": error_px.tolist(),
+                "max_px": float(np.max(np.abs(error_px))) if len(idx) else 0.0,
+            }
         }
         L_pinv, cond = damped_pinv(L)
         if not np.isfinite(cond) or cond > self.max_condition_number:

@@ -23,7 +23,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -283,6 +283,7 @@ class ServoLoop:
         self.goal = self._teach_goal()
         self.law: ControlLaw = make_law(scenario, self.goal)
         self.stats = _Stats()
+        self._plan_recorded = False  # law "planned": its plan goes into the recording once
 
     # -- set-up ----------------------------------------------------------------------------------------------------
     def _teach_goal(self) -> Goal:
@@ -397,7 +398,8 @@ class ServoLoop:
         if self.recorder is not None:
             rec = self.recorder
             rec.prepare(self._recorded_topics())
-            writer = BackgroundWriter(self.queue_frames, self.queue_bytes)
+            idle = getattr(getattr(self.source, "clock", None), "idle", None) if self.paced else None
+            writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle)
             scenario_msg = {"scenario": s.to_dict(), "vsp_version": __version__}
             meta = self._run_metadata()
             t0_ns = run.time_base_ns
@@ -435,6 +437,8 @@ class ServoLoop:
             names.append(topics.IMAGE)
         if getattr(self.source, "simulated", False):
             names += [topics.TF_CAMERA, topics.TF_TARGET]
+        if callable(getattr(self.law, "plan_record", None)):
+            names += [topics.PLAN, topics.TRACKING]
         return names
 
     def _loop(self, run: "_RunState", writer: BackgroundWriter | None) -> None:
@@ -619,13 +623,20 @@ class ServoLoop:
         velocity, error_px = step.velocity, step.error_px
         planned_fn = getattr(self.law, "planned_image_paths", None)
         planned = planned_fn() if callable(planned_fn) else None
+        plan_fn = getattr(self.law, "plan_record", None)
+        plan_msg = plan_fn() if callable(plan_fn) and not self._plan_recorded else None
+        self._plan_recorded = self._plan_recorded or plan_msg is not None
+        tracking = cmd.extras.get("tracking")
         queue_frames = writer.queued_frames()
 
-        def write_frame() -> None:
+        def write_frame() -> Iterator[None]:
+            # A generator: the writer may pause at each yield while the loop is busy (see BackgroundWriter).
             if frame.image is not None:
                 rec.image(t_ns, frame.image)
+                yield
             rec.calibration(t_ns, cam)
             rec.annotations(t_ns, obs.uv, goal.uv_star, planned)
+            yield
             if wMc is not None:
                 rec.transform(topics.TF_CAMERA, t_ns, topics.FRAME_WORLD, topics.FRAME_CAMERA, wMc)
             if frame.cMo_true is not None:
@@ -639,6 +650,7 @@ class ServoLoop:
                     rec.transform(
                         topics.TF_TARGET_ESTIMATED, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET_ESTIMATED, cMo_est
                     )
+            yield
             rec.write_json(
                 topics.FEATURES,
                 t_ns,
@@ -652,6 +664,7 @@ class ServoLoop:
                     "tracker_path": detections.path,
                 },
             )
+            yield
             rec.write_json(
                 topics.ERROR,
                 t_ns,
@@ -663,6 +676,10 @@ class ServoLoop:
                     "max_px": _nan_to_none(error_px),
                 },
             )
+            if plan_msg is not None:
+                rec.write_json(topics.PLAN, t_ns, plan_msg)
+            if tracking is not None:
+                rec.write_json(topics.TRACKING, t_ns, {"frame": frame.index, "t": frame.t, **tracking})
             rec.write_json(
                 topics.COMMAND,
                 t_ns,

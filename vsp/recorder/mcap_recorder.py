@@ -35,6 +35,8 @@ _JSON_TOPICS = {
     topics.TIMING: "vsp.Timing",
     topics.SCENARIO: "vsp.Scenario",
     topics.SUMMARY: "vsp.Summary",
+    topics.PLAN: "vsp.Plan",
+    topics.TRACKING: "vsp.Tracking",
 }
 _PROTO_TOPICS: dict[str, type[Message]] = {
     topics.IMAGE: RawImage,

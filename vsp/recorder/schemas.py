@@ -68,6 +68,38 @@ SCENARIO = _obj({"scenario": {"type": "object"}, "vsp_version": {"type": "string
 
 SUMMARY = _obj({"status": {"type": "string"}, "iterations": {"type": "integer"}}, ["status", "iterations"])
 
+PLAN = _obj(
+    {
+        "target": {"type": "string"},
+        "t_start": _NUM,
+        "duration_s": _NUM,
+        "dt": _NUM,
+        "planning_time_ms": _NUM,
+        "steps": {"type": "integer"},
+        "repulsive_steps": {"type": "integer"},
+        "margin_px": _NUM,
+        "min_margin_px": _NUM,
+        "Y_initial": _VEC6,
+        "t": {"type": "array", "items": _NUM},
+        "uv": {"type": "array", "items": _POINTS},
+    },
+    ["target", "t", "uv"],
+)
+
+TRACKING = _obj(
+    {
+        "frame": {"type": "integer"},
+        "t": _NUM,
+        "phase": {"enum": ["tracking", "final"]},
+        "t_plan": _NUM,
+        "indices": {"type": "array", "items": {"type": "integer"}},
+        "uv_planned": _POINTS,
+        "error_px": _POINTS,
+        "max_px": _NUM,
+    },
+    ["frame", "t", "phase", "uv_planned", "error_px"],
+)
+
 BY_NAME: dict[str, dict[str, Any]] = {
     "vsp.Features": FEATURES,
     "vsp.Error": ERROR,
@@ -75,4 +107,6 @@ BY_NAME: dict[str, dict[str, Any]] = {
     "vsp.Timing": TIMING,
     "vsp.Scenario": SCENARIO,
     "vsp.Summary": SUMMARY,
+    "vsp.Plan": PLAN,
+    "vsp.Tracking": TRACKING,
 }

@@ -12,6 +12,8 @@ COMMAND = "/vsp/command"  # JSON: velocity screw sent to the robot
 TIMING = "/vsp/timing"  # JSON: per-stage timing, latency, drops, writer queue
 SCENARIO = "/vsp/scenario"  # JSON: the scenario, once at the start
 SUMMARY = "/vsp/summary"  # JSON: the run summary, once at the end
+PLAN = "/vsp/plan"  # JSON: law "planned": the planned image trajectories, once when planned
+TRACKING = "/vsp/tracking"  # JSON: law "planned": s*(t) and the tracking error s - s*(t) (px), per frame
 
 FRAME_WORLD = "world"
 FRAME_CAMERA = "camera"
