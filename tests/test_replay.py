@@ -179,6 +179,25 @@ def test_replay_without_images_names_the_missing_channel(noisy_recording, tmp_pa
     assert "/camera/image" in capsys.readouterr().err
 
 
+def test_goal_image_teaches_the_goal_from_the_given_desired_view(noisy_recording, tmp_path, capsys):
+    """The rendered desired view, saved losslessly and given as --goal-image, teaches the same goal; a view from
+    elsewhere (the initial pose) teaches another goal, and the commands differ."""
+    import cv2
+
+    from vsp.source.synthetic import SyntheticCamera
+
+    s = load_scenario(resolve("default")).replace(errors={"pixel_noise_std": 0.3, "image_noise_std": 2.0, "seed": 11})
+    camera = SyntheticCamera(s.camera.intrinsics, s.target.model, image_noise_std=2.0, seed=12)
+    desired, elsewhere = tmp_path / "desired.png", tmp_path / "elsewhere.png"
+    cv2.imwrite(str(desired), camera.render(s.pose.desired.cMo))
+    cv2.imwrite(str(elsewhere), camera.render(s.pose.initial.cMo))
+    code, r = _replay_json(capsys, str(noisy_recording), "--goal-image", str(desired))
+    assert code == 0 and r["goal_identical"] is True and r["identical"] is True
+    code, r = _replay_json(capsys, str(noisy_recording), "--goal-image", str(elsewhere))
+    assert code == 1 and r["goal_identical"] is False and r["first_differing_frame"] == 0
+    assert main(["replay", str(noisy_recording), "--goal-image", str(tmp_path / "none.png")]) == 2
+
+
 def test_replay_refuses_to_overwrite_the_recording(noisy_recording, capsys):
     assert main(["replay", str(noisy_recording), "--law", "pbvs", "--out", str(noisy_recording)]) == 2
     assert "new file" in capsys.readouterr().err

@@ -43,6 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--out", type=Path, default=None, metavar="NEW.mcap",
                    help="write the recorded messages plus the replayed features/error/command on /replay/*")
+    p.add_argument("--goal-image", type=Path, default=None, metavar="IMAGE",
+                   help="desired image to teach the goal from (recordings of a camera or video source; default: "
+                   "the rendered desired view, as simulated runs do)")
     p.add_argument("--law", default=None, help="what-if: another control law (e.g. ibvs, pbvs, hybrid)")
     p.add_argument("--interaction", default=None, choices=("current", "desired", "mean"),
                    help="what-if: the interaction matrix the law inverts")
@@ -102,8 +105,21 @@ def format_result(r: ReplayResult) -> str:
     return "\n".join(lines)
 
 
+def _goal_image(path: Path | None) -> Any:
+    if path is None:
+        return None
+    import cv2
+
+    if not path.is_file():
+        raise FileNotFoundError(f"--goal-image {path}: no such file")
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise ValueError(f"--goal-image {path}: not an image OpenCV can read")
+    return image
+
+
 def _main(args: argparse.Namespace) -> int:
-    result = replay(args.recording, overrides_from_args(args), out=args.out)
+    result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image))
     if args.json:
         json.dump(result.to_json(), sys.stdout)
         sys.stdout.write("\n")

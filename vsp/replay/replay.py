@@ -374,6 +374,7 @@ def replay(
     overrides: dict[str, Any] | None = None,
     out: str | Path | None = None,
     prefetch: bool = True,
+    goal_image: np.ndarray | None = None,
 ) -> ReplayResult:
     """Replay the recording at ``path`` (see the module doc).
 
@@ -387,6 +388,9 @@ def replay(
         Write a new MCAP here: the recorded messages and the replay's ``/replay/*`` messages.
     prefetch:
         Read frames in a background thread.
+    goal_image:
+        The desired image to teach the goal from (a recording of a camera or video source: the run was taught
+        from an image the recording does not hold); default: the rendered desired view, as simulated runs do.
 
     Raises
     ------
@@ -419,7 +423,7 @@ def replay(
         for fr in frames:
             last_t_ns = fr.t_ns
             if loop is None:
-                scenario, loop, result = _start(p, header, fr, overrides)
+                scenario, loop, result = _start(p, header, fr, overrides, goal_image)
                 truth = _GroundTruth(loop, scenario.dt)
                 if out_path is not None:
                     writer = _ReplayWriter(out_path)
@@ -506,8 +510,12 @@ def replay(
     return result
 
 
+_SIMULATED_SOURCES = ("RenderedSource", "IdealSource")
+
+
 def _start(
-    p: Path, header: RecordingHeader, first: RecordedFrame, overrides: dict[str, Any]
+    p: Path, header: RecordingHeader, first: RecordedFrame, overrides: dict[str, Any],
+    goal_image: np.ndarray | None = None,
 ) -> tuple[Scenario, ServoLoop, ReplayResult]:
     """The replay's scenario and loop, once the first frame is in (the scenario message comes before it)."""
     missing = []
@@ -525,6 +533,13 @@ def _start(
         raise MissingChannels(p, missing, header.channels, "replay")
     assert header.scenario is not None
     scenario = replay_scenario(header.scenario, overrides)
-    loop = ServoLoop(scenario, recorder=None)
+    # The loop's own simulated source and robot are built but never grabbed from: frames come from the file.
+    loop = ServoLoop(scenario, recorder=None, goal_image=goal_image)
     result = ReplayResult(recording=str(p), law=scenario.law, overrides=overrides, what_if=bool(overrides))
+    source = header.metadata.get("vsp", {}).get("source")
+    if source is not None and source not in _SIMULATED_SOURCES and goal_image is None:
+        result.notes.append(
+            f"recorded from {source}: the run was taught from a desired image the recording does not hold; the "
+            "replay teaches from the rendered desired view (give the image with --goal-image)"
+        )
     return scenario, loop, result
