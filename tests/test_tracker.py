@@ -420,3 +420,18 @@ def test_bad_settings_and_arguments_are_rejected_with_a_message():
             vsp.refine_tag_corners(frame, corners)
     with pytest.raises(ValueError, match="family"):
         vsp.refine_tag_corners(frame, np.zeros((4, 2)), family="tag99h1")
+
+
+def test_the_core_stub_declares_everything_the_native_module_exports():
+    import ast
+    from pathlib import Path
+
+    stub = ast.parse((Path(vsp.__file__).parent / "_core.pyi").read_text())
+    declared = {n.name for n in stub.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))}
+    declared |= {n.target.id for n in stub.body if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)}
+    exported = {n for n in dir(_core) if not n.startswith("__")} | {"__version__"}
+    assert exported == declared
+    for node in stub.body:
+        if isinstance(node, ast.ClassDef):
+            methods = {m.name for m in node.body if isinstance(m, ast.FunctionDef)} - {"__init__"}
+            assert methods == {m for m in dir(getattr(_core, node.name)) if not m.startswith("_")}

@@ -156,11 +156,8 @@ class TagTracker:
         redetect_interval: int = 0,
     ) -> None:
         if roi_quad_decimate == AUTO:
-            if not refine_corners:
-                roi_quad_decimate = None  # without vsp's refinement, decimation would cost corner accuracy
-                roi_decimate_code = 0.0
-            else:
-                roi_decimate_code = -AUTO_MIN_TAG_SIDE_PX
+            # Without vsp's refinement, decimating would cost corner accuracy: keep quad_decimate then.
+            roi_decimate_code = -AUTO_MIN_TAG_SIDE_PX if refine_corners else 0.0
         elif roi_quad_decimate is None:
             roi_decimate_code = 0.0
         elif isinstance(roi_quad_decimate, str):
