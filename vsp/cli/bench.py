@@ -9,6 +9,7 @@ rate, dropped frames, capture-to-command latency, per-stage milliseconds, CPU us
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -18,7 +19,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from vsp.pipeline.loop import ServoLoop
 from vsp.recorder import Recorder
@@ -66,6 +67,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out-dir", type=Path, default=None, help="keep the recordings here (default: a temp dir)")
     p.add_argument("--scenario", default="default", help="scenario the runs are derived from (default: default)")
     p.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
+    p.add_argument(
+        "--fifo", type=int, default=None, metavar="PRIORITY",
+        help="run the loop and its writer thread under SCHED_FIFO at this priority (1-99; needs root or "
+        "CAP_SYS_NICE), as a real-time servo would be deployed; default: the normal scheduler",
+    )
     p.set_defaults(func=_main)
 
 
@@ -105,6 +111,25 @@ def bench_scenario(base: Scenario, width: int, height: int, rate_hz: float, deci
     return base.replace(camera=camera, tracker=tracker, gain=0.2, max_iterations=10_000_000, name="bench")
 
 
+@contextlib.contextmanager
+def _scheduler(fifo: int | None) -> Iterator[None]:
+    """Run the block under SCHED_FIFO at priority ``fifo`` (threads started inside inherit it), then restore."""
+    if fifo is None:
+        yield
+        return
+    if not 1 <= fifo <= 99:
+        raise ValueError(f"--fifo: priority must be in 1..99, got {fifo}")
+    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo))
+    except PermissionError:
+        raise PermissionError("--fifo: SCHED_FIFO needs root or CAP_SYS_NICE") from None
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, before[0], before[1])
+
+
 def _cpu_seconds() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
@@ -112,7 +137,7 @@ def _cpu_seconds() -> float:
 
 def run_one(
     base: Scenario, width: int, height: int, rate_hz: float | None, seconds: float, supersample: int,
-    decimate: float | None, out_dir: Path,
+    decimate: float | None, out_dir: Path, fifo: int | None = None,
 ) -> dict[str, Any]:
     """One configuration; returns its row."""
     realtime = rate_hz is not None
@@ -125,9 +150,10 @@ def run_one(
         loop = ServoLoop(
             s, recorder, realtime=realtime, max_duration_s=seconds if realtime else None, supersample=supersample
         )
-        cpu0, wall0 = _cpu_seconds(), time.perf_counter()
-        summary = loop.run()
-        wall, cpu = time.perf_counter() - wall0, _cpu_seconds() - cpu0
+        with _scheduler(fifo):
+            cpu0, wall0 = _cpu_seconds(), time.perf_counter()
+            summary = loop.run()
+            wall, cpu = time.perf_counter() - wall0, _cpu_seconds() - cpu0
     finally:
         recorder.close()
     size_mb = path.stat().st_size / 1e6
@@ -146,6 +172,7 @@ def run_one(
         "stages_ms": {k: v.get("mean") for k, v in st.items()},
         "stages_p99_ms": {k: v.get("p99") for k, v in st.items()},
         "cpu_percent": 100.0 * cpu / wall if wall > 0 else math.nan,
+        "cpu_ms_per_frame": 1e3 * cpu / summary.frames if summary.frames else math.nan,
         "record_mb_s": size_mb / wall if wall > 0 else math.nan,
         "recording_mb": size_mb,
         "writer_max_lag_ms": (summary.recorder or {}).get("max_lag_ms"),
@@ -154,6 +181,7 @@ def run_one(
         "supersample": supersample,
         "quad_decimate": s.tracker.quad_decimate,
         "wall_s": wall,
+        "scheduler": "normal" if fifo is None else f"SCHED_FIFO {fifo}",
     }
     row["target"], row["met"] = _target(row, width, height, rate_hz)
     return row
@@ -180,7 +208,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
     head = (
         "| size | target Hz | achieved Hz | processed | dropped | latency p50 / p99 / max ms "
-        "| acquire | detect | features | law | robot | record ms | CPU % | rec MB/s | target | met |"
+        "| acquire | detect | features | law | robot | record ms | CPU % | CPU ms/frame | rec MB/s | target | met |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
@@ -191,7 +219,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             f"| {f(r['achieved_hz'])} | {r['processed']} | {r['dropped']} "
             f"| {f(r['latency_p50_ms'], 2)} / {f(r['latency_p99_ms'], 2)} / {f(r['latency_max_ms'], 2)} "
             f"| {f(st['acquire'], 2)} | {f(st['detect'], 2)} | {f(st['features'], 2)} | {f(st['law'], 2)} "
-            f"| {f(st['robot'], 2)} | {f(st['record'], 2)} | {f(r['cpu_percent'], 0)} | {f(r['record_mb_s'], 1)} "
+            f"| {f(st['robot'], 2)} | {f(st['record'], 2)} | {f(r['cpu_percent'], 0)} | {f(r['cpu_ms_per_frame'], 2)} "
+            f"| {f(r['record_mb_s'], 1)} "
             f"| {r['target'] or ''} | {met} |"
         )
     return "\n".join(lines)
@@ -216,14 +245,17 @@ def _main(args: argparse.Namespace) -> int:
         for w, h, r in configs:
             if not args.json:
                 print(f"running {w}x{h} {'batch' if r is None else f'{r:g} Hz'} ...", file=sys.stderr, flush=True)
-            rows.append(run_one(base, w, h, r, args.seconds, args.supersample, args.decimate, out_dir))
+            rows.append(run_one(base, w, h, r, args.seconds, args.supersample, args.decimate, out_dir, args.fifo))
     if args.json:
         json.dump(_finite_or_none(rows), sys.stdout)
         sys.stdout.write("\n")
     else:
+        load = os.getloadavg()[0]
         print(
             f"vsp bench: {args.seconds:g} s per configuration, synthetic camera supersample {args.supersample}, "
-            f"{os.cpu_count()} CPUs; stage columns are means, latency is frame capture to command"
+            f"{os.cpu_count()} CPUs (load average {load:.2f} at the end), scheduler "
+            f"{'normal' if args.fifo is None else f'SCHED_FIFO {args.fifo}'}; stage columns are means, latency is "
+            "frame capture to command"
         )
         print(format_table(rows))
     missed = [r for r in rows if r["met"] is False]

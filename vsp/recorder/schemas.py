@@ -58,15 +58,37 @@ COMMAND = _obj(
 TIMING = _obj(
     {
         "frame": {"type": "integer"},
+        "t": _NUM,
         "stages_ms": {"type": "object", "additionalProperties": _NUM},
         "latency_ms": _NUM,
+        "dropped_before": {"type": "integer", "minimum": 0},
+        "dropped_total": {"type": "integer", "minimum": 0},
+        "queue_frames": {"type": "integer", "minimum": 0},
+        "writer_lag_ms": _NUM_OR_NULL,
+        "writer_ms": _NUM_OR_NULL,
     },
     ["frame", "stages_ms"],
 )
 
 SCENARIO = _obj({"scenario": {"type": "object"}, "vsp_version": {"type": "string"}}, ["scenario"])
 
-SUMMARY = _obj({"status": {"type": "string"}, "iterations": {"type": "integer"}}, ["status", "iterations"])
+_PERCENTILES = {"type": "object", "additionalProperties": _NUM_OR_NULL}
+SUMMARY = _obj(
+    {
+        "status": {"type": "string"},
+        "iterations": {"type": "integer"},
+        "frames": {"type": "integer", "minimum": 0},
+        "frames_captured": {"type": "integer", "minimum": 0},
+        "dropped_frames": {"type": "integer", "minimum": 0},
+        "realtime": {"type": "boolean"},
+        "target_rate_hz": _NUM_OR_NULL,
+        "achieved_rate_hz": _NUM_OR_NULL,
+        "latency_ms": _PERCENTILES,
+        "stages_ms": {"type": "object", "additionalProperties": _PERCENTILES},
+        "recorder": {"type": ["object", "null"]},
+    },
+    ["status", "iterations"],
+)
 
 PLAN = _obj(
     {

@@ -5,6 +5,11 @@ The queue is bounded in frames and in bytes (images). Every processed frame is r
 the loop waits for room (counted as ``blocked`` time, and it shows as frame drops in real time) rather than losing
 a frame. How far the writer fell behind is measured: the queue depth each frame found, the lag between handing a
 frame over and the writer starting on it, the blocked time, and the time to drain the queue at the end.
+
+Python threads share one interpreter lock: while the writer runs Python, the loop waits for it each time it comes
+back from native code (detection, rendering), which shows as latency. Given the loop's :class:`IdleWindow`, a job
+that yields between its messages is run cooperatively: each message starts only while the loop is idle (waiting for
+its next frame) with time to spare, unless the writer is behind (more than one frame queued), when it writes at once.
 """
 
 from __future__ import annotations
@@ -14,11 +19,20 @@ import logging
 import threading
 import time
 from dataclasses import asdict, dataclass
-from typing import Any, Callable
+from collections.abc import Iterator
+from typing import Any, Callable, Protocol
 
 log = logging.getLogger(__name__)
 
-Job = Callable[[], None]
+Job = Callable[[], "Iterator[None] | None"]
+
+# A message starts only when the loop's idle window has this much left (s); waits are re-checked this often (s).
+_MIN_WINDOW_S = 3e-4
+_WINDOW_POLL_S = 2e-3
+
+
+class IdleWindow(Protocol):
+    def wait(self, min_left_s: float, timeout_s: float) -> bool: ...
 
 
 class RecorderError(RuntimeError):
@@ -79,9 +93,11 @@ class BackgroundWriter:
         At most this many frames waiting.
     max_bytes:
         At most this many image bytes waiting (a frame larger than this alone is still accepted).
+    idle:
+        The loop's idle window (real time); None: write as soon as a job is queued.
     """
 
-    def __init__(self, max_frames: int = 256, max_bytes: int = 256 << 20) -> None:
+    def __init__(self, max_frames: int = 256, max_bytes: int = 256 << 20, idle: IdleWindow | None = None) -> None:
         if max_frames < 1 or max_bytes < 1:
             raise ValueError("the recording queue needs room for at least one frame")
         self.max_frames = int(max_frames)
@@ -97,6 +113,7 @@ class BackgroundWriter:
         self._lag_n = 0
         self.last_lag_ms = 0.0  # lag of the last frame the writer started on (read by the frame's later jobs)
         self.last_job_ms = 0.0  # time the last frame job took
+        self.idle = idle
         self._thread = threading.Thread(target=self._run, name="vsp-recorder", daemon=True)
         self._thread.start()
 
@@ -158,6 +175,14 @@ class BackgroundWriter:
         return self._error
 
     # -- writer side -----------------------------------------------------------------------------------------------
+    def _wait_for_idle_loop(self) -> None:
+        """Before the next message: wait while the loop is busy, unless behind or closing."""
+        if self.idle is None:
+            return
+        while self._frames <= 1 and not self._closing:
+            if self.idle.wait(_MIN_WINDOW_S, _WINDOW_POLL_S):
+                return
+
     def _run(self) -> None:
         while True:
             with self._cond:
@@ -175,7 +200,10 @@ class BackgroundWriter:
                 self._lag_n += 1
             if self._error is None:
                 try:
-                    job()
+                    steps = job()
+                    if steps is not None:
+                        for _ in steps:
+                            self._wait_for_idle_loop()
                 except BaseException as e:  # kept; the loop sees it on its next submit or at close
                     log.error("recording failed: %s", e)
                     self._error = e

@@ -9,6 +9,7 @@ returns None at the end of the stream (end of a video file or folder).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from typing import Callable, Protocol, runtime_checkable
 
@@ -40,6 +41,43 @@ class FrameSource(Protocol):
     def close(self) -> None:
         """Release the device or file; safe to call twice."""
         ...
+
+
+class IdleWindow:
+    """When the loop is idle, waiting for its next frame, and until when.
+
+    The pacing clock opens the window before it sleeps until the next frame is due and closes it when it wakes;
+    the recording thread does its Python work inside open windows, so that it does not compete with the loop for
+    the interpreter while the loop processes a frame (see :class:`~vsp.recorder.writer.BackgroundWriter`).
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
+        self.clock = clock
+        self._cond = threading.Condition()
+        self._until: float | None = None
+
+    def open(self, until: float) -> None:
+        """The loop sleeps until clock time ``until``."""
+        with self._cond:
+            self._until = until
+            self._cond.notify_all()
+
+    def close(self) -> None:
+        with self._cond:
+            self._until = None
+
+    def wait(self, min_left_s: float, timeout_s: float) -> bool:
+        """Wait until the window is open with at least ``min_left_s`` left; False after ``timeout_s``."""
+        deadline = time.perf_counter() + timeout_s
+        with self._cond:
+            while True:
+                until = self._until
+                if until is not None and until - self.clock() >= min_left_s:
+                    return True
+                left = deadline - time.perf_counter()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
 
 
 class FrameClock:
@@ -75,6 +113,7 @@ class FrameClock:
         self.clock = clock
         self.sleep = sleep
         self.t0: float | None = None
+        self.idle = IdleWindow(clock)
 
     def capture_time(self, index: int) -> float:
         """Clock time at which frame ``index`` is captured (real time only, after the first frame)."""
@@ -96,9 +135,14 @@ class FrameClock:
         if newest >= wanted:
             return newest, self.capture_time(newest)
         due = self.capture_time(wanted)
-        while now < due:
-            self.sleep(due - now)
-            now = self.clock()
+        if now < due:
+            self.idle.open(due)
+            try:
+                while now < due:
+                    self.sleep(due - now)
+                    now = self.clock()
+            finally:
+                self.idle.close()
         # Woken late (a loaded machine): the newest frame still wins.
         newest = max(wanted, int(math.floor((now - self.t0) * self.rate_hz + 1e-9)))
         return newest, self.capture_time(newest)
