@@ -372,3 +372,25 @@ def test_bench_smoke_run_prints_a_json_row_per_configuration(capsys):
     assert row["processed"] + row["dropped"] == row["captured"]
     for key in ("achieved_hz", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "cpu_percent", "record_mb_s"):
         assert key in row
+
+
+def test_an_interrupt_ends_the_run_as_interrupted_with_everything_recorded(default_scenario):
+    s = default_scenario.replace(features="ideal")
+    out = io.BytesIO()
+    rec = Recorder(out)
+    loop = ServoLoop(s, rec)
+    compute = loop.law.compute
+
+    def interrupted(obs, t):
+        if t >= 4 * s.dt - 1e-9:
+            raise KeyboardInterrupt
+        return compute(obs, t)
+
+    loop.law.compute = interrupted  # type: ignore[method-assign]
+    with pytest.raises(KeyboardInterrupt):
+        loop.run()
+    rec.close()
+    messages = _messages(out.getvalue())
+    assert _counts(messages)[topics.COMMAND] == 4
+    summary = [m for t, _, m in messages if t == topics.SUMMARY][0]
+    assert summary["status"] == "interrupted" and summary["frames"] == 4

@@ -398,7 +398,8 @@ class ServoLoop:
         if self.recorder is not None:
             rec = self.recorder
             rec.prepare(self._recorded_topics())
-            idle = getattr(getattr(self.source, "clock", None), "idle", None) if self.paced else None
+            idle = getattr(self.source, "idle", None) or getattr(getattr(self.source, "clock", None), "idle", None)
+            idle = idle if self.paced else None
             writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle)
             scenario_msg = {"scenario": s.to_dict(), "vsp_version": __version__}
             meta = self._run_metadata()

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from vsp.source.base import IdleWindow
 from vsp.source.frame import Frame
 from vsp.source.video import check_size, to_gray
 
@@ -78,6 +79,7 @@ class CameraSource:
         self._t_first: float | None = None
         self._last: int | None = None
         self.frames_read = 0
+        self.idle = IdleWindow()  # open while grab() waits for the next frame (expected one period after the last)
         self._thread = threading.Thread(target=self._run, name=f"vsp-camera-{self.device}", daemon=True)
         self._thread.start()
 
@@ -114,7 +116,12 @@ class CameraSource:
                 left = deadline - time.perf_counter()
                 if left <= 0:
                     raise RuntimeError(f"camera {self.device!r}: no frame for {self.timeout_s:.1f} s")
-                self._cond.wait(left)
+                if self._latest is not None and math.isfinite(self.rate_hz):
+                    self.idle.open(self._latest[2] + 1.0 / self.rate_hz)
+                try:
+                    self._cond.wait(left)
+                finally:
+                    self.idle.close()
             assert self._latest is not None
             index, image, t_wall = self._latest
         self._last = index
