@@ -16,13 +16,17 @@ from __future__ import annotations
 
 import mmap
 import struct
-import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 from mcap.opcode import Opcode
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Message, Schema
+
+try:  # ISA-L's crc32 is the same CRC-32 as zlib's, about 60x faster: chunk checks cost next to nothing then
+    from isal.isal_zlib import crc32
+except ImportError:  # pragma: no cover - isal is a declared dependency; zlib is the fallback
+    from zlib import crc32
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -212,7 +216,7 @@ def _scan(
     records = _Records({}, {}, counts, wanted)
     pos = len(MAGIC)
     state.bytes_read = pos
-    crc = zlib.crc32(mm[:pos])
+    crc = crc32(mm[:pos])
     while True:
         if pos >= size:
             state.damage = Damage("truncated", pos, f"the file ends at byte {size}, before the end of its data section")
@@ -256,7 +260,7 @@ def _scan(
                         raise _Bad(f"chunk does not decompress ({type(e).__name__}: {e})") from None
                 if len(raw) != usize:
                     raise _Bad(f"chunk decompresses to {len(raw)} bytes, its header says {usize}")
-                if ucrc != 0 and zlib.crc32(raw) != ucrc:
+                if ucrc != 0 and crc32(raw) != ucrc:
                     raise _Bad("chunk CRC mismatch (its content is damaged)")
                 out = []
                 q = 0
@@ -298,7 +302,7 @@ def _scan(
             state.damage = Damage("corrupted", pos, f"{Opcode(opcode).name} record at byte {pos}: {e}")
             return
         with memoryview(mm) as view, view[pos:end] as part:
-            crc = zlib.crc32(part, crc)
+            crc = crc32(part, crc)
         pos = end
         state.bytes_read = end
         yield from out
