@@ -444,7 +444,8 @@ class ServoLoop:
 
     def _loop(self, run: "_RunState", writer: BackgroundWriter | None) -> None:
         s = self.scenario
-        dt = s.dt
+        source_rate = float(getattr(self.source, "rate_hz", math.nan))
+        dt = 1.0 / source_rate if math.isfinite(source_rate) and source_rate > 0 else s.dt  # the frame period
         perf = self._now
         run.wall_start = perf()
         last_index: int | None = None
