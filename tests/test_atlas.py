@@ -4,6 +4,7 @@ and clear errors for bad sweep files."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import math
 from pathlib import Path
@@ -143,6 +144,12 @@ def test_classifier_local_minimum_needs_a_stopped_camera_for_patience_iterations
     assert c.before_motion(**args, speed=1e-5) is None
     assert c.before_motion(**args, speed=1e-5) is None
     assert c.before_motion(**args, speed=1e-5) == "local_minimum"
+    # a slow camera that speeds up (a planned trajectory leaving with zero velocity) is not stuck
+    c = OutcomeClassifier(tolerance_px=0.1, max_target_distance_m=10.0, gain=0.5, local_minimum_ratio=1e-2,
+                          local_minimum_patience=3)
+    assert [c.before_motion(**args, speed=k * 1e-6) for k in range(20)] == [None] * 20
+    # ... until it stops speeding up: then the speed is below its value patience - 1 iterations before
+    assert [c.before_motion(**args, speed=2e-5 * 0.9**k) for k in range(3)] == [None, "local_minimum", "local_minimum"]
     # below tolerance a slow camera is a converged one; a refusing law is singular whatever the error
     assert c.before_motion(**{**args, "error_px": 0.05}, speed=0.0) == "converged"
     assert c.before_motion(**{**args, "law_status": "singular"}, speed=0.0) == "singular"
@@ -244,6 +251,25 @@ def test_a_torn_last_line_is_dropped_and_only_its_run_redone(tmp_path: Path) -> 
     assert path.read_bytes() == data or sorted(path.read_bytes().splitlines()) == sorted(data.splitlines())
 
 
+def test_a_failing_run_is_named_and_the_finished_runs_are_kept(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import vsp.atlas.runner as runner_module
+    from vsp.atlas.engines import RunError
+
+    sweep = loads_sweep(SMALL)
+    make_law = runner_module.make_law
+
+    def flaky(scenario, goal):  # type: ignore[no-untyped-def]
+        law = make_law(scenario, goal)
+        if scenario.errors.seed == SweepRunner(sweep).run_seed(6):
+            law.compute = lambda obs, t: 1 / 0  # type: ignore[method-assign]
+        return law
+
+    monkeypatch.setattr(runner_module, "make_law", flaky)
+    with pytest.raises(RunError, match=r"run 6 \(pose 1, law 'des', errors 'none'\) failed: ZeroDivisionError"):
+        run_sweep(sweep, tmp_path, workers=1, progress=False, chunk_size=2)
+    assert sorted(int(r["run"]) for r in _rows(tmp_path)) == [0, 1, 2, 3, 4, 5]
+
+
 def test_results_of_another_sweep_are_not_mixed_in(tmp_path: Path) -> None:
     run_sweep(loads_sweep(SMALL), tmp_path, workers=1, progress=False, limit=1)
     with pytest.raises(SweepError, match="another sweep"):
@@ -262,6 +288,12 @@ def test_vsp_sweep_writes_results_summary_report_and_plots(tmp_path: Path, capsy
         assert tuple(next(csv.reader(f))) == COLUMNS
     for name in ("sweep.json", "summary.json", "report.md", "success_rate.png", "outcomes.png", "path_length.png"):
         assert (out / name).stat().st_size > 0, name
+    if importlib.util.find_spec("pyarrow") is not None:
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(out / "results.parquet")
+        assert table.column_names == list(COLUMNS) and table.num_rows == 24
+        assert table.column("run").to_pylist() == list(range(24))
 
 
 # -- bad sweep files ---------------------------------------------------------------------------------------------------

@@ -7,10 +7,12 @@ Every run ends in exactly one class, decided at the first iteration where one of
 2. ``singular``: the law refused to move (``Command.status != "ok"``: ill-conditioned interaction matrix, depth <= 0);
 3. ``converged``: the largest pixel error is below ``tolerance_px``;
 4. ``local_minimum``: the camera has (almost) stopped while the error is above tolerance: ``|v| / (gain |e|)`` below
-   ``local_minimum_ratio`` for ``local_minimum_patience`` iterations in a row (``|v|`` the norm of the velocity screw
-   sent, ``|e|`` the norm of the image error in normalized coordinates). Near a regular convergence this ratio stays
-   of the order of the depth (``v = -gain L^+ e`` with ``|L^+| >= 1/|L|``), while at a local minimum ``e`` lies in the
-   kernel of the law and the ratio goes to zero;
+   ``local_minimum_ratio`` for ``local_minimum_patience`` iterations in a row, and ``|v|`` not larger than at the
+   start of those iterations (``|v|`` the norm of the velocity screw asked for, ``|e|`` the norm of the image error in
+   normalized coordinates). Near a regular convergence this ratio stays of the order of the depth
+   (``v = -gain L^+ e`` with ``|L^+ e| >= |e| / |L|``), while at a local minimum ``e`` lies in the kernel of the law
+   and the ratio goes to zero. A camera that is slow but speeding up (the start of a planned trajectory, which leaves
+   with zero velocity) is not in a local minimum;
 5. ``diverged``: after the motion, the target origin is farther than ``safety.max_target_distance_m`` (or the pose is
    no longer finite);
 6. ``iteration_limit``: none of the above within ``max_iterations``.
@@ -22,7 +24,8 @@ denominator counts it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 CONVERGED = "converged"
 LEFT_IMAGE = "left_image"
@@ -57,9 +60,9 @@ class OutcomeClassifier:
     gain: float
     local_minimum_ratio: float = 1e-2
     local_minimum_patience: int = 10
-    _slow: int = 0
     last_ratio: float = math.nan
     min_ratio: float = math.inf
+    _slow_speeds: deque[float] = field(default_factory=deque, repr=False)
 
     def before_motion(
         self,
@@ -84,12 +87,15 @@ class OutcomeClassifier:
             return CONVERGED
         self.last_ratio = speed / (self.gain * error_norm) if error_norm > 0 else math.inf
         self.min_ratio = min(self.min_ratio, self.last_ratio)
+        slow = self._slow_speeds
         if self.last_ratio < self.local_minimum_ratio:
-            self._slow += 1
-            if self._slow >= self.local_minimum_patience:
+            slow.append(speed)
+            if len(slow) > self.local_minimum_patience:
+                slow.popleft()
+            if len(slow) >= self.local_minimum_patience and speed <= slow[0]:
                 return LOCAL_MINIMUM
         else:
-            self._slow = 0
+            slow.clear()
         return None
 
     def after_motion(self, target_distance_m: float) -> str | None:

@@ -39,6 +39,10 @@ from vsp.scenario import (
 
 SWEEP_SCHEMA_VERSION = 1
 
+#: Version of what a run computes (runner, outcome classifier, result columns); bump it when a change makes earlier
+#: results incomparable, so that a resumed sweep never mixes both.
+RESULTS_VERSION = 2
+
 
 class SweepError(ValueError):
     """A sweep file that cannot be run; the message names the file and the key."""
@@ -180,8 +184,15 @@ class Sweep:
 
     @property
     def fingerprint(self) -> str:
-        """Hash of :meth:`to_plain`: results made under another fingerprint belong to another sweep."""
-        text = json.dumps(self.to_plain(), sort_keys=True, separators=(",", ":"))
+        """Hash of :meth:`to_plain`, the vsp version and :data:`RESULTS_VERSION`: results made under another
+        fingerprint belong to another sweep (or to other code) and are never mixed in."""
+        from vsp import __version__
+
+        text = json.dumps(
+            {"sweep": self.to_plain(), "vsp": __version__, "results": RESULTS_VERSION},
+            sort_keys=True,
+            separators=(",", ":"),
+        )
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
