@@ -191,3 +191,21 @@ def test_the_recording_holds_the_plan_the_drawn_paths_and_the_tracking_error(def
     np.testing.assert_allclose(uv_planned, np.asarray(plan["uv"]), atol=1e-6)  # s*(t) at every frame
     assert all(np.abs(np.asarray(m["error_px"])).max() == pytest.approx(m["max_px"]) for m in tracking)
     assert line_strips == [4] * 80  # one planned polyline per point, on every frame
+
+
+def test_velocity_limits_stretch_the_plan_and_bound_every_command(default_scenario):
+    """With [safety] saturation the plan takes longer than duration_s, so that it asks for at most 80% of the bounds;
+    no command exceeds them and the run converges inside the margin."""
+    s = _scene(default_scenario, safety={"max_linear_velocity": 0.05, "max_angular_velocity": 0.4})
+    loop = ServoLoop(s)
+    sent = []
+    send = loop.robot.send_velocity
+    loop.robot.send_velocity = lambda v, dt: (sent.append(np.array(v)), send(v, dt))  # type: ignore[method-assign]
+    summary = loop.run()
+    sent_v = np.array(sent)
+    assert loop.law.plan.duration > 1.5 * s.planning.duration_s
+    assert np.linalg.norm(sent_v[:, :3], axis=1).max() <= 0.05 + 1e-12
+    assert np.linalg.norm(sent_v[:, 3:], axis=1).max() <= 0.4 + 1e-12
+    reached = np.maximum(np.linalg.norm(sent_v[:, :3], axis=1) / 0.05, np.linalg.norm(sent_v[:, 3:], axis=1) / 0.4)
+    assert 0.7 < reached.max()  # the stretched plan uses the bounds (80%, plus the feedback)
+    assert summary.status == "converged" and summary.min_border_margin_px >= MARGIN_PX

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsp.control.base import Command, ControlLaw, Goal, damped_pinv, register_law
+from vsp.control.gain import saturate_velocity
 from vsp.features.observation import Observation
 from vsp.features.points import point_interaction_matrix
 from vsp.planning.planner import (
@@ -49,6 +50,8 @@ from vsp.planning.planner import (
     PlanningScene,
     TimedPlan,
     plan_image_trajectories,
+    planned_camera_velocities,
+    resample_in_time,
 )
 
 log = logging.getLogger(__name__)
@@ -58,6 +61,7 @@ Array = NDArray[np.float64]
 TARGET_MODELS = ("known", "planar")
 FEED_FORWARD = ("backward", "forward")
 MAX_DRAWN_VERTICES = 100
+VELOCITY_HEADROOM = 0.8  # planned velocities use at most this fraction of the [safety] saturation bounds
 
 
 class PlannedIBVS(ControlLaw):
@@ -84,6 +88,9 @@ class PlannedIBVS(ControlLaw):
         / dt, the planned motion over the period the command is applied (see the module doc).
     max_condition_number:
         Above it the law stops the robot with status ``"singular"``.
+    max_linear_velocity, max_angular_velocity:
+        Saturation of the command (m/s, rad/s; 0 = none). The plan is stretched in time beyond ``duration_s`` when
+        it would ask for more than ``VELOCITY_HEADROOM`` of them (a saturated command would fall behind the plan).
     """
 
     name = "planned"
@@ -99,6 +106,8 @@ class PlannedIBVS(ControlLaw):
         target: str = "known",
         feed_forward: str = "backward",
         max_condition_number: float = 1e6,
+        max_linear_velocity: float = 0.0,
+        max_angular_velocity: float = 0.0,
     ) -> None:
         if target not in TARGET_MODELS:
             raise ValueError(f"planning target must be one of {', '.join(TARGET_MODELS)}, got {target!r}")
@@ -116,6 +125,8 @@ class PlannedIBVS(ControlLaw):
         self.target = target
         self.feed_forward = feed_forward
         self.max_condition_number = float(max_condition_number)
+        self.max_linear_velocity = float(max_linear_velocity)
+        self.max_angular_velocity = float(max_angular_velocity)
         self._xy_star = goal.xy_star
         self.reset()
 
@@ -176,7 +187,13 @@ class PlannedIBVS(ControlLaw):
             raise PlanningError("the first frame must show every target point to plan their trajectories")
         start = time.perf_counter()
         scene, Y_initial = self._scene(obs)
-        plan = plan_image_trajectories(scene, Y_initial, self.goal.intrinsics, self.planner, self.duration_s, self.dt)
+        cam = self.goal.intrinsics
+        plan = plan_image_trajectories(scene, Y_initial, cam, self.planner, self.duration_s, self.dt)
+        stretch = self._stretch_for_velocity_limits(plan, scene)
+        if stretch > 1.0:
+            log.info("plan stretched from %.2f s to %.2f s to stay within the velocity limits", plan.duration,
+                     plan.duration * stretch)
+            plan = resample_in_time(plan.path, scene, cam, plan.duration * stretch, self.dt)
         self.planning_time_s = time.perf_counter() - start
         self.plan = plan
         self._t_start = float(t)
@@ -184,6 +201,22 @@ class PlannedIBVS(ControlLaw):
             "planned %d steps (%d repulsive) in %.1f ms; min planned margin %.1f px",
             plan.path.steps, plan.path.repulsive_steps, self.planning_time_s * 1e3, plan.min_margin_px,
         )
+
+    def _stretch_for_velocity_limits(self, plan: TimedPlan, scene: PlanningScene) -> float:
+        """How much longer the plan must take for its camera velocities to stay within ``VELOCITY_HEADROOM`` of the
+        saturation bounds (the rest is left to the feedback); 1 without bounds. Planned velocities scale as
+        1 / duration (min-jerk time scaling)."""
+        if self.max_linear_velocity <= 0.0 and self.max_angular_velocity <= 0.0 or len(plan.t) < 2:
+            return 1.0
+        T = planned_camera_velocities(plan, scene)
+        stretch = 1.0
+        if self.max_linear_velocity > 0.0:
+            peak = float(np.linalg.norm(T[:, :3], axis=1).max())
+            stretch = max(stretch, peak / (VELOCITY_HEADROOM * self.max_linear_velocity))
+        if self.max_angular_velocity > 0.0:
+            peak = float(np.linalg.norm(T[:, 3:], axis=1).max())
+            stretch = max(stretch, peak / (VELOCITY_HEADROOM * self.max_angular_velocity))
+        return stretch
 
     # -- control ---------------------------------------------------------------------------------------------------
     def compute(self, obs: Observation, t: float) -> Command:
@@ -239,6 +272,8 @@ class PlannedIBVS(ControlLaw):
         velocity = -gain * L_pinv @ error
         if ds_dt is not None:
             velocity = velocity + (L_pinv if L_ff is None else damped_pinv(L_ff)[0]) @ ds_dt
+        velocity, factor = saturate_velocity(velocity, self.max_linear_velocity, self.max_angular_velocity)
+        extras["saturation"] = factor
         return Command(velocity, error, cond, "ok", extras)
 
 
@@ -265,4 +300,6 @@ def _make(scenario: Any, goal: Goal) -> ControlLaw:
         target=p.target,
         feed_forward=p.feed_forward,
         max_condition_number=scenario.safety.max_condition_number,
+        max_linear_velocity=scenario.safety.max_linear_velocity,
+        max_angular_velocity=scenario.safety.max_angular_velocity,
     )

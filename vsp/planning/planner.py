@@ -73,6 +73,16 @@ def thetau_jacobian(tu: ArrayLike) -> Array:
     return np.eye(3) + 0.5 * theta * K + (1.0 - _sinc(theta) / _sinc(theta / 2.0) ** 2) * K @ K
 
 
+def thetau_jacobian_inverse(tu: ArrayLike) -> Array:
+    """L_w^-1 = I - theta/2 sinc^2(theta/2) [u]x + (1 - sinc(theta)) [u]x^2 (closed form, for M)."""
+    tu = np.asarray(tu, dtype=float).reshape(3)
+    theta = float(np.linalg.norm(tu))
+    if theta < 1e-9:
+        return np.eye(3) - 0.5 * skew(tu)
+    K = skew(tu / theta)
+    return np.eye(3) - 0.5 * theta * _sinc(theta / 2.0) ** 2 * K + (1.0 - _sinc(theta)) * K @ K
+
+
 def configuration_jacobian(Y: ArrayLike, translation_scale: float = 1.0) -> Array:
     """M (6x6) with T = M dY/dt: M = [[d c*Rc^T, 0], [0, L_w^-1]] (seed 002, after eq. (4) and eq. (10)).
 
@@ -86,7 +96,7 @@ def configuration_jacobian(Y: ArrayLike, translation_scale: float = 1.0) -> Arra
     Y = np.asarray(Y, dtype=float).reshape(6)
     M = np.zeros((6, 6))
     M[:3, :3] = float(translation_scale) * rotation_from_thetau(Y[3:]).T
-    M[3:, 3:] = np.linalg.inv(thetau_jacobian(Y[3:]))
+    M[3:, 3:] = thetau_jacobian_inverse(Y[3:])
     return M
 
 
@@ -203,9 +213,14 @@ class PlanarTargetScene:
         return p[:, :2] / p[:, 2:3], rho * self.translation_scale
 
 
-def pixel_jacobian(scene: PlanningScene, Y: Array, intrinsics: CameraIntrinsics) -> Array:
-    """ds/dY (2n, 6) in pixels: diag(px, py) L(s, Z) M (seed 002, the product M^T L^T of F_r)."""
-    xy, Z = scene.image(Y)
+def pixel_jacobian(
+    scene: PlanningScene, Y: Array, intrinsics: CameraIntrinsics, image: tuple[Array, Array] | None = None
+) -> Array:
+    """ds/dY (2n, 6) in pixels: diag(px, py) L(s, Z) M (seed 002, the product M^T L^T of F_r).
+
+    ``image``: ``scene.image(Y)`` when already computed.
+    """
+    xy, Z = scene.image(Y) if image is None else image
     L = point_interaction_matrix(xy, Z)
     J = L @ configuration_jacobian(Y, scene.translation_scale)
     J[0::2] *= intrinsics.px
@@ -307,6 +322,7 @@ def planning_force(
     intrinsics: CameraIntrinsics,
     potential: ImageBorderPotential,
     alpha: float,
+    image: tuple[Array, Array] | None = None,
 ) -> tuple[Array, bool]:
     """F(Y) = F_a + F_r = -alpha Y - M^T L^T (dV_r/ds)^T (seed 002, eq. (2) and the force after eq. (3)).
 
@@ -314,6 +330,8 @@ def planning_force(
     ----------
     uv:
         (n, 2) the pixels of the points at Y (``scene.image(Y)`` through ``intrinsics``).
+    image:
+        ``scene.image(Y)`` when already computed.
 
     Returns
     -------
@@ -324,7 +342,7 @@ def planning_force(
     g = potential.gradient(uv)
     if not np.any(g != 0.0):
         return F, False
-    return F + repulsive_force(g, pixel_jacobian(scene, Y, intrinsics)), True
+    return F + repulsive_force(g, pixel_jacobian(scene, Y, intrinsics, image)), True
 
 
 def plan_path(
@@ -353,12 +371,14 @@ def plan_path(
     if np.any(Z_goal <= 0.0):
         raise PlanningError("a target point is behind the desired camera")
     potential = _border_potential(intrinsics, settings, intrinsics.to_pixels(xy_goal))
+    focal = np.array([intrinsics.px, intrinsics.py])
+    centre = np.array([intrinsics.u0, intrinsics.v0])
 
     def sample(Yk: Array) -> tuple[Array, Array, Array] | None:
         xy, Z = scene.image(Yk)
-        if np.any(Z <= 0.0) or not np.all(np.isfinite(xy)):
+        if not (Z.min() > 0.0 and np.isfinite(xy).all()):
             return None
-        uv = intrinsics.to_pixels(xy)
+        uv = xy * focal + centre  # intrinsics.to_pixels, without its per-call overhead
         if not potential.admissible(uv):
             return None
         return xy, Z, uv
@@ -375,19 +395,19 @@ def plan_path(
     eps = settings.step
     min_length = eps / 1024.0
     cos_max_turn = math.cos(math.radians(settings.max_turn_deg))
-    F, repulsive = planning_force(scene, Y, first[2], intrinsics, potential, settings.alpha)
+    F, repulsive = planning_force(scene, Y, first[2], intrinsics, potential, settings.alpha, (first[0], first[1]))
     repulsive_steps = 0
     reached = False
     length = eps
     for _ in range(settings.max_steps):
-        if float(np.linalg.norm(Y)) <= eps:
+        if math.sqrt(float(Y @ Y)) <= eps:
             final = sample(np.zeros(6))
             assert final is not None  # the goal was checked admissible above
             Y = np.zeros(6)
             Ys.append(Y.copy()), xys.append(final[0]), Zs.append(final[1]), uvs.append(final[2])
             reached = True
             break
-        norm = float(np.linalg.norm(F))
+        norm = math.sqrt(float(F @ F))
         if not (math.isfinite(norm) and norm > 0.0):
             raise PlanningError(f"the planning force vanished at ||Y|| = {np.linalg.norm(Y):.3g} (a local minimum)")
         direction = F / norm
@@ -397,8 +417,10 @@ def plan_path(
             candidate = Y + length * direction
             nxt = sample(candidate)
             if nxt is not None:
-                F_next, rep_next = planning_force(scene, candidate, nxt[2], intrinsics, potential, settings.alpha)
-                n_next = float(np.linalg.norm(F_next))
+                F_next, rep_next = planning_force(
+                    scene, candidate, nxt[2], intrinsics, potential, settings.alpha, (nxt[0], nxt[1])
+                )
+                n_next = math.sqrt(float(F_next @ F_next))
                 turn_ok = n_next > 0.0 and float(F_next @ direction) >= cos_max_turn * n_next
                 if turn_ok or length <= min_length:
                     break
@@ -514,6 +536,14 @@ def resample_in_time(
         t=t, Y=Y, xy=xy, uv=intrinsics.to_pixels(xy), depth=depth, duration=float(duration_s), path=path,
         image_size=(intrinsics.width, intrinsics.height),
     )
+
+
+def planned_camera_velocities(plan: TimedPlan, scene: PlanningScene) -> Array:
+    """(N-1, 6) the camera screw (v, w) the plan asks for over each period, T = M(Y) dY/dt at the mid-period."""
+    dt = float(plan.t[1] - plan.t[0])
+    dY = np.diff(plan.Y, axis=0) / dt
+    Y_mid = 0.5 * (plan.Y[1:] + plan.Y[:-1])
+    return np.array([configuration_jacobian(y, scene.translation_scale) @ d for y, d in zip(Y_mid, dY)])
 
 
 def plan_image_trajectories(

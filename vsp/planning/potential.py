@@ -25,6 +25,9 @@ from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
+# (u, v) -> the signed distances to the left, right, top and bottom borders, up to the offsets.
+_SIDES = np.array([[1.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0]])
+
 
 def attractive_potential(Y: ArrayLike, alpha: float) -> float:
     """V_a = 1/2 alpha ||Y||^2 (seed 002, eq. (2))."""
@@ -67,6 +70,8 @@ class ImageBorderPotential:
         self.height = int(height)
         self.margin_px = float(margin_px)
         self.influence_px = a
+        m = self.margin_px
+        self._offsets = np.array([-m, self.width - 1 - m, -m, self.height - 1 - m])
 
     def capped_at(self, uv_goal: ArrayLike) -> "ImageBorderPotential":
         """The same barrier with each (point, border) influence distance capped at the point's distance in the goal
@@ -88,21 +93,18 @@ class ImageBorderPotential:
         Negative once a point has crossed the barrier.
         """
         uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-        m = self.margin_px
-        return np.stack(
-            [uv[:, 0] - m, (self.width - 1 - m) - uv[:, 0], uv[:, 1] - m, (self.height - 1 - m) - uv[:, 1]], axis=1
-        )
+        return uv @ _SIDES + self._offsets
 
     def admissible(self, uv: ArrayLike) -> bool:
         """True when every point is strictly inside the barrier (V_r finite)."""
-        return bool(np.all(self.distances(uv) > 0.0))
+        return bool(self.distances(uv).min() > 0.0)
 
     def value(self, uv: ArrayLike) -> float:
         """V_r(s) for the pixels ``uv`` (n, 2); ``inf`` once a point is on or beyond the barrier."""
         d = self.distances(uv)
         if np.any(d <= 0.0):
             return float("inf")
-        r = np.minimum(d / np.broadcast_to(self.influence_px, d.shape), 1.0)
+        r = np.minimum(d / self.influence_px, 1.0)
         return float(np.sum(-np.log(r) + r - 1.0))
 
     def gradient(self, uv: ArrayLike) -> Array:
@@ -117,13 +119,10 @@ class ImageBorderPotential:
         d = self.distances(uv)
         if np.any(d <= 0.0):
             raise ValueError("a point is on or beyond the planning barrier: the repulsive potential is infinite")
-        a = np.broadcast_to(self.influence_px, d.shape)
-        dphi = np.where(d < a, -1.0 / d + 1.0 / a, 0.0)  # d phi / d delta, <= 0
-        # delta_left = u - m, delta_right = W-1-m - u, delta_top = v - m, delta_bottom = H-1-m - v.
-        g = np.empty_like(uv)
-        g[:, 0] = dphi[:, 0] - dphi[:, 1]
-        g[:, 1] = dphi[:, 2] - dphi[:, 3]
-        return g
+        a = self.influence_px
+        dphi = np.where(d < a, 1.0 / a - 1.0 / d, 0.0)  # d phi / d delta, <= 0
+        # delta_left = u - m, delta_right = W-1-m - u, delta_top = v - m, delta_bottom = H-1-m - v: chain rule.
+        return dphi @ _SIDES.T
 
 
 def repulsive_force(gradient_uv: ArrayLike, pixel_jacobian: ArrayLike) -> Array:
