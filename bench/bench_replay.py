@@ -40,11 +40,14 @@ def _record(path: Path, frames: int) -> None:
 
 
 def _median_time(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    times, last = [], None
+    """Median wall-clock seconds of ``fn()`` and its last result (CPU seconds in ``_median_time.cpu``)."""
+    times, cpu, last = [], [], None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         last = fn()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    _median_time.cpu = statistics.median(cpu)  # type: ignore[attr-defined]
     return statistics.median(times), last
 
 
@@ -70,7 +73,9 @@ def main(argv: list[str] | None = None) -> int:
             t, r = _median_time(lambda: replay(rec_replay, overrides, out=out), args.repeat)
             assert r is not None
             note = "bit-identical" if getattr(r, "identical", False) else "differs (what-if)"
-            rows.append((label, f"{n / t:.0f} frames/s = {n / t / rate:.1f}x real time", f"{t * 1e3:.0f} ms, {note}"))
+            cpu_ms = _median_time.cpu / n * 1e3  # type: ignore[attr-defined]
+            rows.append((label, f"{n / t:.0f} frames/s = {n / t / rate:.1f}x real time",
+                         f"{t * 1e3:.0f} ms wall, {cpu_ms:.2f} CPU-ms/frame, {note}"))
         size_mb = os.path.getsize(rec_extract) / 1e6
         t_load, rec = _median_time(lambda: load_recording(rec_extract), args.repeat)
         rows.append((f"read {args.frames}-frame recording ({size_mb:.1f} MB)", f"{t_load * 1e3:.0f} ms",
@@ -86,7 +91,9 @@ def main(argv: list[str] | None = None) -> int:
         t_plot, _ = _median_time(lambda: save_plot(rec, d / "run.png"), args.repeat)  # type: ignore[arg-type]
         rows.append(("--plot (figure only)", f"{t_plot * 1e3:.0f} ms", "matplotlib Agg, 1200x760 px"))
     w = [max(len(r[i]) for r in rows) for i in range(3)]
-    print(f"bench_replay: 640x480 mono8 at 30 Hz, median of {args.repeat}; {os.cpu_count()} CPU(s); python {sys.version.split()[0]}")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"bench_replay: 640x480 mono8 at 30 Hz, median of {args.repeat}; {os.cpu_count()} CPU(s), load average "
+          f"{load:.1f} at the end; python {sys.version.split()[0]}")
     print(f"| {'what':<{w[0]}} | {'speed':<{w[1]}} | {'notes':<{w[2]}} |")
     print(f"|{'-' * (w[0] + 2)}|{'-' * (w[1] + 2)}|{'-' * (w[2] + 2)}|")
     for r in rows:

@@ -467,8 +467,9 @@ def replay(
             if writer is not None:
                 _write_step(writer, fr, step, loop)
     except BaseException:
-        if writer is not None:
+        if writer is not None:  # no half-written what-if file is left behind
             writer.close()
+            writer.path.unlink(missing_ok=True)
         raise
     wall = time.perf_counter() - start
     if result is None:
