@@ -126,6 +126,24 @@ def test_180deg_optical_axis_lines_pbvs_and_hybrid_rotate_in_place_and_converge(
     assert end.min_velocity_ratio > 0.1
 
 
+def test_ibvs_current_stops_in_a_local_minimum_that_ibvs_desired_escapes(default_scenario: Scenario) -> None:
+    # Seed 001, Section 2.2 (Fig. 4 and 5): with four points and L(s(t)) the camera can stop (v = 0) far from the
+    # goal with s != s*; from the same start L(s*) reaches the global minimum. Here the goal sees the square tilted by
+    # 54 deg about y; the start is tilted 20 deg the other way. IBVS on L(s(t)) settles near the mirror-tilted pose,
+    # whose image differs from s* by about 40 px (a stationary point, found by solving L(s)^T (s - s*) = 0).
+    goal = {"t": [-0.0125, 0.024, 0.434], "tu_deg": [-2.08, 54.03, -7.95]}
+    start = {"t": [0.0, 0.0, 0.5], "tu_deg": [0.0, -20.0, 0.0]}
+    s = _ideal(default_scenario).replace(gain=1.0, max_iterations=1000, pose={"initial": start, "desired": goal})
+    stuck = _run(s.replace(interaction="current"))
+    assert stuck.outcome == "local_minimum"
+    assert stuck.final_error_px > 30.0
+    assert stuck.final_rotation_error_deg > 90.0
+    assert stuck.min_velocity_ratio < 1e-2
+    escaped = _run(s.replace(interaction="desired"))
+    assert escaped.outcome == "converged"
+    assert escaped.final_rotation_error_deg < 0.5
+
+
 def test_iteration_limit_when_the_run_is_too_short(default_scenario: Scenario) -> None:
     s = _ideal(default_scenario).replace(max_iterations=20)
     end = _run(s)
@@ -300,7 +318,7 @@ def test_vsp_sweep_writes_results_summary_report_and_plots(tmp_path: Path, capsy
 @pytest.mark.parametrize(
     "change, message",
     [
-        (("seed = 11", "seed = 11\nspeed = 3"), r"speed: unknown key"),
+        (("seed = 11", "seed = 11\nspeed = 3"), r"speed: unknown key \(known keys here: errors, laws, name"),
         (("count = 4", "count = 0"), r"poses\.count: must be > 0"),
         (("rotation_deg = [0.0, 180.0]", "rotation_deg = [0.0, 270.0]"), r"poses\.rotation_deg\[1\]: must be <= 180"),
         (("distance_m = [0.4, 0.7]", "distance_m = [0.7, 0.4]"), r"poses\.distance_m: lower bound 0\.7 is above"),
@@ -310,7 +328,7 @@ def test_vsp_sweep_writes_results_summary_report_and_plots(tmp_path: Path, capsy
         (("pixel_noise_std = 0.2", "pixel_noise_std = -1.0"), r"errors\[1\]\.pixel_noise_std: must be >= 0"),
         (("pixel_noise_std = 0.2", "seed = 3"), r"errors\[1\]\.seed: noise seeds are derived"),
         (("pixel_noise_std = 0.2", "focal = 3"), r"errors\[1\]\.focal: unknown key"),
-        (("gain = 2.0", "gain = -2.0"), r"overrides: gain: must be > 0"),
+        (("gain = 2.0", "gain = -2.0"), r"overrides\.gain: must be > 0"),
         (("gain = 2.0", "features = \"rendered\""), r"overrides\.features: the atlas runs ideal-feature runs only"),
         (("scenario = \"default\"", "scenario = \"nope\""), r"scenario: nope: no such scenario"),
         (("count = 4", "count = 4\ndistance_steps = 3"), r"poses\.distance_steps: steps only apply"),

@@ -261,6 +261,10 @@ def _sweep_from_dict(data: dict[str, Any], source: str, base_dir: Path | None) -
     overrides = data.pop("overrides", {})
     raw_laws = data.pop("laws", None)
     raw_errors = data.pop("errors", None)
+    known = sorted({f.name for f in dataclasses.fields(_SweepKeys)} | {"overrides", "laws", "errors"})
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise SweepError(f"{unknown[0]}: unknown key (known keys here: {', '.join(known)})")
     keys: _SweepKeys = _build(_SweepKeys, data, "")
     if keys.schema_version != SWEEP_SCHEMA_VERSION:
         raise SweepError(f"schema_version: this vsp reads sweep version {SWEEP_SCHEMA_VERSION}, got {keys.schema_version}")
@@ -280,10 +284,10 @@ def _sweep_from_dict(data: dict[str, Any], source: str, base_dir: Path | None) -
     base["features"] = "ideal"
     base = _merge(base, overrides)
     _check_ideal(base, "overrides.features")
-    for forbidden in ("pose",):
-        if forbidden in overrides and "initial" in overrides[forbidden]:
-            raise SweepError("overrides.pose.initial: the sweep samples initial poses itself (see [poses])")
-    scenario_from_dict(base, "overrides")
+    pose_overrides = overrides.get("pose")
+    if isinstance(pose_overrides, dict) and "initial" in pose_overrides:
+        raise SweepError("overrides.pose.initial: the sweep samples initial poses itself (see [poses])")
+    _validated(base, "overrides")
 
     laws = _variants(raw_laws, "laws", None)
     errors = _variants(raw_errors, "errors", [{}])
@@ -302,12 +306,7 @@ def _sweep_from_dict(data: dict[str, Any], source: str, base_dir: Path | None) -
                 raise SweepError(f"laws[{i}].{k}: a law entry sets law options; {k} is set elsewhere in the sweep")
         merged = _merge(base, entry)
         _check_ideal(merged, f"laws[{i}].features")
-        try:
-            s = scenario_from_dict(merged, f"laws[{i}]")
-        except ScenarioError as e:
-            msg = str(e)
-            prefix = f"laws[{i}]: "
-            raise SweepError(f"laws[{i}]." + msg[len(prefix):] if msg.startswith(prefix) else msg) from None
+        s = _validated(merged, f"laws[{i}]")
         if s.law not in available:
             if keys.on_missing_law == "skip":
                 skipped.append(label)
@@ -334,6 +333,16 @@ def _sweep_from_dict(data: dict[str, Any], source: str, base_dir: Path | None) -
         for ei in range(len(sweep.errors)):
             sweep.scenario(li, ei)
     return sweep
+
+
+def _validated(data: dict[str, Any], where: str) -> Scenario:
+    """The scenario of ``data``; its errors name the key under ``where`` (``laws[1].interaction: ...``)."""
+    try:
+        return scenario_from_dict(data, where)
+    except ScenarioError as e:
+        msg = str(e)
+        prefix = f"{where}: "
+        raise SweepError(f"{where}." + msg[len(prefix):] if msg.startswith(prefix) else msg) from None
 
 
 def _check_ideal(data: dict[str, Any], key: str) -> None:
