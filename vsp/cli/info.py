@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import math
 import sys
@@ -55,10 +56,14 @@ def format_info(report: McapReport) -> str:
         )
         lines.append(f"run         {vsp_meta.get('mode')} from {vsp_meta.get('source')}; clock {vsp_meta.get('clock')}")
     start, end = report.start_ns, report.end_ns
-    lines.append(
-        f"time        {_f(start * 1e-9 if start is not None else None)} .. {_f(end * 1e-9 if end is not None else None)}"
-        f" s (duration {_f(report.duration_s, unit=' s')})"
-    )
+    if str(vsp_meta.get("clock", "")).startswith("wall") and start is not None and end is not None:
+        stamp = lambda ns: datetime.datetime.fromtimestamp(ns * 1e-9, datetime.timezone.utc).isoformat()  # noqa: E731
+        lines.append(f"time        {stamp(start)} .. {stamp(end)} (duration {_f(report.duration_s, unit=' s')})")
+    else:
+        lines.append(
+            f"time        {_f(start * 1e-9 if start is not None else None)} .. "
+            f"{_f(end * 1e-9 if end is not None else None)} s (duration {_f(report.duration_s, unit=' s')})"
+        )
     lines.append(
         f"messages    {report.messages} on {len(report.channels)} channels in {report.chunks} chunks "
         f"({', '.join(sorted(report.compressions)) or 'none'})"
