@@ -20,13 +20,13 @@ from vsp.planning import (
     plan_path,
     resample_in_time,
 )
+from vsp.features.thetau import thetau_interaction_matrix
 from vsp.planning.planner import (
     configuration_from_pose,
     configuration_jacobian,
     min_jerk,
     planning_force,
     pose_from_configuration,
-    thetau_jacobian,
     thetau_jacobian_inverse,
 )
 from vsp.planning.potential import attractive_force
@@ -71,12 +71,12 @@ def test_thetau_jacobian_matches_finite_differences_of_theta_u_under_a_body_rota
     R = rotation_from_thetau(tu)
     h = 1e-6
     fd = (thetau_from_rotation(R @ rotation_from_thetau(h * w)) - thetau_from_rotation(R @ rotation_from_thetau(-h * w)))
-    np.testing.assert_allclose(thetau_jacobian(tu) @ w, fd / (2 * h), atol=1e-7)
+    np.testing.assert_allclose(thetau_interaction_matrix(tu) @ w, fd / (2 * h), atol=1e-7)
 
 
 @pytest.mark.parametrize("tu", [[0.0, 0.0, 0.0], [1e-10, 0.0, -2e-10], [0.5, -1.2, 2.0], [0.0, 3.1, 0.0]])
 def test_closed_form_inverse_of_the_thetau_jacobian_is_its_inverse(tu):
-    np.testing.assert_allclose(thetau_jacobian_inverse(tu) @ thetau_jacobian(tu), np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(thetau_jacobian_inverse(tu) @ thetau_interaction_matrix(tu), np.eye(3), atol=1e-12)
 
 
 @pytest.mark.parametrize("scale", [1.0, 0.37])

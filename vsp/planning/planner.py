@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vsp.camera import CameraIntrinsics
 from vsp.features.points import point_interaction_matrix
+from vsp.features.thetau import sinc, thetau_interaction_matrix
 from vsp.geometry import homogeneous, inverse, rotation_from_thetau, skew, thetau_from_rotation, transform_points
 from vsp.planning.potential import ImageBorderPotential, attractive_force, repulsive_force
 
@@ -56,23 +57,6 @@ class PlanningError(RuntimeError):
 # Configuration and its Jacobian
 
 
-def _sinc(x: float) -> float:
-    return 1.0 if abs(x) < 1e-12 else math.sin(x) / x
-
-
-def thetau_jacobian(tu: ArrayLike) -> Array:
-    """L_w with d(theta-u)/dt = L_w w, for theta-u of c*Rc and w the angular velocity in the current camera frame.
-
-    L_w = I + theta/2 [u]x + (1 - sinc(theta) / sinc^2(theta/2)) [u]x^2 (seed 002, after eq. (4); Malis 1998).
-    """
-    tu = np.asarray(tu, dtype=float).reshape(3)
-    theta = float(np.linalg.norm(tu))
-    if theta < 1e-9:
-        return np.eye(3) + 0.5 * skew(tu)
-    K = skew(tu / theta)
-    return np.eye(3) + 0.5 * theta * K + (1.0 - _sinc(theta) / _sinc(theta / 2.0) ** 2) * K @ K
-
-
 def thetau_jacobian_inverse(tu: ArrayLike) -> Array:
     """L_w^-1 = I - theta/2 sinc^2(theta/2) [u]x + (1 - sinc(theta)) [u]x^2 (closed form, for M)."""
     tu = np.asarray(tu, dtype=float).reshape(3)
@@ -80,7 +64,7 @@ def thetau_jacobian_inverse(tu: ArrayLike) -> Array:
     if theta < 1e-9:
         return np.eye(3) - 0.5 * skew(tu)
     K = skew(tu / theta)
-    return np.eye(3) - 0.5 * theta * _sinc(theta / 2.0) ** 2 * K + (1.0 - _sinc(theta)) * K @ K
+    return np.eye(3) - 0.5 * theta * sinc(theta / 2.0) ** 2 * K + (1.0 - sinc(theta)) * K @ K
 
 
 def configuration_jacobian(Y: ArrayLike, translation_scale: float = 1.0) -> Array:
