@@ -381,7 +381,12 @@ PYBIND11_MODULE(_core, m)
       .def("reset", &vsp::TagTrackerCore::reset)
       .def_property_readonly("frames", &vsp::TagTrackerCore::frames)
       .def_property_readonly("roi_frames", &vsp::TagTrackerCore::roi_frames)
-      .def_property_readonly("fallbacks", &vsp::TagTrackerCore::fallbacks);
+      .def_property_readonly("fallbacks", &vsp::TagTrackerCore::fallbacks)
+      .def_property_readonly("last_roi", [](const vsp::TagTrackerCore &t) -> py::object {
+        const vsp::PixelRect &r = t.last_roi();
+        if (r.width == 0) return py::none();
+        return py::make_tuple(r.x, r.y, r.width, r.height);
+      });
 
   m.def("apriltag_families", &vsp::available_families);
   m.def("refine_tag_corners", &refine_corners, py::arg("image"), py::arg("corners"), py::arg("family") = "tag36h11");

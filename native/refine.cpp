@@ -103,6 +103,10 @@ bool refine_tag_corners(const unsigned char *pixels, unsigned int height, unsign
     if (!std::isfinite(c[k].x) || !std::isfinite(c[k].y)) return false;
   }
   const double umax = width - 1.001, vmax = height - 1.001;
+  bool clipped = false;
+  for (int k = 0; k < 4; ++k) {
+    clipped |= std::min(std::min(c[k].x, c[k].y), std::min(width - 1 - c[k].x, height - 1 - c[k].y)) < 3.0;
+  }
   const double dt = 0.25; // profile step along the normal, px
 
   for (int iter = 0; iter < params.iterations; ++iter) {
@@ -175,7 +179,14 @@ bool refine_tag_corners(const unsigned char *pixels, unsigned int height, unsign
     Vec2 next[4];
     for (int k = 0; k < 4; ++k) {
       if (!intersect(lines[(k + 3) % 4], lines[k], next[k])) return false;
-      if (norm(next[k] - input[k]) > params.max_shift_px) return false;
+      // A tag running off the frame is clipped by the detector at the border (which drags its other corners too);
+      // the lines fitted on its visible parts put the corners where they really are, possibly farther away.
+      double allowed = params.max_shift_px;
+      if (clipped) {
+        const double side = std::min(norm(c[(k + 1) % 4] - c[k]), norm(c[(k + 3) % 4] - c[k]));
+        allowed = std::max(allowed, 0.2 * side);
+      }
+      if (norm(next[k] - input[k]) > allowed) return false;
     }
     for (int k = 0; k < 4; ++k) c[k] = next[k];
   }

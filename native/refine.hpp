@@ -7,7 +7,8 @@ namespace vsp {
 struct RefineParams {
   int iterations = 2;          // re-measure around the refined lines this many times
   int max_samples = 48;        // profiles per side
-  double max_shift_px = 2.0;   // a corner that would move farther keeps its input position
+  double max_shift_px = 2.0;   // a corner that would move farther keeps its input position (when a corner is
+                               // within 3 px of the frame border, clipped by the detector: 0.2 x the shorter side)
   double min_contrast = 12.0;  // grey levels between the black square and the white border
 };
 

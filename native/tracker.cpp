@@ -147,6 +147,7 @@ TrackResult TagTrackerCore::process(const unsigned char *pixels, unsigned int he
     result.path = SearchPath::Full;
     m_since_full = 0;
   }
+  m_last_roi = result.roi;
   // Motion is measured between consecutive frames only.
   m_prev = std::move(m_last);
   m_last = result.tags;

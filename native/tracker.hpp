@@ -45,6 +45,8 @@ public:
   long frames() const { return m_frames; }
   long roi_frames() const { return m_roi_frames; }
   long fallbacks() const { return m_fallbacks; }
+  // The rectangle searched first in the last frame (width 0 when the frame was searched whole straight away).
+  const PixelRect &last_roi() const { return m_last_roi; }
 
 private:
   bool predict_roi(unsigned int height, unsigned int width, PixelRect &roi, float &decimate) const;
@@ -57,6 +59,7 @@ private:
   unsigned int m_last_height = 0, m_last_width = 0;
   int m_since_full = 0;
   long m_frames = 0, m_roi_frames = 0, m_fallbacks = 0;
+  PixelRect m_last_roi;
 };
 
 } // namespace vsp

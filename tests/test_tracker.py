@@ -282,6 +282,17 @@ def test_corner_rms_error_over_distances_tilts_and_noise_is_within_bounds(vga):
     assert np.abs(refined[0.0].mean(axis=0)).max() < 0.02
 
 
+def test_a_tag_running_off_the_frame_gets_its_hidden_corner_from_the_visible_sides(vga):
+    cMo = pose_from_tu((0.0, 0.19, 0.6), (0.5, 0.3, 0.4))
+    truth = true_corners(vga, SINGLE, cMo)[0]
+    assert truth[:, 1].max() > vga.height - 1 + 3  # one corner is out of the image
+    frame = SyntheticCamera(vga, SINGLE).render(cMo)
+    _, raw = vsp.AprilTagDetector().detect(frame)
+    _, refined = vsp.AprilTagDetector(refine_corners=True).detect(frame)
+    assert np.abs(raw[0] - truth).max() > 0.2  # ViSP clips the quad at the border (measured 0.29 px)
+    assert np.abs(refined[0] - truth).max() < 0.05  # measured 0.013 px
+
+
 def test_refine_tag_corners_converges_from_perturbed_corners_and_reports_failure(vga):
     cMo = pose_from_tu((0.0, 0.0, 0.5), (0.3, 0.2, 0.5))
     frame = SyntheticCamera(vga, SINGLE).render(cMo)

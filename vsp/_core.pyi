@@ -174,6 +174,9 @@ class TagTrackerCore:
     @property
     def fallbacks(self) -> int:
         """ROI searches that missed a tag and fell back to a full-frame search."""
+    @property
+    def last_roi(self) -> tuple[int, int, int, int] | None:
+        """``(x, y, width, height)`` searched first in the last frame, None when it was searched whole at once."""
 
 def refine_tag_corners(
     image: NDArray[np.uint8], corners: ArrayLike, family: str = "tag36h11"
