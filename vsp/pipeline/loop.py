@@ -15,6 +15,7 @@ the summary goes into the recording.
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import math
@@ -416,6 +417,11 @@ class ServoLoop:
         switch_interval = sys.getswitchinterval()
         if writer is not None or self.paced:
             sys.setswitchinterval(min(switch_interval, _LOOP_SWITCH_INTERVAL_S))
+        if self.paced:
+            # Everything built so far lives for the whole run: out of the collector's way, so that its collections
+            # during the run only traverse the run's own objects (pauses of a few ms otherwise).
+            gc.collect()
+            gc.freeze()
         try:
             self._loop(run, writer)
         except BaseException as e:
@@ -428,6 +434,8 @@ class ServoLoop:
             raise
         finally:
             sys.setswitchinterval(switch_interval)
+            if self.paced:
+                gc.unfreeze()
         return self._finish(run, writer, failing=False)
 
     def _recorded_topics(self) -> list[str]:
