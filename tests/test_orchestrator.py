@@ -395,3 +395,37 @@ def test_an_interrupt_ends_the_run_as_interrupted_with_everything_recorded(defau
     assert _counts(messages)[topics.COMMAND] == 4
     summary = [m for t, _, m in messages if t == topics.SUMMARY][0]
     assert summary["status"] == "interrupted" and summary["frames"] == 4
+
+
+def test_a_video_played_at_its_frame_rate_skips_the_frames_a_slow_loop_cannot_take(default_scenario, tmp_path):
+    """25 fps file (a frame every 40 ms), 100 ms of work per frame on a simulated clock: done with frame 0 at 100 ms,
+    the newest frame is 2 (captured at 80 ms), then 5 at 200 ms, 7 at 300 ms...; the skipped frames are decoded,
+    dropped and counted; frame 20 is past the end of the 20-frame file."""
+    video = tmp_path / "paced.avi"
+    _write_servo_video(default_scenario, video, 20)
+    fake = FakeClock()
+    source = VideoFileSource(video, clock=FrameClock(25.0, True, fake, fake.sleep))
+    out = io.BytesIO()
+    with Recorder(out) as rec:
+        loop = ServoLoop(default_scenario, rec, source=source)
+        track = loop.tracker.process
+        loop.tracker.process = lambda image: (setattr(fake, "now", fake.now + 0.100), track(image))[1]  # type: ignore
+        summary = loop.run()
+    source.close()
+    processed = [m["frame"] for _, _, m in _messages(out.getvalue(), topics.TIMING)]
+    assert processed == [0, 2, 5, 7, 10, 12, 15, 17]  # floor(k * 100 ms * 25 fps) after each frame
+    assert summary.status == "end_of_stream" and summary.realtime
+    assert summary.dropped_frames == 17 - 7 and summary.frames_captured == 18
+
+
+def test_sources_name_what_they_cannot_open(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such video file"):
+        VideoFileSource(tmp_path / "missing.avi")
+    junk = tmp_path / "junk.avi"
+    junk.write_bytes(b"not a video")
+    with pytest.raises(ValueError, match="junk.avi: OpenCV cannot open"):
+        VideoFileSource(junk)
+    with pytest.raises(ValueError, match="cannot open it"):
+        CameraSource(str(tmp_path / "no-such-device"))
+    with pytest.raises(ValueError, match="frame rate must be a positive"):
+        FrameClock(0.0)
