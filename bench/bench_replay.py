@@ -5,7 +5,8 @@
 
 Makes two recordings of the default scene (rendered 640x480 at 30 Hz, one tag; the gain is lowered to 0.05 so
 that the runs are still moving when the frame budget ends): a 300-frame one for replay and an N-frame one (default 1,000) for
-extraction. Then times, median of ``--repeat`` runs:
+extraction. Then times, best and median of ``--repeat`` runs (best: the machine's speed with the least
+interference from other processes; median: what a busy machine gives):
 
 - ``vsp replay`` (the recorded law; a what-if with another law; a what-if written to a new MCAP), as frames per
   second and as a multiple of real time (30 Hz);
@@ -39,23 +40,25 @@ def _record(path: Path, frames: int) -> None:
         raise SystemExit(f"the bench recording ended after {summary.iterations} frames ({summary.status})")
 
 
-def _median_time(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
-    """Median wall-clock seconds of ``fn()`` and its last result (CPU seconds in ``_median_time.cpu``)."""
-    times, cpu, last = [], [], None
-    for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
-        last = fn()
-        times.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    _median_time.cpu = statistics.median(cpu)  # type: ignore[attr-defined]
-    return statistics.median(times), last
+class _Timing:
+    """Wall-clock seconds of ``repeat`` calls: best and median, and the median CPU seconds (all threads)."""
+
+    def __init__(self, fn: Callable[[], object], repeat: int) -> None:
+        wall, cpu = [], []
+        self.result: object = None
+        for _ in range(repeat):
+            t0, c0 = time.perf_counter(), time.process_time()
+            self.result = fn()
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        self.best, self.median, self.cpu = min(wall), statistics.median(wall), statistics.median(cpu)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=1000, help="frames of the extraction recording")
     parser.add_argument("--replay-frames", type=int, default=300, help="frames of the replay recording")
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5, help="runs per row: best (speed column) and median")
     args = parser.parse_args(argv)
     rows: list[tuple[str, str, str]] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -70,29 +73,30 @@ def main(argv: list[str] | None = None) -> int:
             ("what-if --law hybrid", {"law": "hybrid", "depth": "homography"}, None),
             ("what-if --law pbvs --out NEW.mcap", {"law": "pbvs"}, d / "whatif.mcap"),
         ):
-            t, r = _median_time(lambda: replay(rec_replay, overrides, out=out), args.repeat)
-            assert r is not None
-            note = "bit-identical" if getattr(r, "identical", False) else "differs (what-if)"
-            cpu_ms = _median_time.cpu / n * 1e3  # type: ignore[attr-defined]
-            rows.append((label, f"{n / t:.0f} frames/s = {n / t / rate:.1f}x real time",
-                         f"{t * 1e3:.0f} ms wall, {cpu_ms:.2f} CPU-ms/frame, {note}"))
+            tm = _Timing(lambda: replay(rec_replay, overrides, out=out), args.repeat)
+            note = "bit-identical" if getattr(tm.result, "identical", False) else "differs (what-if)"
+            rows.append((label, f"{n / tm.best:.0f} frames/s = {n / tm.best / rate:.1f}x real time",
+                         f"median {n / tm.median / rate:.1f}x; {tm.cpu / n * 1e3:.2f} CPU-ms/frame; {note}"))
         size_mb = os.path.getsize(rec_extract) / 1e6
-        t_load, rec = _median_time(lambda: load_recording(rec_extract), args.repeat)
-        rows.append((f"read {args.frames}-frame recording ({size_mb:.1f} MB)", f"{t_load * 1e3:.0f} ms",
-                     "arrays, no image decoded"))
+        tm = _Timing(lambda: load_recording(rec_extract), args.repeat)
+        rec = tm.result
+        rows.append((f"read {args.frames}-frame recording ({size_mb:.1f} MB)", f"{tm.best * 1e3:.0f} ms",
+                     f"median {tm.median * 1e3:.0f} ms; arrays, no image decoded"))
 
         def csvs() -> None:
             r = load_recording(rec_extract)
             write_csv(feature_table(r), d / "points.csv")
             write_csv(pose_table(r), d / "poses.csv")
 
-        t_csv, _ = _median_time(csvs, args.repeat)
-        rows.append((f"read + --csv + --poses ({args.frames} frames)", f"{t_csv * 1e3:.0f} ms", "what --csv/--poses cost"))
-        t_plot, _ = _median_time(lambda: save_plot(rec, d / "run.png"), args.repeat)  # type: ignore[arg-type]
-        rows.append(("--plot (figure only)", f"{t_plot * 1e3:.0f} ms", "matplotlib Agg, 1200x760 px"))
+        tm = _Timing(csvs, args.repeat)
+        rows.append((f"read + --csv + --poses ({args.frames} frames)", f"{tm.best * 1e3:.0f} ms",
+                     f"median {tm.median * 1e3:.0f} ms"))
+        tm = _Timing(lambda: save_plot(rec, d / "run.png"), args.repeat)  # type: ignore[arg-type]
+        rows.append(("--plot (figure only)", f"{tm.best * 1e3:.0f} ms",
+                     f"median {tm.median * 1e3:.0f} ms; matplotlib Agg, 1200x760 px"))
     w = [max(len(r[i]) for r in rows) for i in range(3)]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"bench_replay: 640x480 mono8 at 30 Hz, median of {args.repeat}; {os.cpu_count()} CPU(s), load average "
+    print(f"bench_replay: 640x480 mono8 at 30 Hz, best of {args.repeat}; {os.cpu_count()} CPU(s), load average "
           f"{load:.1f} at the end; python {sys.version.split()[0]}")
     print(f"| {'what':<{w[0]}} | {'speed':<{w[1]}} | {'notes':<{w[2]}} |")
     print(f"|{'-' * (w[0] + 2)}|{'-' * (w[1] + 2)}|{'-' * (w[2] + 2)}|")
