@@ -56,7 +56,7 @@ class WriterStats:
     drain_ms:
         Time to write what was still queued when the run ended.
     busy_ms:
-        Total time the writer spent writing (wall clock on its thread).
+        Total time the writer spent writing (wall clock on its thread, without its waits for the loop to be idle).
     capacity_frames, capacity_mb:
         The queue's bounds.
     """
@@ -114,6 +114,7 @@ class BackgroundWriter:
         self.last_lag_ms = 0.0  # lag of the last frame the writer started on (read by the frame's later jobs)
         self.last_job_ms = 0.0  # time the last frame job took
         self.idle = idle
+        self._waited_s = 0.0
         self._thread = threading.Thread(target=self._run, name="vsp-recorder", daemon=True)
         self._thread.start()
 
@@ -179,9 +180,11 @@ class BackgroundWriter:
         """Before the next message: wait while the loop is busy, unless behind or closing."""
         if self.idle is None:
             return
+        t0 = time.perf_counter()
         while self._frames <= 1 and not self._closing:
             if self.idle.wait(_MIN_WINDOW_S, _WINDOW_POLL_S):
-                return
+                break
+        self._waited_s += time.perf_counter() - t0
 
     def _run(self) -> None:
         while True:
@@ -192,6 +195,7 @@ class BackgroundWriter:
                     return
                 job, nbytes, frame, t_submit = self._queue.popleft()
             t_start = time.perf_counter()
+            self._waited_s = 0.0
             if frame:
                 lag_ms = (t_start - t_submit) * 1e3
                 self.last_lag_ms = lag_ms
@@ -207,7 +211,7 @@ class BackgroundWriter:
                 except BaseException as e:  # kept; the loop sees it on its next submit or at close
                     log.error("recording failed: %s", e)
                     self._error = e
-            job_ms = (time.perf_counter() - t_start) * 1e3
+            job_ms = (time.perf_counter() - t_start - self._waited_s) * 1e3  # writing, not waiting for the loop
             self.stats.busy_ms += job_ms
             if frame:
                 self.last_job_ms = job_ms
