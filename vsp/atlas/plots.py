@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from vsp.atlas.outcome import CONVERGED, INVALID_START, OUTCOMES
+from vsp.atlas.results import MIN_STRAIGHT_LINE_M
 from vsp.atlas.sweep import Sweep
 
 _OUTCOME_COLOURS = {
@@ -113,27 +114,31 @@ def outcome_bars(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path)
 
 
 def path_length_distribution(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
-    """Distribution of camera path length / straight-line distance over converged runs, one curve per law, one panel
-    per error model."""
+    """Cumulative distribution of camera path length / straight-line distance over converged runs, one curve per
+    law, one panel per error model (runs whose straight line is shorter than :data:`MIN_STRAIGHT_LINE_M` left out)."""
     plt = _pyplot()
     n_e = len(sweep.errors)
-    fig, axes = plt.subplots(1, n_e, figsize=(4.6 * n_e, 3.4), squeeze=False, sharey=True, constrained_layout=True)
-    conv = [r for r in rows if r["outcome"] == CONVERGED and math.isfinite(r["path_ratio"])]
-    ratios = [r["path_ratio"] for r in conv]
-    hi = max(2.0, float(np.percentile(ratios, 99))) if ratios else 2.0
-    bins = np.linspace(1.0, hi, 40)
+    fig, axes = plt.subplots(1, n_e, figsize=(4.8 * n_e, 3.6), squeeze=False, sharey=True, constrained_layout=True)
+    conv = [
+        r for r in rows
+        if r["outcome"] == CONVERGED and math.isfinite(r["path_ratio"]) and r["straight_line_m"] >= MIN_STRAIGHT_LINE_M
+    ]
     for ei, err in enumerate(sweep.errors):
         ax = axes[0][ei]
         for law in sweep.laws:
-            x = [r["path_ratio"] for r in conv if r["law"] == law.label and r["errors"] == err.label]
-            if x:
-                ax.hist(np.clip(x, bins[0], bins[-1]), bins=bins, histtype="step", label=f"{law.label} ({len(x)})",
-                        density=True, linewidth=1.2)
+            x = np.sort([r["path_ratio"] for r in conv if r["law"] == law.label and r["errors"] == err.label])
+            if len(x):
+                y = np.arange(1, len(x) + 1) / len(x)
+                ax.step(np.maximum(x, 1.0), y, where="post", label=f"{law.label} (median {np.median(x):.2f})",
+                        linewidth=1.2)
+        ax.set_xscale("log")
+        ax.set_xlim(1.0, None)
         ax.set_xlabel("camera path / straight line")
         ax.set_title(err.label, fontsize=9)
-        ax.legend(fontsize=7)
-    axes[0][0].set_ylabel("density (converged runs)")
-    fig.suptitle(f"{sweep.name}: path length", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    axes[0][0].set_ylabel("fraction of converged runs")
+    fig.suptitle(f"{sweep.name}: camera path length (cumulative)", fontsize=10)
     out = Path(path)
     fig.savefig(out, dpi=110)
     plt.close(fig)

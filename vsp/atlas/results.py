@@ -38,6 +38,9 @@ log = logging.getLogger(__name__)
 _INT_COLUMNS = {"run", "pose", "law_index", "errors_index", "seed", "iterations"}
 _STR_COLUMNS = {"law", "errors", "outcome", "reason"}
 
+#: Runs whose camera centres start closer than this to the goal have no meaningful path ratio (left out).
+MIN_STRAIGHT_LINE_M = 1e-3
+
 #: Rotation bins (degrees) of the tables; the last one includes 180.
 ROTATION_BINS = (0.0, 45.0, 90.0, 135.0, 180.0)
 
@@ -202,7 +205,10 @@ def summarize(sweep: Sweep, rows: Sequence[dict[str, Any]], session: dict[str, A
                         "success_rate": _rate(sum(r["outcome"] == CONVERGED for r in b), len(b)),
                     }
                 )
-            ratios = [r["path_ratio"] for r in conv if math.isfinite(r["path_ratio"])]
+            ratios = [
+                r["path_ratio"] for r in conv
+                if math.isfinite(r["path_ratio"]) and r["straight_line_m"] >= MIN_STRAIGHT_LINE_M
+            ]
             table.append(
                 {
                     "law": law.label,
