@@ -6,6 +6,7 @@ import dataclasses
 import io
 import json
 import math
+import os
 import time
 
 import cv2
@@ -81,7 +82,12 @@ def test_frame_clock_waits_for_the_next_frame_and_skips_to_the_newest_after_an_o
 
 def test_at_a_rate_the_machine_holds_the_loop_runs_within_2_percent_of_it_without_drops(default_scenario):
     """25 Hz with ideal features and recording: about 1 ms of work per 40 ms period (the margin covers the
-    scheduling delays of a shared 2-core machine; vsp bench measures the demanding rates)."""
+    scheduling delays of a shared 2-core machine; vsp bench measures the demanding rates). When other processes
+    keep more runnable threads than there are cores, no rate is one "the machine can hold" (sleeps overshoot by tens
+    of ms): the test is skipped, saying so."""
+    load, cores = os.getloadavg()[0], os.cpu_count() or 1
+    if load > cores:
+        pytest.skip(f"machine saturated by other processes (load average {load:.1f} on {cores} cores)")
     s = _endless(default_scenario, 25.0, features="ideal")
     out = io.BytesIO()
     with Recorder(out) as rec:
