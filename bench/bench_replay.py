@@ -26,11 +26,14 @@ from pathlib import Path
 from typing import Callable
 
 from vsp.analysis import feature_table, load_recording, pose_table, write_csv
+from vsp.analysis.recording import ReadReport, RecordingHeader, iter_frames
 from vsp.analysis.plots import save_plot
 from vsp.pipeline import run_scenario
+from vsp.pipeline.loop import ServoLoop
 from vsp.replay import replay
 from vsp.scenario import load_scenario
 from vsp.scenarios import resolve
+from vsp.source.frame import Frame
 
 
 def _record(path: Path, frames: int) -> None:
@@ -52,6 +55,26 @@ class _Timing:
             wall.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
         self.best, self.median, self.cpu = min(wall), statistics.median(wall), statistics.median(cpu)
+
+
+def _cpu_budget(path: Path, repeat: int) -> tuple[float, float, float]:
+    """Thread CPU ms per frame (best of ``repeat``, load-insensitive): reading a frame (image decoded), the
+    pipeline's ``ServoLoop.process`` on it, and a whole single-threaded replay."""
+    read, process, whole = [], [], []
+    for _ in range(repeat):
+        c0 = time.thread_time()
+        frames = list(iter_frames(path, ReadReport(str(path), 0), header := RecordingHeader(), images=True))
+        read.append((time.thread_time() - c0) / len(frames))
+        loop = ServoLoop(load_scenario(resolve("default")).replace(**{
+            k: header.scenario[k] for k in ("name", "max_iterations", "gain")}))  # type: ignore[index]
+        c0 = time.thread_time()
+        for fr in frames:
+            loop.process(Frame(fr.index, fr.t, fr.image, fr.cMo_true))
+        process.append((time.thread_time() - c0) / len(frames))
+        c0 = time.thread_time()
+        replay(path, prefetch=False)
+        whole.append((time.thread_time() - c0) / len(frames))
+    return min(read) * 1e3, min(process) * 1e3, min(whole) * 1e3
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,6 +100,11 @@ def main(argv: list[str] | None = None) -> int:
             note = "bit-identical" if getattr(tm.result, "identical", False) else "differs (what-if)"
             rows.append((label, f"{n / tm.best:.0f} frames/s = {n / tm.best / rate:.1f}x real time",
                          f"median {n / tm.median / rate:.1f}x; {tm.cpu / n * 1e3:.2f} CPU-ms/frame; {note}"))
+        r_ms, p_ms, w_ms = _cpu_budget(rec_replay, args.repeat)
+        rows.append(("CPU budget per frame (thread CPU time)",
+                     f"{w_ms:.2f} ms = {1e3 / w_ms / rate:.1f}x real time on one core",
+                     f"read + decode {r_ms:.2f} ms, ServoLoop.process {p_ms:.2f} ms, replay's own work "
+                     f"{w_ms - r_ms - p_ms:.2f} ms (single thread, set-up included)"))
         size_mb = os.path.getsize(rec_extract) / 1e6
         tm = _Timing(lambda: load_recording(rec_extract), args.repeat)
         rec = tm.result
