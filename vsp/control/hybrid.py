@@ -66,6 +66,10 @@ class Hybrid(ControlLaw):
     def reset(self) -> None:
         self._partial_pose.reset()
 
+    def partial_pose(self, obs: Observation) -> PartialPose:
+        """This frame's partial pose from the law's source (raises DegenerateGeometry when there is none)."""
+        return self._partial_pose.estimate(obs)
+
     def reference(self, obs: Observation, pp: PartialPose) -> ReferencePoint:
         return select_reference_point(self.reference_point, obs, self._xy_star, pp)
 
@@ -82,7 +86,7 @@ class Hybrid(ControlLaw):
 
     def compute(self, obs: Observation, t: float) -> Command:
         try:
-            pp = self._partial_pose.estimate(obs)
+            pp = self.partial_pose(obs)
             ref = self.reference(obs, pp)
         except DegenerateGeometry as e:
             return Command.stop(np.zeros(6), "singular", reason=str(e))

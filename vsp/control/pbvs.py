@@ -65,6 +65,10 @@ class PBVS(ControlLaw):
     def reset(self) -> None:
         self._partial_pose.reset()
 
+    def partial_pose(self, obs: Observation) -> PartialPose:
+        """This frame's partial pose from the law's source (raises DegenerateGeometry when there is none)."""
+        return self._partial_pose.estimate(obs)
+
     def features(self, pp: PartialPose) -> np.ndarray:
         """s = (c*tc (m), theta u of c*Rc (rad))."""
         return np.concatenate([pp.cdtc_over_d * metric_scale(pp, self.goal), pp.thetau])
@@ -77,7 +81,7 @@ class PBVS(ControlLaw):
 
     def compute(self, obs: Observation, t: float) -> Command:
         try:
-            pp = self._partial_pose.estimate(obs)
+            pp = self.partial_pose(obs)
         except DegenerateGeometry as e:
             return Command.stop(np.zeros(6), "singular", reason=str(e))
         error = self.features(pp)

@@ -20,6 +20,10 @@ from vsp.target import TargetModel
 Array = NDArray[np.float64]
 
 
+class DegenerateGeometry(ValueError):
+    """The measured points do not determine the 3-D data a law asked for (pose, homography, partial pose)."""
+
+
 @dataclass
 class Observation:
     """Features measured in one frame.
@@ -63,10 +67,16 @@ class Observation:
         return len(self.indices) == len(self.target.points)
 
     def pose(self) -> Array:
-        """Pose cMo of the known target estimated from the measured points (vpPose), with the controller's intrinsics."""
+        """Pose cMo of the known target estimated from the measured points (vpPose), with the controller's intrinsics.
+
+        Raises :class:`DegenerateGeometry` when the estimation fails.
+        """
         if "cMo" not in self._cache:
             cam = self.intrinsics
-            cMo, residual = estimate_pose(self.points_o, self.uv, cam.px, cam.py, cam.u0, cam.v0)
+            try:
+                cMo, residual = estimate_pose(self.points_o, self.uv, cam.px, cam.py, cam.u0, cam.v0)
+            except (RuntimeError, ValueError) as e:
+                raise DegenerateGeometry(f"pose estimation: {e}") from None
             self._cache["cMo"] = cMo
             self._cache["pose_residual_px"] = residual
         return self._cache["cMo"]

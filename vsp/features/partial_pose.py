@@ -19,8 +19,12 @@ and, for a point of the plane whose desired image is p*, ``Z / Z* = (H p*)_z`` a
 - a pose estimate of the known target, current and desired (d* then is known), :func:`partial_pose_from_poses`;
   with ``depth = "true"`` the simulation's true poses.
 
-:class:`PartialPoseEstimator` picks the source a scenario's ``depth`` key names and keeps the plane normal from one
-frame to the next (n* is constant; it disambiguates the two physical solutions of the decomposition).
+:class:`PartialPoseEstimator` picks the source a scenario's ``depth`` key names. For the homography it keeps one
+estimate of the plane normal n* (a constant of the desired view): the decomposition's normal from the frame that
+observed it best so far (largest |t/d*|; near the goal t -> 0 and n* is not observable, measurement noise then makes
+the decomposition's normal wander by tens of degrees), and computes every frame's (R, t/d*) from H and that normal.
+The first frame's normal is the physical solution closest to the desired optical axis (the target faces the desired
+camera).
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vsp.camera import CameraIntrinsics
 from vsp.features.homography import HomographyDecomposition
-from vsp.features.observation import Observation
+from vsp.features.observation import DegenerateGeometry, Observation
 from vsp.geometry import inverse, thetau_from_rotation
 
 Array = NDArray[np.float64]
@@ -43,8 +47,6 @@ log = logging.getLogger(__name__)
 PARTIAL_POSE_SOURCES = ("homography", "pose", "true")
 
 
-class DegenerateGeometry(ValueError):
-    """The measured points do not determine a partial pose (too few, collinear, the camera on the plane...)."""
 
 
 def _homogeneous(xy: ArrayLike) -> Array:
@@ -139,16 +141,45 @@ def partial_pose_from_poses(cMo: ArrayLike, cdMo: ArrayLike, source: str = "pose
     return PartialPose(R, t_over_d, n_star, R + np.outer(t_over_d, n_star), d_star, source)
 
 
+def motion_from_homography(H: ArrayLike, n_star: ArrayLike) -> tuple[Array, Array]:
+    """(R, t/d*) from a Euclidean homography ``H = R + (t/d*) n*^T`` (scaled, middle singular value 1) and a known
+    plane normal ``n_star``.
+
+    Vectors of the plane's direction (orthogonal to n*) keep their image under H: ``R a = H a``, ``R b = H b``, and
+    ``R n* = H a x H b`` for a right-handed (a, b, n*); R is the rotation closest to ``[Ha, Hb, Ha x Hb] [a, b, n*]^T``
+    (SVD) and ``t/d* = (H - R) n*``. Unlike the decomposition this stays well conditioned when t -> 0, where n* is
+    not observable from H.
+    """
+    H = np.asarray(H, dtype=float).reshape(3, 3)
+    n = np.asarray(n_star, dtype=float).reshape(3)
+    n = n / np.linalg.norm(n)
+    a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    Ha, Hb = H @ a, H @ b
+    M = np.column_stack([Ha, Hb, np.cross(Ha, Hb)]) @ np.column_stack([a, b, n]).T
+    U, _, Vt = np.linalg.svd(M)
+    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    return R, (H - R) @ n
+
+
 def partial_pose_from_homography(
-    uv_star: ArrayLike, uv: ArrayLike, intrinsics: CameraIntrinsics, reference_normal: ArrayLike | None = None
-) -> PartialPose:
+    uv_star: ArrayLike,
+    uv: ArrayLike,
+    intrinsics: CameraIntrinsics,
+    reference_normal: ArrayLike | None = None,
+    known_normal: ArrayLike | None = None,
+) -> tuple[PartialPose, float]:
     """Partial pose from the homography between the desired (``uv_star``) and current (``uv``) pixels of the plane.
 
     :meth:`vsp.features.homography.HomographyDecomposition.from_pixels` estimates ``p ~ G p*`` (native normalised
     DLT), forms ``H = A^-1 G A`` with the controller's intrinsics ``A`` and decomposes it natively; of the solutions
     (best first: fewest points behind a camera, then the normal closest to ``reference_normal``, None: the optical
-    axis of c*) the first is taken. Raises :class:`DegenerateGeometry` on degenerate input (fewer than 4 points,
-    collinear points).
+    axis of c*) the first is taken. With ``known_normal`` the motion is computed from H and that normal instead
+    (:func:`motion_from_homography`).
+
+    Returns the partial pose and |t/d*| of the decomposition's own solution (how well this frame observes n*).
+    Raises :class:`DegenerateGeometry` on degenerate input (fewer than 4 points, collinear points).
     """
     uv_star = np.ascontiguousarray(uv_star, dtype=float).reshape(-1, 2)
     uv = np.ascontiguousarray(uv, dtype=float).reshape(-1, 2)
@@ -161,8 +192,14 @@ def partial_pose_from_homography(
     if dec.solutions and dec.solutions[0].violations:
         log.debug("homography decomposition: best solution puts %d point(s) behind a camera",
                   dec.solutions[0].violations)
-    return PartialPose(np.asarray(dec.R), np.asarray(dec.t_over_d), np.asarray(dec.n_star), np.asarray(dec.H), None,
-                       "homography")
+    observability = 0.0 if dec.pure_rotation else float(np.linalg.norm(dec.t_over_d))
+    H = np.asarray(dec.H)
+    if known_normal is None:
+        R, t_over_d, n_star = np.asarray(dec.R), np.asarray(dec.t_over_d), np.asarray(dec.n_star)
+    else:
+        n_star = np.asarray(known_normal, dtype=float) / np.linalg.norm(known_normal)
+        R, t_over_d = motion_from_homography(H, n_star)
+    return PartialPose(R, t_over_d, n_star, H, None, "homography"), observability
 
 
 class PartialPoseEstimator:
@@ -195,9 +232,11 @@ class PartialPoseEstimator:
         self.cdMo = None if cdMo is None else np.asarray(cdMo, dtype=float)
         self.cdMo_true = None if cdMo_true is None else np.asarray(cdMo_true, dtype=float)
         self._normal: Array | None = None
+        self._normal_observability = -1.0
 
     def reset(self) -> None:
         self._normal = None
+        self._normal_observability = -1.0
 
     def estimate(self, obs: Observation) -> PartialPose:
         """The partial pose for the points measured in ``obs`` (cached in the observation)."""
@@ -205,14 +244,14 @@ class PartialPoseEstimator:
         if key in obs._cache:
             return obs._cache[key]
         if self.source == "homography":
-            pp = partial_pose_from_homography(self.uv_star[obs.indices], obs.uv, obs.intrinsics, self._normal)
-            self._normal = pp.n_star
+            uv_star = self.uv_star[obs.indices]
+            pp, observability = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics, self._normal)
+            if observability > self._normal_observability:
+                self._normal, self._normal_observability = pp.n_star, observability
+            else:
+                pp, _ = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics, self._normal, self._normal)
         elif self.source == "pose":
-            try:
-                cMo = obs.pose()
-            except ValueError as e:
-                raise DegenerateGeometry(f"pose estimation: {e}") from None
-            pp = partial_pose_from_poses(cMo, self.cdMo, "pose")  # type: ignore[arg-type]
+            pp = partial_pose_from_poses(obs.pose(), self.cdMo, "pose")  # type: ignore[arg-type]
         else:
             if obs.cMo_true is None:
                 raise ValueError("depth = 'true' needs a simulated source that knows the true pose")
