@@ -147,8 +147,8 @@ def test_pbvs_and_2_1_2_d_converge_with_20_percent_intrinsics_errors(default_sce
 
 @pytest.mark.parametrize("factors", [(1.2, 0.8, 1.2, 0.8), (0.8, 1.2, 0.8, 1.2)])
 def test_2_1_2_d_also_converges_with_opposite_errors_on_px_and_py(default_scenario, factors):
-    """A 50% aspect-ratio error: 2 1/2 D still converges at its usual rate (PBVS and IBVS converge too, but more than
-    3 times slower from this start: see docs/laws.md)."""
+    """A 50% aspect-ratio error: 2 1/2 D still converges within 600 frames (it takes ~460; 325 without errors), while
+    PBVS and IBVS are still 0.2-0.8 px off after 1500 (a slow mode, see docs/laws.md)."""
     s = default_scenario.replace(features="ideal", law="hybrid", depth="homography", max_iterations=600,
                                  out_of_view="continue", errors=ErrorsSection(intrinsics_factor=factors))
     summary = run_scenario(s)

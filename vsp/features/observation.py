@@ -86,7 +86,8 @@ class Observation:
 
         ``"true"``: ground truth (simulation only); ``"pose"``: from the estimated pose of the known target;
         ``"desired"``: the desired depths Z* (``desired_depths``, indexed like ``target.points``).
-        ``"homography"`` is provided by the homography feature module.
+        ``"homography"`` needs the desired image and the controller's d^*: the laws compute it from the partial pose
+        (:class:`vsp.features.partial_pose.PartialPoseEstimator`, Z = (Z/Z*) (Z*/d*) d^*).
         """
         if source == "true":
             if self.cMo_true is None:
