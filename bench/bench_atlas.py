@@ -9,13 +9,16 @@ clock (robust to other load on the machine): microseconds per iteration in total
 runner around it; runs and iterations per second per core.
 
 Target sweep: ``--runs`` runs (default 10,000) of the IBVS variants and of every other law, up to 500 iterations
-each, on the local process pool (``--workers``, default every core), wall clock.
+each, on the local process pool (``--workers``, default every core): wall clock, and the CPU time of the pool's
+workers (``getrusage(RUSAGE_CHILDREN)``), whose sum divided by the worker count is the wall time the sweep takes on
+otherwise idle cores.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -106,11 +109,14 @@ def target(runs: int, workers: int | None, laws: str) -> dict[str, object]:
     poses = max(1, runs // n_per_pose)
     sweep = loads_sweep(TARGET.format(poses=poses, laws=laws))
     out = Path(tempfile.mkdtemp(prefix="vsp-bench-atlas-"))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     try:
         store, report = run_sweep(sweep, out, workers=workers, progress=sys.stderr.isatty())
         rows = store.rows()
     finally:
         shutil.rmtree(out, ignore_errors=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the pool's workers, reaped when the pool closed
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     return {
         "runs": len(rows),
         "laws": ", ".join(v.label for v in sweep.laws),
@@ -122,6 +128,9 @@ def target(runs: int, workers: int | None, laws: str) -> dict[str, object]:
         "iter_per_s": report.iterations_per_s,
         "iter_per_s_core": report.iterations_per_s / report.workers,
         "projected_10k_s": report.wall_s * 10000 / max(len(rows), 1),
+        "worker_cpu_s": cpu,
+        "iter_per_cpu_s": report.iterations / cpu if cpu > 0 else float("nan"),
+        "idle_10k_s": cpu / report.workers * 10000 / max(len(rows), 1),
     }
 
 
@@ -182,14 +191,16 @@ def main() -> int:
     if not args.skip_target:
         choices = {"ibvs": [IBVS_LAWS], "all": [ALL_LAWS], "both": [IBVS_LAWS, ALL_LAWS]}[args.laws]
         print(f"\nTarget sweep: {args.runs} runs, up to 500 iterations, process pool, wall clock:\n")
-        print("| laws | runs | workers | wall s | mean iter/run | runs/s | iter/s | iter/s/core | 10,000 runs in |")
-        print("|---|---|---|---|---|---|---|---|---|")
+        print("| laws | runs | workers | wall s | mean iter/run | runs/s | iter/s | iter/s/core | 10,000 runs in "
+              "| worker CPU s | iter per CPU s | 10,000 runs on idle cores |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for laws in choices:
             r = target(args.runs, args.workers, laws)
             print(
                 f"| {r['laws']} | {r['runs']} | {r['workers']} | {r['wall_s']:.1f} | {r['mean_iter']:.0f} | "
                 f"{r['runs_per_s']:.1f} | {r['iter_per_s']:.0f} | {r['iter_per_s_core']:.0f} | "
-                f"{r['projected_10k_s']:.0f} s |",
+                f"{r['projected_10k_s']:.0f} s | {r['worker_cpu_s']:.0f} | {r['iter_per_cpu_s']:.0f} | "
+                f"{r['idle_10k_s']:.0f} s |",
                 flush=True,
             )
     print(f"\nload average at the end: {os.getloadavg()[0]:.2f}")

@@ -72,7 +72,9 @@ def _main(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         print(markdown_report(summary), end="")
-        if not interrupted:
+        if not interrupted and session["runs"] == 0:
+            print(f"\nall {sweep.n_runs} runs were already done; results in {out}")
+        elif not interrupted:
             print(
                 f"\n{session['runs']} runs this session ({session['already_done']} already done) in "
                 f"{session['wall_s']:.1f} s on {session['engine']} x{session['workers']}: "
