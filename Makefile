@@ -50,5 +50,9 @@ demo: install
 test: install
 	$(PYTHON) -m pytest -q
 
+# docs/reproductions.md and docs/figures/: the seed papers' claims, ideal and rendered features (a few minutes)
+figures: install
+	$(PYTHON) -m vsp reproduce --rendered
+
 clean:
 	rm -rf build out .pytest_cache

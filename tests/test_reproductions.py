@@ -1,0 +1,225 @@
+"""The seed papers' claims, reproduced in ideal-feature mode (``vsp.reproduce``, docs/reproductions.md).
+
+Each claim's reproduction runs once per module (quick settings: fewer seeds, starts and sweep points); the tests
+assert the qualitative result with margins, and record where vsp disagrees with the paper (claims 3, 4, 6) so that
+a change of behaviour shows up here and in the document.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vsp.cli import main
+from vsp.reproduce import reproduce_claim
+from vsp.reproduce.result import ClaimResult
+from vsp.reproduce.stability import (
+    closed_loop_matrix,
+    d_star_interval_m,
+    d_star_ratio_interval,
+    min_symmetric_eigenvalue,
+    worst_case_eigenvalue,
+)
+from vsp.scenario import load_scenario
+from vsp.scenarios import builtin_names, resolve
+
+_CACHE: dict[int, ClaimResult] = {}
+
+
+def claim(n: int) -> ClaimResult:
+    """Claim ``n`` reproduced once (ideal features, quick settings, in this process)."""
+    if n not in _CACHE:
+        _CACHE[n] = reproduce_claim(n, "ideal", figures=None, quick=True, workers=1)
+    return _CACHE[n]
+
+
+def v(n: int, key: str) -> float:
+    return float(claim(n).value(key))
+
+
+# -- claim 1 --------------------------------------------------------------------------------------------------------
+def test_claim1_ibvs_current_retreats_along_the_optical_axis_with_straight_image_paths_until_stopped():
+    r = claim(1)
+    assert str(r.value("ibvs_current_status")).startswith("diverged")  # the 10 m safety distance
+    assert v(1, "ibvs_current_max_distance") > 10.0  # from 0.5 m
+    assert abs(v(1, "ibvs_current_rotation")) < 1e-6  # never turned
+    assert v(1, "ibvs_current_path_deviation") < 1e-6  # straight lines toward the principal point (px)
+    # without the distance bound, the rank-2 singularity at infinity stops it (condition number > 1e6)
+    assert str(r.value("ibvs_current_unbounded_status")).startswith("singular")
+    assert v(1, "ibvs_current_unbounded_condition") > 1e6
+    assert v(1, "ibvs_current_unbounded_distance") > v(1, "ibvs_current_max_distance")
+
+
+def test_claim1_ibvs_desired_advances_lines_and_2half_d_rotate_in_place():
+    r = claim(1)
+    assert str(r.value("ibvs_desired_status")).startswith("target_lost")
+    assert v(1, "ibvs_desired_min_distance") < 0.8 * 0.5  # moved toward the target
+    assert abs(v(1, "ibvs_desired_rotation")) < 1e-6
+    assert r.value("lines_status") == "converged"
+    assert v(1, "lines_max_rho_error") < 0.01  # px: the rho errors stay at zero
+    assert v(1, "lines_initial_theta_error") == pytest.approx(180.0, abs=1e-6)
+    assert v(1, "lines_path_length") < 1e-3 and v(1, "lines_off_axis_rotation") < 1e-6  # mm; pure w_z
+    assert r.value("hybrid_status") == "converged" and v(1, "hybrid_path_length") < 1e-3
+    assert r.holds
+
+
+# -- claim 2 --------------------------------------------------------------------------------------------------------
+def test_claim2_the_search_finds_a_stable_equilibrium_with_a_pixel_of_residual_far_from_the_goal():
+    r = claim(2)
+    eq = r.data["equilibrium"]
+    assert eq.stable and np.all(eq.eigenvalues.real > 0.5)  # J = I + O(|e|)
+    assert 0.3 < eq.residual_px < 3.0
+    assert eq.translation_error_m > 1.0 and eq.rotation_error_deg > 45.0
+    assert eq.law_residual < 1e-10
+    assert r.value("start_matches_shipped") == "yes"
+
+
+def test_claim2_ibvs_current_stops_in_the_local_minimum_and_ibvs_desired_reaches_the_goal_from_the_same_start():
+    r = claim(2)
+    assert r.value("current_atlas_outcome") == "local_minimum"
+    assert v(2, "current_velocity_ratio") < 1e-3
+    assert 0.3 < v(2, "current_residual_px") < 3.0
+    assert v(2, "current_final_translation_m") > 1.0
+    assert r.value("desired_status") == "converged"
+    assert v(2, "desired_final_translation_mm") < 10.0
+    assert r.holds
+
+
+# -- claim 3 --------------------------------------------------------------------------------------------------------
+def test_claim3_the_pbvs_pose_is_noise_sensitive_but_the_closed_loop_averages_the_trajectory_scatter():
+    r = claim(3)
+    top = len(r.data["levels"]) - 1  # quick: levels 0 and 2 px
+    assert r.data["levels"][top] == 2.0
+    assert v(3, f"static_r_{top}") > 5.0  # deg RMS at 2 px: flips to the planar target's other pose
+    assert v(3, f"static_flip_{top}") > 5.0  # %
+    scatter = v(3, f"pbvs_scatter_max_{top}")
+    assert 0.5 < scatter < 0.05 * 1e3 * v(3, "pbvs_path_length")  # mm: visible, but well under 5% of the path
+    assert v(3, "scatter_ratio") < 1.0  # IBVS (Z from the same pose) scatters more: the paper's claim not reproduced
+
+
+# -- claim 4 --------------------------------------------------------------------------------------------------------
+def test_claim4_2half_d_converges_under_coarse_calibration_and_rough_d_star_with_a_straight_path_when_exact():
+    r = claim(4)
+    assert r.value("exact_status") == "converged"
+    assert v(4, "exact_reference_deviation") < 0.5  # px: a straight image line
+    assert r.value("coarse_status") == "converged" and v(4, "coarse_min_margin") > 0.0
+    assert r.value("rough-depth_status") == "converged"
+    assert v(4, "coarse_reference_deviation") > 5.0 * v(4, "exact_reference_deviation")
+
+
+def test_claim4_with_50pc_errors_the_law_converges_but_the_target_leaves_the_image():
+    r = claim(4)
+    assert str(r.value("bad_status")).startswith("target_lost")
+    assert r.value("bad_continue_status") == "converged"
+    assert v(4, "bad_continue_min_margin") < 0.0
+
+
+# -- claim 5 --------------------------------------------------------------------------------------------------------
+def test_claim5_interval_function_on_the_papers_example_and_its_algebra():
+    lo, hi = d_star_ratio_interval(0.364)
+    assert lo * hi == pytest.approx(1.0)
+    lo_cm, hi_cm = d_star_interval_m(0.364, 50.0)
+    assert lo_cm == pytest.approx(10.85, abs=0.05) and hi_cm == pytest.approx(230.5, abs=0.1)
+    assert lo_cm < 12.0 and hi_cm > 211.0  # wider than the paper's example (both sufficient)
+    assert d_star_ratio_interval(0.0) == pytest.approx((3.0 - 2.0 * math.sqrt(2.0), 3.0 + 2.0 * math.sqrt(2.0)))
+    # the closed loop matrix: identity with exact d^*, eigenvalues nu and 1 otherwise
+    Q = closed_loop_matrix(0.1, -0.2, np.array([0.3, -0.2, 0.5]), 1.0)
+    np.testing.assert_allclose(Q, np.eye(6), atol=1e-12)
+    Q = closed_loop_matrix(0.1, -0.2, np.array([0.3, -0.2, 0.5]), 2.5)
+    np.testing.assert_allclose(sorted(np.linalg.eigvals(Q).real), [1, 1, 1, 2.5, 2.5, 2.5], atol=1e-9)
+    assert min_symmetric_eigenvalue(Q) < 2.5
+    # brute force: sym(Q) > 0 everywhere on the cone just inside the bounds, not everywhere just outside
+    assert worst_case_eigenvalue(1.01 * lo, 0.364, 500) > 0.0 > worst_case_eigenvalue(0.95 * lo, 0.364, 500)
+    assert worst_case_eigenvalue(0.99 * hi, 0.364, 500) > 0.0 > worst_case_eigenvalue(1.05 * hi, 0.364, 500)
+    with pytest.raises(ValueError, match="tau"):
+        d_star_ratio_interval(-0.1)
+    with pytest.raises(ValueError, match="d\\*"):
+        d_star_interval_m(0.364, 0.0)
+
+
+def test_claim5_runs_inside_the_interval_converge():
+    r = claim(5)
+    runs = r.data["sweep"]
+    lo, hi = d_star_ratio_interval(0.364)
+    inside = [x for x in runs if lo < x.ratio < hi and x.outcome != "invalid_start"]
+    assert len(inside) >= 6
+    assert all(x.outcome == "converged" for x in inside), [(x.ratio, x.pose, x.outcome) for x in inside]
+    assert r.holds
+
+
+# -- claim 6 --------------------------------------------------------------------------------------------------------
+def test_claim6_ibvs_and_pbvs_fail_on_the_seed_displacement_and_the_planned_law_converges_in_view():
+    r = claim(6)
+    for law in ("ibvs-current", "ibvs-desired", "pbvs"):
+        assert not str(r.value(f"{law}_status")).startswith("converged"), law
+    for law in ("planned-known", "planned"):
+        assert r.value(f"{law}_status") == "converged", law
+        assert v(6, f"{law}_min_margin") > 0.0
+    assert v(6, "plan_difference_d_only") < 1e-6  # px: the plan does not depend on d* (seed 002, Section 3)
+
+
+def test_claim6_the_plan_with_intrinsic_errors_differs_from_the_exact_one_at_its_middle_only():
+    r = claim(6)
+    exact, wrong = (np.asarray(r.data["runs"][k].plan["uv"]) for k in ("planned", "planned-errors"))
+    np.testing.assert_allclose(wrong[0], exact[0], atol=1e-6)  # the same initial and desired images
+    np.testing.assert_allclose(wrong[-1], exact[-1], atol=1e-6)
+    assert v(6, "plan_difference_max") > 10.0  # px: hypothesis H1 holds only approximately (see the document)
+
+
+# -- claim 7 --------------------------------------------------------------------------------------------------------
+def test_claim7_hybrid_t_moves_the_camera_on_a_straight_line_and_keeps_the_target_in_view():
+    r = claim(7)
+    assert r.value("nearest-border_status") == "converged"
+    length_mm = 1e3 * v(7, "nearest-border_path_length")
+    assert v(7, "nearest-border_deviation") < 0.01 * length_mm
+    assert v(7, "deviation_4x_rate") < 0.5 * v(7, "nearest-border_deviation")  # first order in the period
+    assert v(7, "nearest-border_min_margin") >= 0.0
+    # from the same start the centroid and PBVS lose a corner
+    assert str(r.value("centroid_status")).startswith("target_lost")
+    assert str(r.value("pbvs_status")).startswith("target_lost")
+
+
+# -- the built-in scenarios and the commands -----------------------------------------------------------------------
+@pytest.mark.parametrize("name", [n for n in builtin_names() if n.startswith("paper:")])
+def test_every_paper_scenario_loads_and_describes_itself(name):
+    from vsp.cli.scenarios import description
+
+    s = load_scenario(resolve(name))
+    assert s.name == "paper-" + name[len("paper:"):]
+    text = description(name)
+    assert text.endswith(".") and 20 < len(text) < 200
+
+
+def test_vsp_scenarios_lists_each_builtin_scenario_with_its_description(capsys):
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    names = [line.split()[0] for line in lines]
+    assert names == builtin_names()
+    assert sum(n.startswith("paper:") for n in names) >= 7
+    assert all(len(line.split(None, 1)) == 2 for line in lines)
+
+
+def test_vsp_run_runs_a_paper_scenario(tmp_path, capsys):
+    assert main(["run", "paper:rotation180-hybrid", "--out", str(tmp_path / "r.mcap"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["status"] == "converged" and summary["scenario"] == "paper-rotation180-hybrid"
+
+
+def test_vsp_reproduce_writes_the_document_the_figure_and_the_numbers(tmp_path, capsys):
+    assert main(["reproduce", "--claims", "1", "--out", str(tmp_path), "--quick"]) == 0
+    doc = (tmp_path / "reproductions.md").read_text()
+    assert "## 1. 180 deg rotation about the optical axis" in doc and "| quantity | ideal | rendered |" in doc
+    png = tmp_path / "figures" / "claim1-rotation180.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    record = json.loads((tmp_path / "figures" / "claim1.json").read_text())
+    assert record["modes"]["ideal"]["holds"] is True
+    assert "figures/claim1-rotation180.png" in doc
+
+
+@pytest.mark.parametrize("bad, message", [("9", "no claim 9"), ("1,x", "'x' is not a claim number"), (",", "at least")])
+def test_vsp_reproduce_rejects_unknown_claims(tmp_path, capsys, bad, message):
+    assert main(["reproduce", "--claims", bad, "--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err

@@ -1,0 +1,150 @@
+"""Claim 6 (seed 002, Section 5): image-space path planning on a large displacement.
+
+The seed's displacement between the initial and the desired camera: translation (30, 55, 12) cm, rotation theta-u
+(28, 78, 147) deg. Classical IBVS (either interaction matrix) and PBVS fail there; the planned image trajectories,
+tracked by IBVS with a feed-forward term, converge with every point in view, and the trajectories planned from the
+homography are practically identical with and without 20% errors on the intrinsics and on d* (Figs. 6-7).
+
+The scene is the planning engineer's (``tests/test_planned_law.py``): the optical axes are 58 deg apart, so a
+wide-angle camera (f = 200 px, 640 x 480) sees a 0.8 m tag about 4.4 m away from both poses.
+
+Every scenario runs as the pipeline does (``out_of_view = "stop"``); IBVS and PBVS are run again in ideal mode with
+``out_of_view = "continue"`` to show where they would have gone. The plans compared are the whole plans each run
+makes at its first frame (``/vsp/plan``), in the controller's pixels.
+
+Scenarios: ``paper:planning-ibvs-current``, ``-ibvs-desired``, ``-pbvs``, ``-planned-known``, ``-planned``,
+``-planned-errors``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from vsp.reproduce.result import ClaimResult
+from vsp.reproduce.runs import RecordedRun, paper_scenario, record_run
+
+SEEDS = "[002]"
+CLAIM = (
+    "Path planning: the seed's experiment has a large displacement between initial and desired camera "
+    "poses (translation about (30, 55, 12) cm, rotation theta-u about (28, 78, 147) deg) where classical "
+    "IBVS and PBVS fail; planned converges with all points in view; planned trajectories nearly identical"
+    " with and without 20% intrinsic and d* errors (the seed's figures 6 and 7). "
+)
+NUMBER = 6
+SLUG = "path-planning"
+TITLE = "Path planning in the image on seed 002's large displacement"
+CLASSICAL = ("ibvs-current", "ibvs-desired", "pbvs")
+PLANNED = ("planned-known", "planned", "planned-errors")
+NEARLY_IDENTICAL_PX = 10.0
+
+
+def plan_pixels(run: RecordedRun) -> np.ndarray:
+    """(k, N, 2) the whole plan a ``planned`` run made at its first frame (controller's pixels)."""
+    if run.plan is None:
+        raise ValueError(f"{run.label}: the recording has no /vsp/plan (law {run.scenario.law!r})")
+    return np.asarray(run.plan["uv"], dtype=float)
+
+
+def plan_difference(a: RecordedRun, b: RecordedRun) -> tuple[float, float]:
+    """Largest and mean distance (px) between the plans of ``a`` and ``b`` over their common duration."""
+    pa, pb = plan_pixels(a), plan_pixels(b)
+    n = min(len(pa), len(pb))
+    d = np.linalg.norm(pa[:n] - pb[:n], axis=2)
+    return float(d.max()), float(d.mean())
+
+
+def tracked_difference(a: RecordedRun, b: RecordedRun) -> float:
+    """Largest distance (px) between the measured image paths of ``a`` and ``b`` over their common frames."""
+    n = min(a.rec.n_frames, b.rec.n_frames)
+    return float(np.nanmax(np.linalg.norm(a.rec.uv[:n] - b.rec.uv[:n], axis=2)))
+
+
+def tracking_error(run: RecordedRun) -> float:
+    """Largest |s - s*(t)| (px) while the plan runs."""
+    if run.rec.uv_plan is None:
+        return float("nan")
+    return float(np.nanmax(np.linalg.norm(run.rec.uv - run.rec.uv_plan, axis=2)))
+
+
+def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = False) -> ClaimResult:
+    """Run the six scenarios (and the out-of-view-continue reruns of IBVS/PBVS in ideal mode)."""
+    res = ClaimResult(NUMBER, SLUG, TITLE, mode, [f"paper:planning-{n}" for n in CLASSICAL + PLANNED])
+    runs = {n: record_run(paper_scenario(f"planning-{n}", mode), label=n) for n in CLASSICAL + PLANNED}
+    reruns = {}
+    if mode == "ideal":
+        reruns = {n: record_run(paper_scenario(f"planning-{n}", "ideal", out_of_view="continue"),
+                                label=f"{n}, continue") for n in CLASSICAL}
+    res.data["runs"], res.data["reruns"] = runs, reruns
+    for n in CLASSICAL:
+        s = runs[n].summary
+        res.add(f"{n}_status", f"{n}: how the run ends", f"{s.status} ({s.reason})" if s.reason else s.status, "",
+                "fails")
+        if n in reruns:
+            r = reruns[n].summary
+            res.add(f"{n}_continue", f"{n}, out_of_view = continue: end, smallest border distance, farthest target",
+                    f"{r.status}, {r.min_border_margin_px:.0f} px, {r.max_target_distance_m:.3g} m")
+    for n in PLANNED:
+        s = runs[n].summary
+        res.add(f"{n}_status", f"{n}: how the run ends", f"{s.status} ({s.reason})" if s.reason else s.status, "",
+                "converges")
+        res.add(f"{n}_iterations", f"{n}: iterations", s.iterations)
+        res.add(f"{n}_min_margin", f"{n}: smallest distance of a point to the image border", s.min_border_margin_px,
+                "px", "all points in view")
+        res.add(f"{n}_final_error", f"{n}: final pose error", f"{1e3 * s.final_translation_error_m:.3g} mm, "
+                f"{s.final_rotation_error_deg:.3g} deg")
+        res.add(f"{n}_tracking", f"{n}: largest |s - s*(t)| while the plan runs", tracking_error(runs[n]), "px")
+    exact, wrong = runs["planned"], runs["planned-errors"]
+    dmax, dmean = plan_difference(exact, wrong)
+    res.add("plan_difference_max", "planned from the homography, with vs without the errors: largest distance "
+            "between the plans", dmax, "px", "practically identical")
+    res.add("plan_difference_mean", "the same, mean distance", dmean, "px")
+    res.add("tracked_difference_max", "the same for the followed image paths: largest distance",
+            tracked_difference(exact, wrong), "px")
+    longest = max(float(np.linalg.norm(np.diff(plan_pixels(exact)[:, j], axis=0), axis=1).sum())
+                  for j in range(plan_pixels(exact).shape[1]))
+    res.add("plan_difference_relative", "the same, relative to the longest planned image path", 100.0 * dmax / longest,
+            "%")
+    d_only = record_run(paper_scenario("planning-planned", mode, errors={"depth_factor": 1.2}), label="d* +20% only")
+    res.data["d_only"] = d_only
+    res.add("plan_difference_d_only", "the same with the d* error alone (exact intrinsics)",
+            plan_difference(exact, d_only)[0], "px", "independent of d*")
+    kmax, _ = plan_difference(runs["planned-known"], exact)
+    res.add("plan_known_vs_planar", "plans for the known target vs from the homography: largest distance", kmax, "px")
+    if mode == "ideal":
+        # Not the shipped scenario: the gain tests/test_planned_law.py uses under calibration errors (for context).
+        fast = record_run(paper_scenario("planning-planned-errors", "ideal", gain=2.0), label="planned-errors, gain 2")
+        res.data["gain2"] = fast
+        f = fast.summary
+        res.add("planned-errors_gain2", "planned-errors with gain 2 instead of 0.5: end, smallest border distance",
+                f"{f.status}, {f.min_border_margin_px:.1f} px")
+    for n in CLASSICAL:
+        res.check(f"{n} fails on this displacement", runs[n].summary.status != "converged", runs[n].summary.status)
+    for n in PLANNED:
+        s = runs[n].summary
+        res.check(f"{n} converges with every point in view", s.status == "converged" and s.min_border_margin_px >= 0,
+                  f"{s.status}, smallest border distance {s.min_border_margin_px:.1f} px")
+    res.check(f"the plans with and without 20% intrinsic and d* errors are practically identical "
+              f"(< {NEARLY_IDENTICAL_PX:g} px apart)", dmax < NEARLY_IDENTICAL_PX, f"{dmax:.3g} px apart")
+    if mode == "ideal":
+        res.notes.append(
+            f"The d* error alone leaves the plan unchanged ({float(res.value('plan_difference_d_only')):.2g} px: seed 002 "
+            "proves the planned image paths independent of d*). The intrinsic errors do not: the plans differ by up to "
+            f"{dmax:.3g} px ({float(res.value('plan_difference_relative')):.2g}% of the longest planned path). Seed 002's "
+            "argument rests on its hypothesis H1 (the initial error of the estimated homography propagates unchanged "
+            "along the path); the planner steps the estimated rotation theta-u and t/d* toward zero, and the rotations "
+            "along that path are not the calibration-error conjugates of the true ones (a conjugate of a rotation by a "
+            "non-orthogonal matrix is no rotation), so H1 holds at the start and at the end only - "
+            "tests/test_planning.py bounds the gap at 10% of the path on a 150 deg displacement; here it is more.")
+        res.notes.append(
+            f"With the errors, the planned pixels stay {10:g} px inside the image in the controller's (wrong) pixels; the "
+            "feed-forward term, computed with the wrong intrinsics and d^*, does not produce the planned motion, the "
+            f"tracking error reaches {float(res.value('planned-errors_tracking')):.3g} px and a corner leaves the image. "
+            "With the planned law's gain raised to 2 (as tests/test_planned_law.py does under calibration errors) the "
+            f"target stays in view ({res.value('planned-errors_gain2') if mode == 'ideal' else 'ideal mode only'}).")
+    if figures is not None:
+        from vsp.reproduce import plots
+
+        res.figures.append(plots.path_planning(runs, reruns, figures / f"claim6-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+    return res
