@@ -9,9 +9,9 @@ Every run ends in exactly one class, decided at the first iteration where one of
 4. ``local_minimum``: the camera has (almost) stopped while the error is above tolerance: ``|v| / (gain |e|)`` below
    ``local_minimum_ratio`` for ``local_minimum_patience`` iterations in a row, and ``|v|`` not larger than at the
    start of those iterations (``|v|`` the norm of the velocity screw asked for, ``|e|`` the norm of the image error in
-   normalized coordinates). Near a regular convergence this ratio stays of the order of the depth
-   (``v = -gain L^+ e`` with ``|L^+ e| >= |e| / |L|``), while at a local minimum ``e`` lies in the kernel of the law
-   and the ratio goes to zero. A camera that is slow but speeding up (the start of a planned trajectory, which leaves
+   normalized coordinates). Near a regular convergence ``e ~ L dx`` lies in the range of ``L``, so with
+   ``v = -gain L^+ e`` and ``|L^+ e| >= |e| / |L|`` the ratio stays of the order of the depth, while at a local
+   minimum ``e`` lies in the kernel of the law and the ratio goes to zero. A camera that is slow but speeding up (the start of a planned trajectory, which leaves
    with zero velocity) is not in a local minimum;
 5. ``diverged``: after the motion, the target origin is farther than ``safety.max_target_distance_m`` (or the pose is
    no longer finite);
