@@ -6,7 +6,8 @@ same rows, only in another order of completion.
 
 - ``workers = 1`` runs in this process (no pool).
 - ``workers = N > 1`` (default: every core) uses a ``multiprocessing`` pool of ``spawn``-ed processes.
-- ``ray = "local"`` starts a private Ray instance on this machine with ``workers`` CPUs, ``ray = "auto"`` or an
+- ``ray = "local"`` starts a private Ray instance on this machine with ``workers`` CPUs (and Ray's usage statistics
+  off, ``RAY_USAGE_STATS_ENABLED=0``, unless set otherwise), ``ray = "auto"`` or an
   address (``HOST:PORT``, ``ray://HOST:PORT``) joins a running cluster (vsp must be installed on every node).
   Ray is an optional dependency: ``pip install 'vsp[atlas]'``.
 """
@@ -33,6 +34,7 @@ from vsp.atlas.sweep import Sweep, sweep_from_plain
 log = logging.getLogger(__name__)
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+_RAY_USAGE_STATS = "RAY_USAGE_STATS_ENABLED"
 
 
 @dataclass
@@ -161,8 +163,11 @@ def _ray(address: str) -> Callable[[dict[str, Any], list[list[int]], int], Itera
         except ImportError:
             raise RuntimeError("--ray needs Ray: pip install 'vsp[atlas]' (or pip install ray)") from None
         started = False
+        usage_stats = os.environ.get(_RAY_USAGE_STATS)
         if not ray.is_initialized():
             if address == "local":
+                # A private instance on this machine: no usage report to Ray's servers (unless the user asks).
+                os.environ.setdefault(_RAY_USAGE_STATS, "0")
                 ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
                          runtime_env={"env_vars": {k: "1" for k in _THREAD_VARS}})
             else:
@@ -183,6 +188,8 @@ def _ray(address: str) -> Callable[[dict[str, Any], list[list[int]], int], Itera
         finally:
             if started:
                 ray.shutdown()
+            if usage_stats is None:
+                os.environ.pop(_RAY_USAGE_STATS, None)
 
     return engine
 
