@@ -101,20 +101,23 @@ def test_claim3_the_pbvs_pose_is_noise_sensitive_but_the_closed_loop_averages_th
 
 
 # -- claim 4 --------------------------------------------------------------------------------------------------------
-def test_claim4_2half_d_converges_under_coarse_calibration_and_rough_d_star_with_a_straight_path_when_exact():
+def test_claim4_2half_d_converges_under_20_and_50pc_calibration_errors_and_a_rough_d_star():
     r = claim(4)
-    assert r.value("exact_status") == "converged"
-    assert v(4, "exact_reference_deviation") < 0.5  # px: a straight image line
-    assert r.value("coarse_status") == "converged" and v(4, "coarse_min_margin") > 0.0
-    assert r.value("rough-depth_status") == "converged"
-    assert v(4, "coarse_reference_deviation") > 5.0 * v(4, "exact_reference_deviation")
+    for case in ("exact", "coarse", "bad", "rough-depth"):
+        assert r.value(f"{case}_status") == "converged", case
+        assert v(4, f"{case}_min_margin") > 0.0, case  # the target stayed in view
 
 
-def test_claim4_with_50pc_errors_the_law_converges_but_the_target_leaves_the_image():
-    r = claim(4)
-    assert str(r.value("bad_status")).startswith("target_lost")
-    assert r.value("bad_continue_status") == "converged"
-    assert v(4, "bad_continue_min_margin") < 0.0
+def test_claim4_with_exact_calibration_the_reference_point_moves_on_a_straight_image_line():
+    travel = v(4, "reference_travel")
+    assert travel > 100.0  # px
+    assert v(4, "exact_reference_deviation") < 0.01 * travel
+    assert v(4, "exact_reference_deviation_4x") < 0.5 * v(4, "exact_reference_deviation")  # sampling, first order
+    assert v(4, "coarse_reference_deviation") > 10.0 * v(4, "exact_reference_deviation")  # no longer straight
+
+
+def test_claim4_the_reference_point_decides_visibility_under_bad_calibration():
+    assert str(claim(4).value("bad_corner0")).startswith("target_lost")
 
 
 # -- claim 5 --------------------------------------------------------------------------------------------------------

@@ -1,8 +1,9 @@
 """Claim 4 (seeds 003 Section 6 and 000 Section 3): 2 1/2 D visual servoing under camera calibration errors.
 
 2 1/2 D (x, y, log Z, theta-u) on the homography between the current and the desired image (unknown planar target,
-d^* from the scenario), reference point: corner 0 (a measured point, so its image path is the one plotted). The
-displacement is seed 003's: a rotation theta-u of (28.1, -33.8, 96.1) deg between the initial and the desired camera
+d^* from the scenario), reference point: the law's default, the point of the target plane whose desired image is the
+centroid of the desired corners (seed 000 suggests a point near the centre of gravity to keep the target in view).
+The displacement is seed 003's: a rotation theta-u of (28.1, -33.8, 96.1) deg between the initial and the desired camera
 (Table 1 there), plus a translation of about 0.52 m.
 
 Runs: exact calibration; coarse (focal lengths +20%, principal point -20%); bad (+50%, -50%); exact intrinsics with
@@ -12,7 +13,9 @@ points still measured outside the image), which separates the law's convergence 
 
 With exact calibration the reference point's image error decreases as e(t) = e(0) exp(-lambda t) (the triangular
 interaction matrix decouples it, seed 000): its image path is a straight line. Measured: the largest distance of the
-path from the segment joining its ends.
+path (the true projection of the reference point, frame by frame) from the segment joining its ends; the exact case
+again at 4x the camera rate (what remains is the sampling's); and, for the bad calibration, the same run with
+corner 0 as the reference point (how much the choice of point matters).
 
 Scenarios: ``paper:hybrid-calibration-exact``, ``-coarse``, ``-bad``, ``-rough-depth``.
 """
@@ -57,12 +60,36 @@ def initial_partial_pose(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     return np.degrees(pp.thetau), d / np.linalg.norm(d)
 
 
+def reference_point_o(scenario: Scenario) -> np.ndarray:
+    """The law's reference point in the target frame: a corner, or for ``"centroid"`` the point of the target plane
+    whose desired pixel is the centroid of the desired corners' pixels (the centroid of pixels does not depend on
+    the intrinsics, so this is the point the law drives whatever its calibration)."""
+    ref = scenario.reference_point
+    P = scenario.target.model.points
+    if isinstance(ref, int):
+        return P[ref]
+    if ref != "centroid":
+        raise ValueError(f"reference point {ref!r}: the path measure takes a corner index or 'centroid'")
+    cam = scenario.camera.intrinsics
+    cdMo = scenario.pose.desired.cMo
+    centre = cam.to_pixels(project_points(cdMo, P)[0]).mean(axis=0)
+    ray = np.append(cam.to_normalized(centre[None])[0], 1.0)
+    R, t = cdMo[:3, :3], cdMo[:3, 3]
+    depth = float(R[:, 2] @ t) / float(R[:, 2] @ ray)  # where the ray meets the plane z_o = 0
+    return R.T @ (depth * ray - t)
+
+
+def reference_path_px(run: RecordedRun) -> np.ndarray:
+    """(n + 1, 2) true pixel positions of the reference point, start to after the last command."""
+    X = reference_point_o(run.scenario)
+    cMo = run.cMo
+    P = np.einsum("nij,j->ni", cMo[:, :3, :3], X) + cMo[:, :3, 3]
+    return run.scenario.camera.intrinsics.to_pixels(P[:, :2] / P[:, 2:3])
+
+
 def reference_path_deviation(run: RecordedRun) -> float:
     """Largest distance (px) of the reference point's image path from the segment joining its ends."""
-    ref = run.scenario.reference_point
-    if not isinstance(ref, int):
-        raise ValueError("the straight-line measure needs a corner index as reference point")
-    return line_deviation(run.rec.uv[:, ref])
+    return line_deviation(reference_path_px(run))
 
 
 def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = False) -> ClaimResult:
@@ -103,11 +130,28 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
                     r.min_border_margin_px, "px")
     res.data["runs"] = runs
     res.data["reruns"] = reruns
+    exact = runs["exact"]
+    fast = record_run(exact.scenario.replace(
+        camera={**exact.scenario.to_dict()["camera"], "rate_hz": 4 * exact.scenario.camera.rate_hz},
+        max_iterations=4 * exact.scenario.max_iterations), label="exact, 4x rate")
+    res.add("exact_reference_deviation_4x", "exact, at 4x the camera rate: the same distance", reference_path_deviation(fast),
+            "px")
+    res.add("reference_travel", "exact: distance the reference point travels in the image",
+            float(np.linalg.norm(reference_path_px(exact)[-1] - reference_path_px(exact)[0])), "px")
+    if mode == "ideal":
+        corner = record_run(runs["bad"].scenario.replace(reference_point=0), label="bad, corner 0")
+        c = corner.summary
+        res.add("bad_corner0", "bad, with corner 0 as reference point: end, smallest border distance",
+                f"{c.status}, {c.min_border_margin_px:.1f} px")
+        res.data["bad_corner0"] = corner
     exact_dev = float(res.value("exact_reference_deviation"))
-    limit = 1.0 if mode == "ideal" else 2.0
+    limit = (0.01 if mode == "ideal" else 0.02) * float(res.value("reference_travel"))  # of the distance travelled
     res.check("exact calibration: converges, the reference point on a straight image line",
               runs["exact"].summary.status == "converged" and exact_dev < limit,
-              f"{exact_dev:.3g} px off the segment (limit {limit:g})")
+              f"{exact_dev:.3g} px off the segment over {float(res.value('reference_travel')):.3g} px (limit {limit:.2g})")
+    dev4 = float(res.value("exact_reference_deviation_4x"))
+    res.check("exact calibration: the deviation left is the sampling's (it shrinks at 4x the camera rate)",
+              dev4 < 0.5 * exact_dev, f"{exact_dev:.3g} px -> {dev4:.3g} px")
     for case in CASES[1:]:
         s = runs[case].summary
         detail = s.status + (f" ({s.reason})" if s.reason else "")
@@ -115,13 +159,17 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             detail += f"; with out_of_view = continue: {reruns[case].summary.status}, min margin " \
                       f"{reruns[case].summary.min_border_margin_px:.0f} px"
         res.check(f"{case}: converges (the target stays in view)", s.status == "converged", detail)
-    if "bad" in reruns:
-        r = reruns["bad"].summary
+    for case, r in reruns.items():
         res.notes.append(
-            f"Bad calibration: the law itself converges (rerun with `out_of_view = \"continue\"`: {r.status}, "
-            f"{r.iterations} iterations) but a corner leaves the image on the way (by {-r.min_border_margin_px:.0f} px), "
-            "so the pipeline loses the target: seed 003 shows convergence with its bad calibration and lists keeping the "
-            "target in view under very large errors as future work.")
+            f"{case}: the law itself converges (rerun with `out_of_view = \"continue\"`: {r.summary.status}, "
+            f"{r.summary.iterations} iterations) but a corner leaves the image on the way (by "
+            f"{-r.summary.min_border_margin_px:.0f} px), so the pipeline loses the target.")
+    if mode == "ideal":
+        res.notes.append(
+            f"The reference point matters for visibility: with corner 0 instead of the centroid the bad calibration "
+            f"run ends {res.value('bad_corner0')} (a corner leaves the image). Seed 003 shows convergence with its "
+            "bad calibration and lists keeping the target in view under very large errors as future work; seed 000 "
+            "recommends a reference point near the centre of gravity for that reason.")
     if mode == "ideal":
         res.notes.append(
             f"Coarse calibration already bends the reference point's path ({float(res.value('coarse_reference_deviation')):.3g}"
@@ -133,5 +181,5 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.calibration({**runs, **reruns}, figures / f"claim4-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+        res.figures.append(plots.calibration({**runs, **reruns}, reference_path_px, figures / f"claim4-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
     return res

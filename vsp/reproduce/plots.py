@@ -153,22 +153,24 @@ def pbvs_noise(scenario: Any, paths: Mapping[str, Mapping[float, np.ndarray]], s
     return F.save(fig, path)
 
 
-def calibration(runs: Mapping[str, RecordedRun], path: Path) -> Path:
-    """Claim 4: per calibration case, the image plane (reference point thick, straight segments dotted) and the
-    task error (x - x*, y - y*, log Z/Z*, theta-u)."""
+def calibration(runs: Mapping[str, RecordedRun], reference_path: Any, path: Path) -> Path:
+    """Claim 4: per calibration case, the image plane (the reference point's path thick black, its straight
+    segment dotted) and the task error (x - x*, y - y*, log Z/Z*, theta-u)."""
     names = list(runs)
     fig = F.new_figure(4.6 * len(names), 8.5)
     for j, name in enumerate(names):
         run = runs[name]
-        ref = run.scenario.reference_point
-        F.image_plane(fig.add_subplot(2, len(names), j + 1), run, f"{run.label}: {run.summary.status}",
-                      highlight=ref if isinstance(ref, int) else None, straight=True, legend=(j == 0))
+        ax = fig.add_subplot(2, len(names), j + 1)
+        F.image_plane(ax, run, f"{run.label}: {run.summary.status}", legend=(j == 0))
+        ref = reference_path(run)
+        ax.plot(ref[:, 0], ref[:, 1], "-", color="black", lw=2.2)
+        ax.plot([ref[0, 0], ref[-1, 0]], [ref[0, 1], ref[-1, 1]], ":", color="white", lw=1.0)
         e = run.task_error
         F.series(fig.add_subplot(2, len(names), len(names) + j + 1), run.rec.frame, e,
                  ["x - x*", "y - y*", "log Z/Z*", "theta ux", "theta uy", "theta uz"], f"{run.label}: task error e",
                  "normalized | rad", styles=["-", "-", "-", "--", "--", "--"])
     mode = runs[names[0]].scenario.features
-    fig.suptitle(f"Claim 4: 2 1/2 D (homography, reference point: corner 0, drawn thick) under calibration errors "
+    fig.suptitle(f"Claim 4: 2 1/2 D (homography; black: the reference point's image path) under calibration errors "
                  f"({mode} features)", fontsize=12)
     fig.subplots_adjust(left=0.05, right=0.98, top=0.9, bottom=0.07, wspace=0.3, hspace=0.3)
     return F.save(fig, path)
