@@ -141,8 +141,9 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             f"With the errors, the planned pixels stay {10:g} px inside the image in the controller's (wrong) pixels; the "
             "feed-forward term, computed with the wrong intrinsics and d^*, does not produce the planned motion, the "
             f"tracking error reaches {float(res.value('planned-errors_tracking')):.3g} px and a corner leaves the image. "
-            "With the planned law's gain raised to 2 (as tests/test_planned_law.py does under calibration errors) the "
-            f"target stays in view ({res.value('planned-errors_gain2') if mode == 'ideal' else 'ideal mode only'}).")
+            "With the planned law's gain raised to 2 (as tests/test_planned_law.py does under calibration errors), "
+            f"not the shipped scenario: {res.value('planned-errors_gain2')} (how the run ends, smallest border "
+            "distance).")
     if figures is not None:
         from vsp.reproduce import plots
 

@@ -162,10 +162,10 @@ def _section(r: dict[str, Any]) -> list[str]:
         for c in m["checks"]:
             if c["statement"] not in marks:
                 statements.append(c["statement"])
-            mark = ("yes" if c["holds"] else "**no**") + (f" ({c['detail']})" if c["detail"] else "")
+            mark = ("yes" if c["holds"] else "**no**") + (f" ({_cell(c['detail'])})" if c["detail"] else "")
             marks.setdefault(c["statement"], {})[mode] = mark
     for s in statements:
-        out.append(f"| {_cell(s)} | {_cell(marks[s].get('ideal', '-'))} | {_cell(marks[s].get('rendered', '-'))} |")
+        out.append(f"| {_cell(s)} | {marks[s].get('ideal', '-')} | {marks[s].get('rendered', '-')} |")
     out += ["", f"Verdict: ideal **{_verdict(ideal)}**, rendered **{_verdict(rendered)}**.", ""]
     notes = (ideal or {}).get("notes", []) + [f"Rendered: {x}" for x in (rendered or {}).get("notes", [])]
     if notes:

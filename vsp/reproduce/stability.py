@@ -41,10 +41,14 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from vsp.atlas.sampling import SampledPose, sample_pose
+from vsp.atlas.sweep import PosesSection
 from vsp.camera import CameraIntrinsics
 from vsp.features.extended_point import rotation_block, translation_block
 from vsp.features.thetau import thetau_interaction_matrix
 from vsp.reproduce.result import ClaimResult
+from vsp.reproduce.runs import paper_scenario, record_run
+from vsp.scenario import Scenario
 
 Array = NDArray[np.float64]
 
@@ -149,9 +153,8 @@ class SweepRun:
     distance_m: float
 
 
-def _sweep_scenario(ratio: float, mode: str = "ideal"):  # type: ignore[no-untyped-def]
-    from vsp.reproduce.runs import paper_scenario
-
+def _sweep_scenario(ratio: float, mode: str = "ideal") -> Scenario:
+    """The sweep's scenario for nu = ``ratio``: ``out_of_view = "continue"``, gain lambda_0 / min(nu, 1)."""
     base = paper_scenario(SCENARIO, mode)
     return base.replace(
         out_of_view="continue", gain=base.gain / min(ratio, 1.0),
@@ -159,11 +162,8 @@ def _sweep_scenario(ratio: float, mode: str = "ideal"):  # type: ignore[no-untyp
     )
 
 
-def _poses(count: int, seed: int):  # type: ignore[no-untyped-def]
-    from vsp.atlas.sampling import sample_pose
-    from vsp.atlas.sweep import PosesSection
-    from vsp.reproduce.runs import paper_scenario
-
+def _poses(count: int, seed: int) -> list[SampledPose]:
+    """The sweep's seeded random starts (the atlas's sampling)."""
     base = paper_scenario(SCENARIO)
     spec = PosesSection(sampling="random", count=count, distance_m=(0.35, 1.0), rotation_deg=(0.0, 150.0),
                         axis_tilt_deg=(0.0, 90.0), lateral_m=(0.0, 0.05))
@@ -203,8 +203,6 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     In rendered mode the sweep is not repeated (its point is the law's dynamics); the shipped scenario
     ``paper:hybrid-d-star`` runs once through the rendered pipeline instead.
     """
-    from vsp.reproduce.runs import paper_scenario, record_run
-
     res = ClaimResult(NUMBER, SLUG, TITLE, mode, [f"paper:{SCENARIO}"])
     lo, hi = d_star_ratio_interval(PAPER_TAU)
     lo_cm, hi_cm = d_star_interval_m(PAPER_TAU, PAPER_D_CM)
