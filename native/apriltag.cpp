@@ -116,15 +116,55 @@ void AprilTagDetector::set_quad_decimate(float quad_decimate)
   }
 }
 
+namespace {
+
+// A decoded tag is a strictly convex quadrilateral whose corners the library lists clockwise on screen (u right,
+// v down; every cross product of consecutive sides < 0, measured on rendered tags of every family). A tag cut by
+// the frame border keeps its hidden corner extrapolated from the visible sides, beyond the frame by a fraction of its
+// size. On noise the library also decodes degenerate quads, self-intersecting or with a corner extrapolated many
+// times their size beyond the frame (found by tests/test_fuzz_native.py): those are dropped.
+bool plausible_quad(const double c[4][2], unsigned int height, unsigned int width)
+{
+  double longest = 0.0;
+  for (int k = 0; k < 4; ++k) {
+    if (!std::isfinite(c[k][0]) || !std::isfinite(c[k][1])) return false;
+    const double *a = c[k], *b = c[(k + 1) % 4], *e = c[(k + 2) % 4];
+    const double cross = (b[0] - a[0]) * (e[1] - b[1]) - (b[1] - a[1]) * (e[0] - b[0]);
+    if (!(cross < 0.0)) return false;
+    longest = std::max(longest, std::hypot(b[0] - a[0], b[1] - a[1]));
+  }
+  // At most half of a tag can lie beyond the frame and the rest still decode.
+  const double margin = 0.5 * longest + 2.0;
+  for (int k = 0; k < 4; ++k) {
+    if (c[k][0] < -margin || c[k][1] < -margin || c[k][0] > width - 1 + margin || c[k][1] > height - 1 + margin) {
+      return false;
+    }
+  }
+  return true;
+}
+
+} // namespace
+
+void check_frame_size(unsigned int height, unsigned int width)
+{
+  if (height > kMaxFramePx || width > kMaxFramePx) {
+    throw std::invalid_argument("image: " + std::to_string(width) + "x" + std::to_string(height) +
+                                " is larger than the AprilTag library's " + std::to_string(kMaxFramePx) +
+                                " pixels on a side");
+  }
+}
+
 std::vector<TagDetection> AprilTagDetector::detect(const unsigned char *pixels, unsigned int height,
                                                    unsigned int width)
 {
+  check_frame_size(height, width);
   return run(pixels, height, width, 0, 0, pixels, height, width);
 }
 
 std::vector<TagDetection> AprilTagDetector::detect_roi(const unsigned char *pixels, unsigned int height,
                                                        unsigned int width, const PixelRect &roi)
 {
+  check_frame_size(height, width);
   if (roi.x < 0 || roi.y < 0 || roi.width < 1 || roi.height < 1 ||
       static_cast<unsigned int>(roi.x + roi.width) > width || static_cast<unsigned int>(roi.y + roi.height) > height) {
     throw std::invalid_argument("roi outside the frame");
@@ -186,6 +226,9 @@ std::vector<TagDetection> AprilTagDetector::run(const unsigned char *pixels, uns
     for (int k = 0; k < 4; ++k) {
       d.corners[k][0] = polygons[i][k].get_u() - kPixelCentreOffset + dx;
       d.corners[k][1] = polygons[i][k].get_v() - kPixelCentreOffset + dy;
+    }
+    if (!plausible_quad(d.corners, full_height, full_width)) {
+      continue;
     }
     if (m_settings.refine_corners) {
       refine_tag_corners(full_pixels, full_height, full_width, m_refine_cells, d.corners);

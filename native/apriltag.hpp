@@ -41,6 +41,11 @@ int classic_layout_cells(const std::string &family);
 // Frames (or ROIs) smaller than this on a side, or under 4 pixels once decimated, have no detection.
 constexpr unsigned int kMinFramePx = 8;
 constexpr double kRoiBorderPx = 3.0;
+// Largest frame side the AprilTag library accepts (it asserts w, h < 32768); larger frames are refused.
+constexpr unsigned int kMaxFramePx = 32767;
+
+// Throws std::invalid_argument for frames larger than kMaxFramePx on a side.
+void check_frame_size(unsigned int height, unsigned int width);
 
 class AprilTagDetector
 {

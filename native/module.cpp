@@ -1,5 +1,6 @@
 // vsp._core: the per-pixel and geometric work of vsp on ViSP (detection, tracking, pose, homography).
 // No control logic here. The typed interface and its documentation are in vsp/_core.pyi.
+#include <algorithm>
 #include <cmath>
 #include <optional>
 #include <stdexcept>
@@ -11,6 +12,7 @@
 #include "apriltag.hpp"
 #include "arrays.hpp"
 #include "homography.hpp"
+#include "numeric_guard.hpp"
 #include "pose.hpp"
 #include "refine.hpp"
 #include "tracker.hpp"
@@ -73,8 +75,10 @@ vsp::PixelRect rect_from(const py::handle &roi, const Frame &f)
     throw py::type_error("roi: expected a sequence of 4 integers (x, y, width, height)");
   }
   if (r.size() != 4) throw py::value_error("roi: expected (x, y, width, height)");
-  if (r[0] < 0 || r[1] < 0 || r[2] < 1 || r[3] < 1 || r[0] + r[2] > static_cast<long>(f.width) ||
-      r[1] + r[3] > static_cast<long>(f.height)) {
+  // Compared without forming r[0] + r[2] (which can overflow for huge integers).
+  if (r[0] < 0 || r[1] < 0 || r[2] < 1 || r[3] < 1 || r[0] > static_cast<long>(f.width) ||
+      r[1] > static_cast<long>(f.height) || r[2] > static_cast<long>(f.width) - r[0] ||
+      r[3] > static_cast<long>(f.height) - r[1]) {
     throw py::value_error("roi: (x, y, width, height) must lie inside the " + std::to_string(f.width) + "x" +
                           std::to_string(f.height) + " image");
   }
@@ -181,6 +185,31 @@ vsp::Intrinsics intrinsics_from(double px, double py, double u0, double v0)
   return vsp::Intrinsics{px, py, u0, v0};
 }
 
+// A pose result crossing the boundary is a finite rigid transformation with a finite residual.
+void require_rigid(const vpHomogeneousMatrix &M, double residual_px)
+{
+  for (unsigned int i = 0; i < 4; ++i)
+    for (unsigned int j = 0; j < 4; ++j)
+      if (!std::isfinite(M[i][j])) throw std::runtime_error("pose estimation failed: non-finite pose");
+  // ViSP's virtual visual servoing can return a non-rotation on degenerate points (e.g. repeated ones).
+  double worst = 0.0, det = 0.0;
+  for (unsigned int i = 0; i < 3; ++i) {
+    for (unsigned int j = 0; j < 3; ++j) {
+      double dot = 0.0;
+      for (unsigned int k = 0; k < 3; ++k) dot += M[i][k] * M[j][k];
+      worst = std::max(worst, std::fabs(dot - (i == j ? 1.0 : 0.0)));
+    }
+  }
+  det = M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) - M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
+        M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0]);
+  if (!(worst < 1e-6) || !(det > 0.0)) {
+    throw std::runtime_error("pose estimation failed: degenerate correspondences (the result is not a rotation)");
+  }
+  if (!(residual_px >= 0.0) || !std::isfinite(residual_px)) {
+    throw std::runtime_error("pose estimation failed: non-finite reprojection error (points at infinity?)");
+  }
+}
+
 void require_same_length(py::ssize_t a, py::ssize_t b, const char *na, const char *nb)
 {
   if (a != b) {
@@ -199,8 +228,11 @@ py::tuple estimate_pose(const py::handle &object_points, const py::handle &image
   vsp::PoseResult r;
   {
     py::gil_scoped_release release;
+    vsp::NumericGuard guard;
     r = vsp::estimate_pose(obj.data(), img.data(), static_cast<size_t>(obj.shape(0)), cam);
+    guard.check("pose estimation");
   }
+  require_rigid(r.cMo, r.residual_px);
   return py::make_tuple(to_numpy(r.cMo), r.residual_px);
 }
 
@@ -214,8 +246,11 @@ py::list estimate_pose_hypotheses(const py::handle &object_points, const py::han
   std::vector<vsp::PoseResult> rs;
   {
     py::gil_scoped_release release;
+    vsp::NumericGuard guard;
     rs = vsp::estimate_planar_pose_hypotheses(obj.data(), img.data(), static_cast<size_t>(obj.shape(0)), cam);
+    guard.check("pose estimation");
   }
+  for (const auto &r : rs) require_rigid(r.cMo, r.residual_px);
   py::list out;
   for (const auto &r : rs) out.append(py::make_tuple(to_numpy(r.cMo), r.residual_px));
   return out;
@@ -234,7 +269,9 @@ py::tuple estimate_homography(const py::handle &p_star, const py::handle &p, con
   if (method == "dlt") {
     {
       py::gil_scoped_release release;
+      vsp::NumericGuard guard;
       G = vsp::homography_dlt(a.data(), b.data(), n);
+      guard.check("homography estimation");
     }
     for (size_t i = 0; i < n; ++i) iv(static_cast<py::ssize_t>(i)) = true;
   } else if (method == "ransac") {
@@ -246,12 +283,17 @@ py::tuple estimate_homography(const py::handle &p_star, const py::handle &p, con
     vsp::RobustHomography r;
     {
       py::gil_scoped_release release;
+      vsp::NumericGuard guard;
       r = vsp::homography_ransac(a.data(), b.data(), n, params);
+      guard.check("homography estimation");
     }
     G = r.G;
     for (size_t i = 0; i < n; ++i) iv(static_cast<py::ssize_t>(i)) = r.inliers[i] != 0;
   } else {
     throw py::value_error("method must be 'dlt' or 'ransac', got '" + method + "'");
+  }
+  for (double g : G) {
+    if (!std::isfinite(g)) throw std::runtime_error("homography estimation failed: non-finite result");
   }
   return py::make_tuple(mat3_to_numpy(G), inliers);
 }
@@ -281,9 +323,13 @@ py::tuple decompose_homography(const py::handle &H, const py::handle &x_star, co
   require_same_length(a.shape(0), b.shape(0), "x_star", "x");
   std::optional<std::array<double, 3> > nref;
   if (!reference_normal.is_none()) {
-    auto r = vsp::require_points(py::array_t<double, py::array::forcecast>::ensure(reference_normal)
-                                     .attr("reshape")(1, -1),
-                                 3, "reference_normal", 1);
+    py::object as_row;
+    try {
+      as_row = py::module_::import("numpy").attr("reshape")(reference_normal, py::make_tuple(1, -1));
+    } catch (const py::error_already_set &) {
+      throw py::type_error("reference_normal: expected 3 real numbers");
+    }
+    auto r = vsp::require_points(as_row, 3, "reference_normal", 1);
     if (r.shape(0) != 1) throw py::value_error("reference_normal: expected 3 numbers");
     nref = std::array<double, 3>{r.at(0, 0), r.at(0, 1), r.at(0, 2)};
   }
@@ -292,8 +338,10 @@ py::tuple decompose_homography(const py::handle &H, const py::handle &x_star, co
   vsp::HomographyDecomposition d;
   {
     py::gil_scoped_release release;
+    vsp::NumericGuard guard;
     d = vsp::decompose_homography(M, a.data(), b.data(), static_cast<size_t>(a.shape(0)),
                                   nref ? nref->data() : nullptr);
+    guard.check("homography decomposition");
   }
   py::list sols;
   for (const auto &s : d.solutions) {
@@ -323,6 +371,7 @@ vsp::DetectorSettings detector_settings(const std::string &family, float quad_de
 PYBIND11_MODULE(_core, m)
 {
   m.doc() = "vsp native core: AprilTag detection and tracking, pose and homography estimation on ViSP";
+  vsp::install_numeric_error_handler();
 
   py::register_exception_translator([](std::exception_ptr p) {
     try {

@@ -101,6 +101,8 @@ bool refine_tag_corners(const unsigned char *pixels, unsigned int height, unsign
     c[k] = {corners[k][0], corners[k][1]};
     input[k] = c[k];
     if (!std::isfinite(c[k].x) || !std::isfinite(c[k].y)) return false;
+    // Corners far off the frame (the geometry below would overflow): nothing to refine.
+    if (std::fabs(c[k].x) > 4.0 * width + 1e4 || std::fabs(c[k].y) > 4.0 * height + 1e4) return false;
   }
   const double umax = width - 1.001, vmax = height - 1.001;
   bool clipped = false;
@@ -139,8 +141,9 @@ bool refine_tag_corners(const unsigned char *pixels, unsigned int height, unsign
       for (int s = 0; s < ns; ++s) {
         const Vec2 base = a + (margin + usable * (s + 0.5) / ns) * d;
         const Vec2 lo = base + (-nt * dt) * n, hi = base + (nt * dt) * n;
-        if (std::min(lo.x, hi.x) < 0 || std::min(lo.y, hi.y) < 0 || std::max(lo.x, hi.x) > umax ||
-            std::max(lo.y, hi.y) > vmax) {
+        // Written so that a NaN also fails: bilinear() must only see points on the frame.
+        if (!(std::min(lo.x, hi.x) >= 0 && std::min(lo.y, hi.y) >= 0 && std::max(lo.x, hi.x) <= umax &&
+              std::max(lo.y, hi.y) <= vmax)) {
           continue;
         }
         std::vector<double> f(2 * nt + 1);

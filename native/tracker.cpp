@@ -109,6 +109,7 @@ bool TagTrackerCore::predict_roi(unsigned int height, unsigned int width, PixelR
 
 TrackResult TagTrackerCore::process(const unsigned char *pixels, unsigned int height, unsigned int width)
 {
+  check_frame_size(height, width); // before any state changes: a refused frame is not counted
   TrackResult result;
   ++m_frames;
   if (height != m_last_height || width != m_last_width) {

@@ -13,6 +13,10 @@ Conventions shared by every function:
 - Point arrays are real-valued ``(N, k)`` arrays (converted to float64); a non-finite entry, a wrong shape, too few
   points or arrays of different lengths raise ``ValueError``. Poses are 4x4 homogeneous matrices ``cMo``.
 - The GIL is released during detection, pose and homography computations.
+- Nothing here aborts the process: a numerical failure inside ViSP's linear algebra (e.g. GSL's "SVD decomposition
+  failed to converge" on points of magnitude 1e100, which would call ``abort()``) raises ``RuntimeError`` naming it,
+  and results that are not what the function promises (a pose whose rotation is not orthonormal, a non-finite
+  homography) raise ``RuntimeError`` instead of being returned. Checked by ``tests/test_fuzz_native.py``.
 """
 
 from collections.abc import Sequence
@@ -78,7 +82,15 @@ class AprilTagDetector:
         -------
         ids : (n,) int32
         corners : (n, 4, 2) float64
-            Pixels ``(u, v)`` in the documented corner order.
+            Pixels ``(u, v)`` in the documented corner order. Each tag is a strictly convex quadrilateral with its
+            corners clockwise on screen, on the frame or beyond it by at most half its longest side (the hidden
+            corner of a tag cut by the border); the degenerate quads the AprilTag library decodes on noise
+            (self-intersecting, or extrapolated far off the frame) are dropped.
+
+        Raises
+        ------
+        ValueError
+            A frame of more than 32767 pixels on a side (the AprilTag library's limit; it would abort).
         """
     def detect_roi(
         self, image: NDArray[np.uint8], roi: Sequence[int]
@@ -223,8 +235,16 @@ def estimate_pose(
     Returns
     -------
     cMo : (4, 4) float64
+        A rigid transformation (orthonormal rotation, det +1), finite.
     residual_px : float
         RMS reprojection error in pixels.
+
+    Raises
+    ------
+    ValueError
+        Fewer than 4 points, different lengths, non-finite values, bad intrinsics.
+    RuntimeError
+        No pose for these correspondences (degenerate points: ViSP fails, or its result is not a rigid motion).
     """
 
 def estimate_pose_hypotheses(
