@@ -43,18 +43,25 @@ def non_negative(required: bool = False) -> dict[str, Any]:
 
 REQUIRED = {"required": True}
 
+#: Largest image side: the AprilTag detector refuses frames of 32768 pixels or more on a side.
+MAX_IMAGE_SIDE_PX = 32767
+#: Camera frame rates vsp accepts (the period dt = 1 / rate_hz integrates the commands).
+MIN_RATE_HZ, MAX_RATE_HZ = 0.1, 10000.0
+#: Number of codes of each renderable family (valid tag ids are 0 .. n - 1).
+FAMILY_CODES = {"tag36h11": 587, "tag25h9": 35, "tag16h5": 30}
+
 
 @dataclass(frozen=True)
 class CameraSection:
     """``[camera]``: image size, pinhole intrinsics (pixels) and frame rate."""
 
-    width: int = field(default=640, metadata=positive(required=True))
-    height: int = field(default=480, metadata=positive(required=True))
+    width: int = field(default=640, metadata={**_range(1, MAX_IMAGE_SIDE_PX), "required": True})
+    height: int = field(default=480, metadata={**_range(1, MAX_IMAGE_SIDE_PX), "required": True})
     px: float = field(default=600.0, metadata=positive(required=True))
     py: float = field(default=600.0, metadata=positive(required=True))
     u0: float = field(default=320.0, metadata=REQUIRED)
     v0: float = field(default=240.0, metadata=REQUIRED)
-    rate_hz: float = field(default=30.0, metadata=positive(required=True))
+    rate_hz: float = field(default=30.0, metadata={**_range(MIN_RATE_HZ, MAX_RATE_HZ), "required": True})
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
@@ -186,6 +193,40 @@ class PlanningSection:
 
 
 @dataclass(frozen=True)
+class OccluderSection:
+    """One entry of ``occlusion.occluders``: a rectangle ``rect = [u, v, width, height]`` (pixels, top-left corner
+    and size) painted over every frame captured in ``[start_s, end_s)``."""
+
+    start_s: float = field(default=0.0, metadata=non_negative(required=True))
+    end_s: float = field(default=1.0, metadata=positive(required=True))
+    rect: tuple[float, float, float, float] = field(default=(0.0, 0.0, 1.0, 1.0), metadata=REQUIRED)
+
+
+@dataclass(frozen=True)
+class BlankSection:
+    """One entry of ``occlusion.blank``: every frame captured in ``[start_s, end_s)`` is blank (uniform grey)."""
+
+    start_s: float = field(default=0.0, metadata=non_negative(required=True))
+    end_s: float = field(default=1.0, metadata=positive(required=True))
+
+
+@dataclass(frozen=True)
+class OcclusionSection:
+    """``[occlusion]``: hide the target over time intervals, and how long the loop waits for it.
+
+    ``occluders``: rectangles painted over the frames (ideal features: a tag whose corners' bounding box meets a
+    rectangle is not measured); ``blank``: intervals of blank frames (nothing measured); ``grey``: grey level of the
+    occluders and blank frames; ``lost_timeout_s``: with fewer than 4 target points measured the command is zero and
+    the loop waits for the target this long before the run ends with ``target_lost`` (0: at once).
+    """
+
+    occluders: tuple[OccluderSection, ...] = field(default=(), metadata={"allow_empty": True})
+    blank: tuple[BlankSection, ...] = field(default=(), metadata={"allow_empty": True})
+    grey: int = field(default=128, metadata=_range(0, 255))
+    lost_timeout_s: float = field(default=0.0, metadata=non_negative())
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole run. See ``docs/scenario.md`` for every key."""
 
@@ -210,6 +251,7 @@ class Scenario:
     tracker: TrackerSection = TrackerSection()
     safety: SafetySection = SafetySection()
     planning: PlanningSection = PlanningSection()
+    occlusion: OcclusionSection = OcclusionSection()
 
     @property
     def dt(self) -> float:
@@ -290,7 +332,7 @@ def _convert(value: Any, tp: Any, key: str, meta: typing.Mapping[str, Any]) -> A
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{key}: must be {_type_name(tp)}, got {value!r}")
         if len(args) == 2 and args[1] is Ellipsis:
-            if len(value) == 0:
+            if len(value) == 0 and not meta.get("allow_empty"):
                 raise ScenarioError(f"{key}: must not be empty")
             return tuple(_convert(v, args[0], f"{key}[{i}]", meta) for i, v in enumerate(value))
         if len(value) != len(args):
@@ -345,6 +387,10 @@ def _check_semantics(s: Scenario) -> None:
     ids = [t.id for t in s.target.tags]
     if len(set(ids)) != len(ids):
         raise ScenarioError(f"target.tags: tag ids must be distinct, got {ids}")
+    n_codes = FAMILY_CODES.get(s.target.family)
+    for i, t in enumerate(s.target.tags):
+        if n_codes is not None and t.id >= n_codes:
+            raise ScenarioError(f"target.tags[{i}].id: {s.target.family} has ids 0..{n_codes - 1}, got {t.id}")
     for i, t in enumerate(s.target.tags):
         if t.center[2] != 0.0:
             raise ScenarioError(f"target.tags[{i}].center: tags lie on z = 0, got z = {t.center[2]}")
@@ -361,6 +407,14 @@ def _check_semantics(s: Scenario) -> None:
             f"planning.margin_px: {s.planning.margin_px} px leaves no free region in a "
             f"{s.camera.width} x {s.camera.height} image"
         )
+    intervals = [("occluders", o) for o in s.occlusion.occluders] + [("blank", b) for b in s.occlusion.blank]
+    for i, (kind, o) in enumerate(intervals):
+        key = f"occlusion.{kind}[{i if kind == 'occluders' else i - len(s.occlusion.occluders)}]"
+        if not o.end_s > o.start_s:
+            raise ScenarioError(f"{key}.end_s: must be > start_s = {o.start_s}, got {o.end_s}")
+    for i, o in enumerate(s.occlusion.occluders):
+        if not (o.rect[2] > 0 and o.rect[3] > 0):
+            raise ScenarioError(f"occlusion.occluders[{i}].rect: width and height must be > 0, got {list(o.rect)}")
     n_points = 4 * len(s.target.tags)
     if isinstance(s.reference_point, int) and not 0 <= s.reference_point < n_points:
         raise ScenarioError(
@@ -376,7 +430,7 @@ def _check_semantics(s: Scenario) -> None:
             margin = s.camera.intrinsics.border_margin(uv)
             if margin < 0.0:
                 raise ScenarioError(
-                    f"pose.{which}: the target is outside the image at this pose ({-margin:.1f} px beyond the border)"
+                    f"pose.{which}: the target is outside the image at this pose ({-margin:.4g} px beyond the border)"
                 )
 
 
@@ -402,6 +456,8 @@ def load_scenario(path: str | Path) -> Scenario:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read scenario file ({e.strerror})") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {e.start}: {e.reason})") from None
     return loads_scenario(text, source=str(path))
 
 

@@ -1,14 +1,25 @@
-"""``vsp run SCENARIO [--out FILE.mcap] [--json]``: run a scenario on the simulated camera and robot."""
+"""``vsp run SCENARIO [--out FILE.mcap] [--json]``: run a scenario on the simulated camera and robot.
+
+SIGINT (Ctrl-C) or SIGTERM during the run stops the loop before its next frame: the robot is stopped, the
+recording is finished (a valid MCAP file with every frame processed so far), the summary (status
+``"interrupted"``) is printed, and the exit code is 128 + the signal number (130, 143). A second signal while
+stopping interrupts at once (the recording is still closed).
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
+from types import FrameType
 
-from vsp.pipeline.loop import RunSummary, run_scenario
+from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
 from vsp.scenario import load_scenario
 from vsp.scenarios import resolve
 
@@ -48,15 +59,51 @@ def format_summary(s: RunSummary) -> str:
     return "\n".join(lines)
 
 
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: StopRequest) -> Iterator[dict[str, int]]:
+    """While inside, SIGINT and SIGTERM ask ``stop`` to end the run (the first one) or raise KeyboardInterrupt (a
+    second one). Yields a dict whose ``"signal"`` entry is the number of the first signal received. Outside the main
+    thread (where Python cannot handle signals) nothing is installed."""
+    received: dict[str, int] = {}
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if "signal" in received:
+            raise KeyboardInterrupt
+        received["signal"] = signum
+        stop.request(signal.Signals(signum).name)
+
+    previous = {sig: signal.signal(sig, handler) for sig in _STOP_SIGNALS}
+    try:
+        yield received
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
 def _main(args: argparse.Namespace) -> int:
     path = resolve(args.scenario)
     scenario = load_scenario(path)
     out = args.out if args.out is not None else Path("out") / f"{scenario.name}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
-    summary = run_scenario(scenario, out)
+    stop = StopRequest()
+    with stop_on_signals(stop) as received:
+        try:
+            summary = run_scenario(scenario, out, stop_request=stop)
+        except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
+            out.unlink(missing_ok=True)
+            raise TargetLost(f"{path}: pose.desired: {e}") from None
     if args.json:
         json.dump(summary.to_json(), sys.stdout)
         sys.stdout.write("\n")
     else:
         print(format_summary(summary))
+    sys.stdout.flush()
+    if summary.status == "interrupted":
+        return 128 + received.get("signal", signal.SIGINT)
     return 0 if summary.status == "converged" else 1

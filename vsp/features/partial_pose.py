@@ -179,7 +179,8 @@ def partial_pose_from_homography(
     (:func:`motion_from_homography`).
 
     Returns the partial pose and |t/d*| of the decomposition's own solution (how well this frame observes n*).
-    Raises :class:`DegenerateGeometry` on degenerate input (fewer than 4 points, collinear points).
+    Raises :class:`DegenerateGeometry` on degenerate input (fewer than 4 points, collinear points) and when the
+    decomposition has no physical solution (every candidate puts a point behind a camera, or d / d* <= 0).
     """
     uv_star = np.ascontiguousarray(uv_star, dtype=float).reshape(-1, 2)
     uv = np.ascontiguousarray(uv, dtype=float).reshape(-1, 2)
@@ -190,8 +191,16 @@ def partial_pose_from_homography(
     except ValueError as e:
         raise DegenerateGeometry(f"homography: {e}") from None
     if dec.solutions and dec.solutions[0].violations:
-        log.debug("homography decomposition: best solution puts %d point(s) behind a camera",
-                  dec.solutions[0].violations)
+        # No physical solution: every motion consistent with H puts a point behind a camera (the target seen from
+        # behind, or wrong correspondences). Not a geometry to servo on.
+        raise DegenerateGeometry(
+            f"homography: no physical solution (the best puts {dec.solutions[0].violations} of {len(uv)} points "
+            "behind a camera)"
+        )
+    if not dec.r > 0.0:
+        # d / d* = det(H) <= 0: the current camera is on the other side of the plane (it would see the target from
+        # behind; a mirrored view, or wrong correspondences).
+        raise DegenerateGeometry(f"homography: no physical solution (d / d* = det H = {dec.r:.3g} <= 0)")
     observability = 0.0 if dec.pure_rotation else float(np.linalg.norm(dec.t_over_d))
     H = np.asarray(dec.H)
     if known_normal is None:

@@ -43,6 +43,7 @@ from vsp.scenario import Scenario
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.frame import Frame
 from vsp.source.simulated import IdealSource, RenderedSource
+from vsp.source.occlusion import Occlusion
 from vsp.source.synthetic import SyntheticCamera
 from vsp.tracker.apriltag import Detections, TagTracker
 from vsp.tracker.ideal import IdealTracker
@@ -59,7 +60,8 @@ class RunSummary:
     frames per second between the first and the last command); ``frames`` processed and ``frames_captured`` by the
     source (``dropped_frames`` = captured but not processed: the loop was still busy when a newer one came);
     ``latency_ms`` (frame capture to command: p50, p99, max); ``stages_ms`` (per stage: p50, p99, max, mean);
-    ``recorder`` (how the writer thread kept up, see :class:`~vsp.recorder.writer.WriterStats`).
+    ``recorder`` (how the writer thread kept up, see :class:`~vsp.recorder.writer.WriterStats`). ``lost_frames``:
+    frames processed with the target lost (zero velocity sent, see ``occlusion.lost_timeout_s``).
     """
 
     status: str
@@ -85,6 +87,7 @@ class RunSummary:
     achieved_rate_hz: float = math.nan
     frames_captured: int = 0
     dropped_frames: int = 0
+    lost_frames: int = 0
     latency_ms: dict[str, float | None] = field(default_factory=dict)
     stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
     recorder: dict[str, Any] | None = None
@@ -117,8 +120,28 @@ STAGES = ("acquire", "detect", "features", "law", "robot", "record")
 _LOOP_SWITCH_INTERVAL_S = 5e-4
 
 
-class TargetLost(Exception):
-    """The desired image shows no usable target."""
+class TargetLost(ValueError):
+    """The desired image shows no usable target (a scenario problem: the message says what the view shows)."""
+
+
+class StopRequest:
+    """Asks a running :class:`ServoLoop` to stop before its next frame, with status ``"interrupted"``.
+
+    Safe to call from a signal handler or another thread: :meth:`request` only sets an attribute, which the loop
+    reads once per frame. The first reason given is kept.
+    """
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+
+    def request(self, reason: str) -> None:
+        """Stop before the next frame because of ``reason`` (e.g. ``"SIGTERM"``)."""
+        if self.reason is None:
+            self.reason = reason
+
+    @property
+    def requested(self) -> bool:
+        return self.reason is not None
 
 
 def _nan_to_none(x: float) -> float | None:
@@ -159,6 +182,10 @@ class StepResult:
         Why the run ends, when it does.
     timings_ms:
         Wall-clock milliseconds of the ``detect``, ``features`` and ``law`` stages (informational only).
+    target_lost:
+        Fewer than 4 target points were measured (or, ideal features with ``out_of_view = "stop"``, a tag left the
+        image): the velocity is zero; the run goes on (outcome ``"continue"``) while the target has been lost for
+        less than ``occlusion.lost_timeout_s``, and ends with ``"target_lost"`` after.
     """
 
     frame: Frame
@@ -170,6 +197,7 @@ class StepResult:
     outcome: str
     reason: str = ""
     timings_ms: dict[str, float] = field(default_factory=dict)
+    target_lost: bool = False
 
     @property
     def done(self) -> bool:
@@ -207,6 +235,10 @@ class ServoLoop:
     clock:
         The pacing clock of the default source (default: the wall clock, ``FrameClock(camera.rate_hz, realtime)``);
         the loop measures latency and stage times on the same clock.
+    stop_request:
+        When its :meth:`StopRequest.request` is called (e.g. by a signal handler), the loop ends before its next
+        frame with status ``"interrupted"``, finishing the run as on any other ending (robot stopped, everything
+        processed so far recorded, the summary written).
     """
 
     def __init__(
@@ -223,6 +255,7 @@ class ServoLoop:
         queue_frames: int = 256,
         queue_bytes: int = 256 << 20,
         clock: FrameClock | None = None,
+        stop_request: StopRequest | None = None,
     ) -> None:
         self.scenario = scenario
         self.recorder = recorder
@@ -281,10 +314,14 @@ class ServoLoop:
             self.realtime or bool(getattr(self.source, "live", False)) or (clock is not None and clock.realtime)
         )
         self._goal_image = goal_image
+        self.stop_request = stop_request
         self.goal = self._teach_goal()
         self.law: ControlLaw = make_law(scenario, self.goal)
         self.stats = _Stats()
         self._plan_recorded = False  # law "planned": its plan goes into the recording once
+        occlusion = Occlusion(scenario.occlusion)
+        self._occlusion: Occlusion | None = None if occlusion.empty else occlusion
+        self._lost_since: float | None = None  # frame time of the first frame of the current loss of the target
 
     # -- set-up ----------------------------------------------------------------------------------------------------
     def _teach_goal(self) -> Goal:
@@ -302,7 +339,11 @@ class ServoLoop:
             detections = self.tracker.process(Frame(-1, 0.0, None, cdMo))  # type: ignore[arg-type]
         indices, uv = detections.model_points(self.target)
         if len(indices) != len(self.target.points):
-            raise TargetLost("the desired view does not show every tag of the target")
+            seen = sorted({int(i) for i in detections.ids} & set(self.target.ids))
+            raise TargetLost(
+                f"the desired view shows {len(seen)} of the target's {len(self.target.tags)} tags "
+                f"(seen: {seen or 'none'}){self._desired_view_hint()}"
+            )
         cam = self.intrinsics
         cdMo_est, _ = estimate_pose(self.target.points, uv, cam.px, cam.py, cam.u0, cam.v0)
         Z_star, d_star = desired_depth_estimates(self.cdMo_true, self.target, self.scenario.errors.depth_factor)
@@ -310,6 +351,17 @@ class ServoLoop:
             uv_star=uv, cdMo=cdMo_est, intrinsics=cam, target=self.target, Z_star_estimate=Z_star,
             d_star_estimate=d_star, cdMo_true=self.cdMo_true,
         )
+
+    def _desired_view_hint(self) -> str:
+        """Why a desired view may show too little: the smallest tag's side in pixels at the desired pose."""
+        if self._goal_image is not None:
+            return " in the goal image"
+        xy, Z = project_points(self.cdMo_true, self.target.points)
+        if not np.all(Z > 0):
+            return ""
+        uv = self.true_intrinsics.to_pixels(xy).reshape(-1, 4, 2)
+        side = float(np.min(np.linalg.norm(uv - np.roll(uv, 1, axis=1), axis=2)))
+        return f"; the smallest tag is {side:.3g} px wide at pose.desired (the detector needs about 10 px or more)"
 
     # -- one frame -------------------------------------------------------------------------------------------------
     def process(self, frame: Frame) -> StepResult:
@@ -332,24 +384,34 @@ class ServoLoop:
         """
         s = self.scenario
         t1 = time.perf_counter()
+        occlusion = self._occlusion
+        left_view = False
         if frame.image is not None:
+            if occlusion is not None:
+                frame = occlusion.apply(frame)  # the tracker (and the recording) see the occluded frame
             detections = self.tracker.process(frame.image)  # type: ignore[arg-type]
         else:
             detections = self.tracker.process(frame)  # type: ignore[arg-type]
+            # out_of_view = "stop": a tag that left the image (not one hidden by an occluder) stops the servo.
+            if s.out_of_view == "stop":
+                left_view = len(detections.model_points(self.target)[0]) < len(self.target.points)
+            if occlusion is not None and occlusion.active(frame.t):
+                keep = occlusion.visible(detections.corners, frame.t)
+                detections = Detections(detections.ids[keep], detections.corners[keep], detections.path)
         t2 = time.perf_counter()
         indices, uv = detections.model_points(self.target)
         if s.errors.pixel_noise_std > 0 and len(uv):
             uv = uv + self._noise_rng.normal(0.0, s.errors.pixel_noise_std, uv.shape)
+        finite = np.all(np.isfinite(uv), axis=1)
+        if not np.all(finite):  # a point measured at nan/inf (a foreign tracker) is not measured
+            indices, uv = indices[finite], uv[finite]
         obs = Observation(indices, uv, self.intrinsics, self.target, cMo_true=frame.cMo_true)
         t3 = time.perf_counter()
-        lost = len(obs.indices) < 4
+        lost = len(obs.indices) < 4 or left_view
         if lost:
             cmd = Command.stop(np.zeros(0), "target_lost")
-        elif s.out_of_view == "stop" and len(obs.indices) < len(self.target.points) and s.features == "ideal":
-            cmd = Command.stop(np.zeros(0), "target_lost")
-            lost = True
         else:
-            cmd = self.law.compute(obs, frame.t)
+            cmd = self._compute(obs, frame.t)
         t4 = time.perf_counter()
         error_px = self._error_px(obs)
         self.stats.last_error_px = error_px
@@ -357,9 +419,20 @@ class ServoLoop:
             self.stats.cond_min = min(self.stats.cond_min, cmd.condition_number)
             self.stats.cond_max = max(self.stats.cond_max, cmd.condition_number)
         converged = not lost and obs.complete and error_px < s.tolerance_px
+        if not lost:
+            self._lost_since = None  # re-acquired: servoing resumes
         velocity = np.zeros(6) if (converged or cmd.status != "ok") else cmd.velocity
         if lost:
-            outcome, reason = "target_lost", "fewer than 4 target points measured"
+            # Zero velocity from this very frame; the run ends once the target has been lost for lost_timeout_s.
+            if self._lost_since is None:
+                self._lost_since = frame.t
+            waited = frame.t - self._lost_since
+            what = "a tag left the image" if left_view else "fewer than 4 target points measured"
+            if waited + 1e-9 >= s.occlusion.lost_timeout_s:
+                outcome = "target_lost"
+                reason = what if s.occlusion.lost_timeout_s == 0 else f"{what} for {waited:.3g} s"
+            else:
+                outcome, reason = "continue", ""
         elif cmd.status != "ok":
             outcome, reason = cmd.status, str(cmd.extras.get("reason", ""))
         elif converged:
@@ -376,7 +449,22 @@ class ServoLoop:
             outcome=outcome,
             reason=reason,
             timings_ms={"detect": (t2 - t1) * 1e3, "features": (t3 - t2) * 1e3, "law": (t4 - t3) * 1e3},
+            target_lost=lost,
         )
+
+    def _compute(self, obs: Observation, t: float) -> Command:
+        """The law's command, or a ``"singular"`` stop (zero velocity) when the law refuses this geometry with a
+        ValueError (degenerate points, numpy's LinAlgError) or returns a non-finite velocity or error: whatever the
+        numbers, the robot never receives nan or inf. Other exceptions (bugs) end the run with status "error".
+        """
+        try:
+            cmd = self.law.compute(obs, t)
+        except ValueError as e:  # numpy's LinAlgError and DegenerateGeometry are ValueErrors
+            log.debug("law %s failed at t = %.3f s: %s", self.law.name, t, e)
+            return Command.stop(np.zeros(0), "singular", reason=f"{self.law.name}: {type(e).__name__}: {e}")
+        if cmd.status == "ok" and not (np.all(np.isfinite(cmd.velocity)) and np.all(np.isfinite(cmd.error))):
+            return Command.stop(np.zeros(0), "singular", cmd.condition_number, reason="non-finite velocity or error")
+        return cmd
 
     def _ground_truth_stats(self, cMo: np.ndarray) -> None:
         xy, Z = project_points(cMo, self.target.points)
@@ -458,6 +546,9 @@ class ServoLoop:
         run.wall_start = perf()
         last_index: int | None = None
         while run.iterations < s.max_iterations:
+            if self.stop_request is not None and self.stop_request.reason is not None:
+                run.status, run.reason = "interrupted", self.stop_request.reason
+                return
             t_call = perf()
             frame = self.source.grab()
             t_got = perf()
@@ -482,6 +573,7 @@ class ServoLoop:
             wMc = getattr(self.robot, "wMc", None)  # camera pose at capture, before the command moves it
             step = self.process(frame)
             run.iterations += 1
+            run.lost += step.target_lost
             t_r0 = perf()
             if step.outcome == "continue":
                 self.robot.send_velocity(step.velocity, dt)
@@ -584,6 +676,7 @@ class ServoLoop:
             achieved_rate_hz=achieved,
             frames_captured=captured,
             dropped_frames=run.dropped,
+            lost_frames=run.lost,
             latency_ms=latency,
             stages_ms={k: percentiles(v) for k, v in run.stages_ms.items()},
             recorder=writer_stats.to_json() if writer_stats is not None else None,
@@ -734,6 +827,7 @@ class _RunState:
     reason: str = ""
     iterations: int = 0
     dropped: int = 0
+    lost: int = 0
     first_index: int = 0
     last_frame: Frame | None = None
     wall_start: float | None = None
