@@ -40,6 +40,8 @@ def format_info(report: McapReport) -> str:
         lines.append("            not an MCAP file")
         return "\n".join(lines)
     state = "finished" if report.finished else ("TRUNCATED (see vsp check)" if report.truncated else "damaged")
+    if report.finished and report.problems:
+        state = "finished, but DAMAGED (see vsp check)"
     lines.append(f"state       {state}")
     vsp_meta = report.metadata.get("vsp", {})
     scenario = d["scenario"]
@@ -104,7 +106,7 @@ def format_info(report: McapReport) -> str:
     elif report.is_mcap:
         lines.append("")
         lines.append("summary     none (the run did not finish)")
-    if report.truncated:
+    if report.truncated or report.problems:
         lines.append("")
         lines.append(f"damage      {report.problems[0] if report.problems else 'truncated'}")
     return "\n".join(lines)

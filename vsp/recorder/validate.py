@@ -216,6 +216,8 @@ def scan(path: str | Path, decode: bool = True) -> McapReport:
         Decode every message with its schema (``vsp check``); False only counts (``vsp info``).
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a directory, not a recording")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")
     size = path.stat().st_size
@@ -517,10 +519,28 @@ class _Walker:
             r.problem("index", f"{len(self.summary_chunk_indexes)} chunk indexes for {r.chunks} chunks")
 
 
+def _vsp_schemas() -> dict[str, tuple[str, str, str]]:
+    """Topic -> (schema name, schema encoding, message encoding) of what vsp's recorder writes."""
+    from vsp.recorder.mcap_recorder import _JSON_TOPICS, _PROTO_TOPICS
+
+    out = {t: (name, "jsonschema", "json") for t, name in _JSON_TOPICS.items()}
+    out.update({t: (cls.DESCRIPTOR.full_name, "protobuf", "protobuf") for t, cls in _PROTO_TOPICS.items()})
+    return out
+
+
 def _check_vsp_counts(r: McapReport) -> None:
     """A vsp recording: one scenario, one summary, one message per processed frame on every per-frame topic."""
     if not r.library.startswith("vsp"):
         return
+    expected = _vsp_schemas()
+    for c in r.channels.values():
+        want = expected.get(c.topic)
+        if want is not None and (c.schema_name, c.schema_encoding, c.message_encoding) != want:
+            r.problem(
+                "schema",
+                f"{c.topic}: schema {c.schema_name or '(none)'} ({c.schema_encoding or 'no schema encoding'}, "
+                f"{c.message_encoding or 'no'} messages), where vsp writes {want[0]} ({want[1]}, {want[2]} messages)",
+            )
     scen, summ = r.topic(topics.SCENARIO), r.topic(topics.SUMMARY)
     if scen is None or scen.count != 1:
         r.problem("vsp", f"{topics.SCENARIO}: {0 if scen is None else scen.count} messages, a run writes exactly one")
@@ -535,6 +555,9 @@ def _check_vsp_counts(r: McapReport) -> None:
         for t, n in present.items():
             if n != frames:
                 r.problem("vsp", f"{t}: {n} messages for {frames} processed frames (the run summary)")
+        for t in topics.PER_FRAME:
+            if t != topics.IMAGE and t not in present and frames:
+                r.problem("vsp", f"no {t} although the run processed {frames} frames")
         image = r.topic(topics.IMAGE)
         if image is None and frames:
             # Ideal-feature runs have no image; any other run must.
