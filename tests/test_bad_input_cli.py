@@ -312,3 +312,17 @@ def test_the_good_recording_passes_every_tool(recordings, capsys):
     for command in ("check", "info", "replay", "trajectories"):
         assert main([command, str(recordings["good"])]) == 0, command
     assert capsys.readouterr().err == ""
+
+
+def test_an_unexpected_exception_is_still_one_line_and_the_traceback_needs_debug(monkeypatch, capsys):
+    import vsp.cli.run
+
+    def broken(args):  # type: ignore[no-untyped-def]
+        raise KeyError("boom")
+
+    monkeypatch.setattr(vsp.cli.run, "_main", broken)
+    assert main(["run", "default"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["vsp run: internal error: KeyError: 'boom' (--debug shows the traceback)"]
+    with pytest.raises(KeyError):
+        main(["--debug", "run", "default"])

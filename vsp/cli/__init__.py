@@ -69,6 +69,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"vsp {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except Exception as e:  # a bug, not the user's input: still one line, the traceback with --debug
+        if args.debug:
+            raise
+        print(f"vsp {args.command}: internal error: {type(e).__name__}: {e} (--debug shows the traceback)",
+              file=sys.stderr)
+        return 3
 
 
 def console_main() -> None:
