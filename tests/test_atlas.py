@@ -15,7 +15,7 @@ import pytest
 from vsp.atlas import SweepError, loads_sweep
 from vsp.atlas.engines import run_sweep
 from vsp.atlas.outcome import OutcomeClassifier
-from vsp.atlas.runner import COLUMNS, SweepRunner, run_ideal, teach_goal
+from vsp.atlas.runner import COLUMNS, RunOutcome, SweepRunner, run_ideal, teach_goal
 from vsp.atlas.sampling import sample_pose
 from vsp.atlas.sweep import load_sweep
 from vsp.cli import main
@@ -59,10 +59,11 @@ def _ideal(default_scenario: Scenario, **keys: object) -> Scenario:
 
 
 def _from(s: Scenario, tu_deg: tuple[float, float, float], t: tuple[float, float, float] = (0.0, 0.0, 0.5)) -> Scenario:
-    return s.replace(pose={"initial": {"t": list(t), "tu_deg": list(tu_deg)}, "desired": {"t": list(s.pose.desired.t), "tu_deg": list(s.pose.desired.tu_deg)}})
+    desired = {"t": list(s.pose.desired.t), "tu_deg": list(s.pose.desired.tu_deg)}
+    return s.replace(pose={"initial": {"t": list(t), "tu_deg": list(tu_deg)}, "desired": desired})
 
 
-def _run(s: Scenario):  # type: ignore[no-untyped-def]
+def _run(s: Scenario) -> RunOutcome:
     return run_ideal(s, teach_goal(s), s.pose.initial.cMo)
 
 
@@ -197,9 +198,10 @@ def test_sampled_starts_have_the_requested_rotation_and_distance_and_do_not_depe
     runner = SweepRunner(sweep)
     cdMo = runner.cdMo
     centroid = runner.target.points.mean(axis=0)
-    args = (sweep.poses, sweep.seed, cdMo, runner.target.points, runner.true_intrinsics)
-    forward = [sample_pose(sweep.poses, i, sweep.seed, cdMo, runner.target.points, runner.true_intrinsics)
-               for i in range(50)]
+    def pose(i: int):  # type: ignore[no-untyped-def]
+        return sample_pose(sweep.poses, i, sweep.seed, cdMo, runner.target.points, runner.true_intrinsics)
+
+    forward = [pose(i) for i in range(50)]
     for p in forward:
         assert p.valid
         _, angle = pose_error(p.cMo, cdMo)
@@ -208,8 +210,7 @@ def test_sampled_starts_have_the_requested_rotation_and_distance_and_do_not_depe
         assert c[2] == pytest.approx(p.distance_m, abs=1e-9)
         assert np.hypot(c[0], c[1]) <= 0.04 + 1e-9
         assert 0.0 <= p.tilt_deg <= 40.0 + 1e-9
-    again = sample_pose(*args[:1], 37, *args[1:])
-    assert np.array_equal(again.cMo, forward[37].cMo)
+    assert np.array_equal(pose(37).cMo, forward[37].cMo)  # drawn alone, pose 37 is the same
 
 
 def test_grid_sampling_covers_every_grid_value() -> None:
@@ -266,7 +267,7 @@ def test_a_torn_last_line_is_dropped_and_only_its_run_redone(tmp_path: Path) -> 
     path.write_bytes(b"".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])  # a crash in the middle of a write
     _, report = run_sweep(sweep, tmp_path, workers=1, progress=False)
     assert report.ran == [torn_run]
-    assert path.read_bytes() == data or sorted(path.read_bytes().splitlines()) == sorted(data.splitlines())
+    assert path.read_bytes() == data  # the redone run wrote the same row again
 
 
 def test_a_failing_run_is_named_and_the_finished_runs_are_kept(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
