@@ -8,6 +8,7 @@ target frame's x axis to the right and y axis down (camera looking along +z of o
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,11 +55,15 @@ class TargetModel:
         xy = c[:2] + CORNER_OFFSETS * t.size / 2.0
         return np.column_stack([xy, np.zeros(4)])
 
-    @property
+    @cached_property
     def points(self) -> Array:
-        """(4 n_tags, 3) all tag corners, tag by tag in model order."""
-        return np.concatenate([self.tag_corners(i) for i in range(len(self.tags))])
+        """(4 n_tags, 3) all tag corners, tag by tag in model order (computed once, read-only)."""
+        points = np.concatenate([self.tag_corners(i) for i in range(len(self.tags))])
+        points.setflags(write=False)
+        return points
 
-    @property
+    @cached_property
     def centroid(self) -> Array:
-        return self.points.mean(axis=0)
+        centroid = self.points.mean(axis=0)
+        centroid.setflags(write=False)
+        return centroid
