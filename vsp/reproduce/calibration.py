@@ -159,6 +159,13 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             detail += f"; with out_of_view = continue: {reruns[case].summary.status}, min margin " \
                       f"{reruns[case].summary.min_border_margin_px:.0f} px"
         res.check(f"{case}: converges (the target stays in view)", s.status == "converged", detail)
+    for case, run in runs.items():
+        s = run.summary
+        if s.status == "singular":
+            res.notes.append(
+                f"{case}: the law stopped ('singular': {s.reason}) {s.final_error_px:.2g} px from the goal after "
+                f"{s.iterations} iterations, {1e3 * s.final_translation_error_m:.2g} mm and "
+                f"{s.final_rotation_error_deg:.2g} deg from the desired pose.")
     for case, r in reruns.items():
         res.notes.append(
             f"{case}: the law itself converges (rerun with `out_of_view = \"continue\"`: {r.summary.status}, "

@@ -278,7 +278,10 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         res.data["run"] = run
         res.add("rendered_status", f"{SCENARIO} (nu = {base.errors.depth_factor:g}): how the run ends",
                 run.summary.status)
-        res.check(f"nu = {base.errors.depth_factor:g} (inside the interval) converges", run.summary.status == "converged")
+        s = run.summary
+        res.check(f"nu = {base.errors.depth_factor:g} (inside the interval) converges", s.status == "converged",
+                  s.status + (f" ({s.reason}) {s.final_error_px:.2g} px from the goal after {s.iterations} iterations"
+                              if s.status != "converged" else ""))
     if figures is not None and mode == "ideal":
         from vsp.reproduce import plots
 
