@@ -323,8 +323,18 @@ HomographyDecomposition decompose_homography(const Mat3 &H_in, const double *x_s
     if (!(nn > 1e-12) || !std::isfinite(nn)) throw std::invalid_argument("reference_normal must be a non-zero vector");
     n_ref = normalized(n_ref);
   }
+  // H is defined up to scale: work on H / max|h|, with entries below 1e-200 of the largest set to 0 (subnormal
+  // numbers make the SVD return a non-orthogonal basis: found by tests/test_fuzz_native.py).
+  double hmax = 0.0;
+  for (double h : H_in) hmax = std::max(hmax, std::fabs(h));
+  if (!(hmax > 0.0)) throw std::invalid_argument("H is singular (rank < 3): not a homography between two views of a plane");
+  Mat3 H_scaled;
+  for (int k = 0; k < 9; ++k) {
+    const double h = H_in[k] / hmax;
+    H_scaled[k] = std::fabs(h) < 1e-200 ? 0.0 : h;
+  }
   vpMatrix Hm(3, 3);
-  for (int k = 0; k < 9; ++k) Hm[k / 3][k % 3] = H_in[k];
+  for (int k = 0; k < 9; ++k) Hm[k / 3][k % 3] = H_scaled[k];
   vpMatrix U, V;
   vpColVector w;
   sorted_svd(Hm, U, w, V);
@@ -334,7 +344,7 @@ HomographyDecomposition decompose_homography(const Mat3 &H_in, const double *x_s
   // Scale so that the middle singular value is 1: then H = R + t n^T exactly for noise-free data.
   HomographyDecomposition out;
   Mat3 H;
-  for (int k = 0; k < 9; ++k) H[k] = H_in[k] / w[1];
+  for (int k = 0; k < 9; ++k) H[k] = H_scaled[k] / w[1];
   // Sign: Z x = Z* H x*, so (H x*)_z = Z / Z* > 0 on the correspondences.
   double side = 0;
   for (size_t i = 0; i < n; ++i) side += apply(H, {x_star[2 * i], x_star[2 * i + 1], 1.0})[2];

@@ -185,6 +185,24 @@ vsp::Intrinsics intrinsics_from(double px, double py, double u0, double v0)
   return vsp::Intrinsics{px, py, u0, v0};
 }
 
+// A rotation crossing the boundary is finite and orthonormal with det +1.
+void require_rotation(const vsp::Mat3 &R, const char *what)
+{
+  double worst = 0.0;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      double dot = 0.0;
+      for (int k = 0; k < 3; ++k) dot += R[3 * i + k] * R[3 * j + k];
+      worst = std::max(worst, std::fabs(dot - (i == j ? 1.0 : 0.0)));
+    }
+  }
+  const double det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
+                     R[2] * (R[3] * R[7] - R[4] * R[6]);
+  if (!(worst < 1e-6) || !(det > 0.0)) {
+    throw std::runtime_error(std::string(what) + " failed: the result is not a rotation (degenerate input)");
+  }
+}
+
 // A pose result crossing the boundary is a finite rigid transformation with a finite residual.
 void require_rigid(const vpHomogeneousMatrix &M, double residual_px)
 {
@@ -343,6 +361,7 @@ py::tuple decompose_homography(const py::handle &H, const py::handle &x_star, co
                                   nref ? nref->data() : nullptr);
     guard.check("homography decomposition");
   }
+  for (const auto &s : d.solutions) require_rotation(s.R, "homography decomposition");
   py::list sols;
   for (const auto &s : d.solutions) {
     sols.append(py::make_tuple(mat3_to_numpy(s.R), vec3_to_numpy(s.t_over_d), vec3_to_numpy(s.n_star),

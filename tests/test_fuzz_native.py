@@ -131,17 +131,20 @@ def arrays_any(draw: st.DrawFn, shape: Any = None, dtypes: Any = None) -> np.nda
 @st.composite
 def points(draw: st.DrawFn, cols: int, min_rows: int = 0, max_rows: int = 12) -> Any:
     """Mostly (n, cols) real arrays (random values, specials, duplicates, collinear sets), sometimes anything."""
-    kind = draw(st.sampled_from(["values", "values", "values", "grid", "collinear", "repeated", "any", "junk",
-                                 "list"]))
+    kind = draw(st.sampled_from(["finite", "finite", "finite", "finite", "values", "grid", "collinear", "repeated",
+                                 "any", "junk", "list"]))
     if kind == "junk":
         return draw(st.sampled_from(JUNK))
     if kind == "any":
         return draw(arrays_any())
     n = draw(st.integers(min_rows, max_rows))
-    if kind == "values":
+    if kind == "finite":  # random, finite, over many magnitudes
+        scale = draw(st.sampled_from([1e-6, 1.0, 1e3, 1e9, 1e150]))
+        a = draw(hnp.arrays(np.float64, (n, cols), elements=st.floats(-1.0, 1.0), fill=st.nothing())) * scale
+    elif kind == "values":
         a = draw(hnp.arrays(np.float64, (n, cols), elements=floats_any))
     elif kind == "grid":
-        a = draw(hnp.arrays(np.float64, (n, cols), elements=floats_sane))
+        a = draw(hnp.arrays(np.float64, (n, cols), elements=floats_sane, fill=st.nothing()))
     elif kind == "collinear":
         t = draw(hnp.arrays(np.float64, (n, 1), elements=floats_sane))
         d = draw(hnp.arrays(np.float64, (1, cols), elements=floats_sane))
@@ -154,6 +157,15 @@ def points(draw: st.DrawFn, cols: int, min_rows: int = 0, max_rows: int = 12) ->
     if kind == "list":
         return a.tolist()
     return draw(views(a))
+
+
+@st.composite
+def point_pairs(draw: st.DrawFn, cols_a: int, cols_b: int, max_rows: int = 12) -> tuple[Any, Any]:
+    """Two point sets of the same length (mostly: then only their values are bad, if anything), else unrelated."""
+    if draw(st.integers(0, 4)) == 0:
+        return draw(points(cols_a, max_rows=max_rows)), draw(points(cols_b, max_rows=max_rows))
+    n = draw(st.integers(0, max_rows))
+    return draw(points(cols_a, n, n)), draw(points(cols_b, n, n))
 
 
 def _rendered_tags() -> list[tuple[str, np.ndarray]]:
@@ -263,11 +275,19 @@ def test_detect_answers_any_image_with_valid_detections_or_a_python_error(which:
         check_detections(result, image)
 
 
+@st.composite
+def rois_inside(draw: st.DrawFn) -> tuple[int, int, int, int]:
+    """A rectangle inside a 200 x 200 frame or smaller (images are at most 200 px a side; bigger ones are refused)."""
+    x, y = draw(st.integers(0, 199)), draw(st.integers(0, 199))
+    return x, y, draw(st.integers(1, 200 - x)), draw(st.integers(1, 200 - y))
+
+
 @fuzz(1000)
 @given(
     st.sampled_from(range(len(DETECTORS))),
     images(),
     st.one_of(
+        rois_inside(), rois_inside(), rois_inside(), st.just((0, 0, 8, 8)),
         st.tuples(*[st.integers(-300, 300)] * 4),
         st.tuples(*[st.sampled_from([0, 1, -1, 2**31 - 1, 2**31, -(2**31), 2**63 - 1, -(2**63), 2**64, 16])] * 4),
         st.lists(st.integers(-5, 200), min_size=0, max_size=6),
@@ -310,22 +330,52 @@ def test_detector_settings_are_validated_or_used(family, decimate, sigma, thread
         check_detections(detector.detect(img), img)
 
 
+@st.composite
+def tracker_settings(draw: st.DrawFn) -> tuple[Any, ...]:
+    """Half of the time every setting in its documented range, otherwise each anything (NaN, huge, out of range)."""
+    valid = draw(st.booleans())
+
+    def pick(good: st.SearchStrategy[Any], bad: st.SearchStrategy[Any] = floats_any) -> Any:
+        return draw(good if valid or draw(st.booleans()) else bad)
+
+    return (
+        draw(st.sampled_from(["tag16h5", "tag25h9"])),
+        pick(st.sampled_from([1.0, 1.5, 2.0, 3.0, 4.0])),
+        draw(st.booleans()),
+        pick(st.floats(0.0, 10.0)),
+        pick(st.floats(0.0, 100.0)),
+        pick(st.floats(0.01, 1.0)),
+        draw(st.booleans()),
+        pick(st.sampled_from([0.0, -4.0, -20.0, -1e4, 1.0, 2.0, 64.0]),
+             st.one_of(floats_any, st.sampled_from([0.5, 65.0, -1e5]))),
+        pick(st.integers(0, 5), st.integers(-(2**31), -1)),
+    )
+
+
+@st.composite
+def frame_sequences(draw: st.DrawFn) -> list[Any]:
+    """A tag moving through the frame (shifted, cropped, noisy copies of one rendered image, same size or not), or
+    unrelated frames."""
+    if draw(st.booleans()):
+        return draw(st.lists(images(), min_size=1, max_size=6))
+    _, img = draw(st.sampled_from(RENDERED))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    frames = []
+    du, dv = draw(st.integers(-6, 6)), draw(st.integers(-6, 6))
+    for k in range(draw(st.integers(2, 8))):
+        f = np.roll(img, (k * dv, k * du), axis=(0, 1))
+        if draw(st.integers(0, 4)) == 0:
+            f = np.clip(f + rng.normal(0, 30, f.shape), 0, 255).astype(np.uint8)
+        if draw(st.integers(0, 5)) == 0:
+            f = np.ascontiguousarray(f[: draw(st.integers(1, f.shape[0]))])  # the frame size changes
+        frames.append(f)
+    return frames
+
+
 @fuzz(400)
-@given(
-    st.sampled_from(["tag16h5", "tag25h9"]),
-    st.one_of(st.sampled_from([1.0, 1.5, 2.0, 4.0, 64.0]), floats_any),
-    st.booleans(),
-    st.one_of(st.floats(-1, 12), floats_any),
-    st.one_of(st.floats(-10, 100), floats_any),
-    st.one_of(st.floats(-0.5, 1.5), floats_any),
-    st.booleans(),
-    st.one_of(st.sampled_from([0.0, -4.0, -20.0, 1.0, 2.0, 0.5, 65.0, -1e9]), floats_any),
-    st.integers(-3, 5),
-    st.lists(images(), min_size=1, max_size=6),
-)
-def test_tracker_survives_any_settings_and_any_sequence_of_frames(
-    family, decimate, use_roi, margin, min_margin, max_fraction, predict, roi_decimate, redetect, frames
-):
+@given(tracker_settings(), frame_sequences())
+def test_tracker_survives_any_settings_and_any_sequence_of_frames(settings_: tuple[Any, ...], frames: list[Any]):
+    family, decimate, use_roi, margin, min_margin, max_fraction, predict, roi_decimate, redetect = settings_
     tracker = attempt(
         core.TagTrackerCore, family, decimate, 0.0, 1, True, 0.25, False, use_roi, margin, min_margin,
         max_fraction, predict, roi_decimate, redetect,
@@ -378,12 +428,14 @@ def test_refine_corners_near_a_real_tag_stays_near_it(rendered, seed, spread):
 
 # -- pose ---------------------------------------------------------------------------------------------------------
 
-intrinsic = st.one_of(st.sampled_from([600.0, 320.0, 240.0, 1.0]), floats_any, st.sampled_from(JUNK))
+intrinsic = st.one_of(st.floats(1.0, 2000.0), st.floats(1.0, 2000.0), st.floats(1.0, 2000.0),
+                      st.sampled_from([600.0, 320.0, 240.0, 1e-9]), floats_any, st.sampled_from(JUNK))
 
 
 @fuzz(1200)
-@given(points(3, max_rows=10), points(2, max_rows=10), intrinsic, intrinsic, intrinsic, intrinsic)
-def test_estimate_pose_returns_a_rigid_pose_or_a_python_error(obj, img, px, py, u0, v0):
+@given(point_pairs(3, 2, max_rows=10), intrinsic, intrinsic, intrinsic, intrinsic)
+def test_estimate_pose_returns_a_rigid_pose_or_a_python_error(pair, px, py, u0, v0):
+    obj, img = pair
     result = attempt(core.estimate_pose, obj, img, px, py, u0, v0)
     if result is not None:
         cMo, residual = result
@@ -392,8 +444,9 @@ def test_estimate_pose_returns_a_rigid_pose_or_a_python_error(obj, img, px, py, 
 
 
 @fuzz(1200)
-@given(points(3, max_rows=10), points(2, max_rows=10), intrinsic, intrinsic, intrinsic, intrinsic)
-def test_pose_hypotheses_are_rigid_poses_sorted_by_residual_or_a_python_error(obj, img, px, py, u0, v0):
+@given(point_pairs(3, 2, max_rows=10), intrinsic, intrinsic, intrinsic, intrinsic)
+def test_pose_hypotheses_are_rigid_poses_sorted_by_residual_or_a_python_error(pair, px, py, u0, v0):
+    obj, img = pair
     result = attempt(core.estimate_pose_hypotheses, obj, img, px, py, u0, v0)
     if result is not None:
         assert isinstance(result, list) and len(result) == 2
@@ -405,10 +458,12 @@ def test_pose_hypotheses_are_rigid_poses_sorted_by_residual_or_a_python_error(ob
 
 @st.composite
 def planar_views(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray]:
-    """A real planar target seen from a random pose (possibly behind the camera or grazing), pixels with noise."""
+    """A real target (planar, or 3-D for a third of them) seen from a random pose (possibly behind the camera or
+    grazing), pixels with noise."""
     n = draw(st.integers(4, 9))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    P = np.column_stack([rng.uniform(-0.2, 0.2, (n, 2)), np.zeros(n)])
+    depth = draw(st.sampled_from([0.0, 0.0, 0.1]))
+    P = np.column_stack([rng.uniform(-0.2, 0.2, (n, 2)), rng.uniform(-depth, depth, n)])
     t = (draw(st.floats(-0.5, 0.5)), draw(st.floats(-0.5, 0.5)), draw(st.floats(-0.3, 3.0)))
     tu = np.radians([draw(st.floats(-180, 180)) for _ in range(3)])
     cMo = pose_from_tu(t, tu)
@@ -435,18 +490,28 @@ def test_pose_of_real_views_from_any_pose_is_rigid_or_a_python_error(view):
 # -- homography ---------------------------------------------------------------------------------------------------
 
 
+@st.composite
+def homography_settings(draw: st.DrawFn) -> tuple[Any, ...]:
+    """(method, threshold, max_iterations, confidence, seed): half of the time all valid, else each anything."""
+    valid = draw(st.booleans())
+
+    def pick(good: st.SearchStrategy[Any], bad: st.SearchStrategy[Any]) -> Any:
+        return draw(good if valid or draw(st.booleans()) else bad)
+
+    return (
+        pick(st.sampled_from(["dlt", "ransac"]), st.sampled_from(["RANSAC", "", "lmeds", "dlt "])),
+        pick(st.floats(1e-3, 1e3), st.one_of(floats_any, st.sampled_from([0.0, -1.0]))),
+        pick(st.integers(1, 300), st.sampled_from([0, -5, 2**31, -(2**31), 2**63])),
+        pick(st.floats(0.5, 0.9999), st.one_of(floats_any, st.sampled_from([0.0, 1.0]))),
+        pick(st.integers(0, 2**64 - 1), st.sampled_from([-1, 2**64])),
+    )
+
+
 @fuzz(1200)
-@given(
-    points(2, max_rows=14), points(2, max_rows=14),
-    st.sampled_from(["dlt", "ransac", "ransac", "RANSAC", "", "lmeds"]),
-    st.one_of(st.sampled_from([2.0, 0.5, 1e-9]), floats_any),
-    st.one_of(st.integers(-5, 300), st.sampled_from([2000, 2**31, -(2**31), 2**63])),
-    st.one_of(st.floats(0.0, 1.0), floats_any),
-    st.one_of(st.integers(0, 2**64 - 1), st.sampled_from([-1, 2**64])),
-)
-def test_estimate_homography_returns_a_normalised_homography_or_a_python_error(
-    p_star, p, method, threshold, max_iterations, confidence, seed
-):
+@given(point_pairs(2, 2, max_rows=14), homography_settings())
+def test_estimate_homography_returns_a_normalised_homography_or_a_python_error(pair, settings_):
+    p_star, p = pair
+    method, threshold, max_iterations, confidence, seed = settings_
     # (RANSAC's max_iterations is honoured as given: values beyond 2**31 - 1 are refused, large legal ones would
     # only make the test slow on point sets without a consensus.)
     result = attempt(core.estimate_homography, p_star, p, method, threshold, max_iterations, confidence, seed)
@@ -460,8 +525,9 @@ def test_estimate_homography_returns_a_normalised_homography_or_a_python_error(
 
 @fuzz(800)
 @given(arrays_any(shape=(3, 3), dtypes=st.sampled_from([np.float64, np.float32, np.int64])) | points(3, 0, 4),
-       points(2), points(2))
-def test_transfer_errors_are_non_negative_or_infinite_or_a_python_error(G, p_star, p):
+       point_pairs(2, 2))
+def test_transfer_errors_are_non_negative_or_infinite_or_a_python_error(G, pair):
+    p_star, p = pair
     e = attempt(core.homography_transfer_errors, G, p_star, p)
     if e is not None:
         assert e.dtype == np.float64 and e.shape == (len(np.asarray(p_star)),)
@@ -472,10 +538,12 @@ def test_transfer_errors_are_non_negative_or_infinite_or_a_python_error(G, p_sta
 @given(
     st.one_of(arrays_any(shape=(3, 3), dtypes=st.sampled_from([np.float64, np.float32, np.int32])),
               hnp.arrays(np.float64, (3, 3), elements=floats_sane), points(3, 0, 4)),
-    points(2, max_rows=8), points(2, max_rows=8),
-    st.one_of(st.none(), hnp.arrays(np.float64, (3,), elements=floats_any), st.sampled_from(JUNK), arrays_any()),
+    point_pairs(2, 2, max_rows=8),
+    st.one_of(st.none(), st.none(), hnp.arrays(np.float64, (3,), elements=floats_any), st.sampled_from(JUNK),
+              arrays_any()),
 )
-def test_decompose_homography_returns_rotations_and_unit_normals_or_a_python_error(H, x_star, x, normal):
+def test_decompose_homography_returns_rotations_and_unit_normals_or_a_python_error(H, pair, normal):
+    x_star, x = pair
     result = attempt(core.decompose_homography, H, x_star, x, normal)
     if result is not None:
         Hn, solutions, pure_rotation = result
