@@ -847,7 +847,10 @@ def run_scenario(
     possible, deterministic). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
     file) whatever ends the run.
     """
-    recorder = Recorder(out) if out is not None else None
+    # A run killed without warning (SIGKILL, power loss) loses the chunk being written: 1 MiB holds ~3 rendered VGA
+    # frames, 64 KiB ~27 frames of an image-less (ideal) run, ~1 s at 30 Hz.
+    chunk_size = (1 << 20) if scenario.features == "rendered" else (64 << 10)
+    recorder = Recorder(out, chunk_size=chunk_size) if out is not None else None
     try:
         return ServoLoop(scenario, recorder, realtime=realtime, **loop_options).run()
     finally:
