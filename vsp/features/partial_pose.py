@@ -180,7 +180,9 @@ def partial_pose_from_homography(
 
     Returns the partial pose and |t/d*| of the decomposition's own solution (how well this frame observes n*).
     Raises :class:`DegenerateGeometry` on degenerate input (fewer than 4 points, collinear points) and when the
-    decomposition has no physical solution (every candidate puts a point behind a camera, or d / d* <= 0).
+    decomposition has no physical solution (every candidate puts a point behind a camera — checked only without a
+    ``known_normal``: near the goal t/d* -> 0 and the candidates' normals, hence their visibility tests, are noise —
+    or d / d* <= 0).
     """
     uv_star = np.ascontiguousarray(uv_star, dtype=float).reshape(-1, 2)
     uv = np.ascontiguousarray(uv, dtype=float).reshape(-1, 2)
@@ -190,7 +192,7 @@ def partial_pose_from_homography(
         dec = HomographyDecomposition.from_pixels(uv_star, uv, intrinsics, reference_normal)
     except ValueError as e:
         raise DegenerateGeometry(f"homography: {e}") from None
-    if dec.solutions and dec.solutions[0].violations:
+    if known_normal is None and dec.solutions and dec.solutions[0].violations:
         # No physical solution: every motion consistent with H puts a point behind a camera (the target seen from
         # behind, or wrong correspondences). Not a geometry to servo on.
         raise DegenerateGeometry(
@@ -254,8 +256,17 @@ class PartialPoseEstimator:
             return obs._cache[key]
         if self.source == "homography":
             uv_star = self.uv_star[obs.indices]
-            pp, observability = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics, self._normal)
-            if observability > self._normal_observability:
+            if self._normal is None:
+                own, observability = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics)
+            else:
+                try:
+                    own, observability = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics, self._normal)
+                except DegenerateGeometry:
+                    # This frame's own decomposition is unusable (typically near the goal, where t/d* -> 0);
+                    # the normal kept from a better-observed frame still gives R and t from H.
+                    own, observability = None, -1.0
+            if own is not None and observability > self._normal_observability:
+                pp = own
                 self._normal, self._normal_observability = pp.n_star, observability
             else:
                 pp, _ = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics, self._normal, self._normal)
