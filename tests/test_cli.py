@@ -41,3 +41,34 @@ def test_a_bad_scenario_gives_one_line_and_exit_code_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.toml" in err[0] and "missing key" in err[0]
     assert main(["run", str(tmp_path / "none.toml")]) == 2
+
+
+def test_run_on_a_video_file_computes_and_records_a_command_per_frame(tmp_path, capsys):
+    """--video: the frames come from a file (here rendered views written as MJPG); no robot moves."""
+    import cv2
+
+    from vsp.scenario import load_scenario
+    from vsp.scenarios import resolve
+    from vsp.source.synthetic import SyntheticCamera
+
+    s = load_scenario(resolve("default"))
+    camera = SyntheticCamera(s.camera.intrinsics, s.target.model)
+    video = tmp_path / "views.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 480), isColor=False)
+    assert writer.isOpened()
+    for _ in range(12):
+        writer.write(camera.render(s.pose.initial.cMo))
+    writer.release()
+    out = tmp_path / "video.mcap"
+    code = main(["run", "default", "--video", str(video), "--out", str(out), "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 1 and summary["status"] == "end_of_stream"  # not "converged": nothing moved the camera
+    assert summary["frames"] == 12
+    assert main(["check", str(out)]) == 0
+
+
+def test_run_rejects_a_missing_video_and_a_non_positive_duration(tmp_path, capsys):
+    assert main(["run", "default", "--video", str(tmp_path / "none.avi")]) == 2
+    assert "no such video file" in capsys.readouterr().err
+    assert main(["run", "default", "--max-duration", "0"]) == 2
+    assert "--max-duration" in capsys.readouterr().err

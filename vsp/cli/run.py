@@ -1,4 +1,5 @@
-"""``vsp run SCENARIO [--out FILE.mcap] [--json]``: run a scenario on the simulated camera and robot.
+"""``vsp run SCENARIO [--out FILE.mcap] [--json] [--realtime] [--video F | --images D | --camera DEV]``: run a
+scenario on the simulated camera and robot, or on frames from a file, a folder or a live camera.
 
 SIGINT (Ctrl-C) or SIGTERM during the run stops the loop before its next frame: the robot is stopped, the
 recording is finished (a valid MCAP file with every frame processed so far), the summary (status
@@ -20,8 +21,11 @@ from pathlib import Path
 from types import FrameType
 
 from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
-from vsp.scenario import load_scenario
+from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
+from vsp.source.base import FrameClock, FrameSource
+from vsp.source.camera import CameraSource
+from vsp.source.video import ImageFolderSource, VideoFileSource
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,7 +40,39 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=None, help="recording to write (default: out/<scenario name>.mcap)"
     )
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pace the synthetic camera (or a video/image folder) by the wall clock at camera.rate_hz, newest frame "
+        "wins, dropped frames counted (default: batch, every frame, as fast as possible, deterministic)",
+    )
+    frames = p.add_mutually_exclusive_group()
+    frames.add_argument(
+        "--video", type=Path, metavar="FILE",
+        help="take the frames from a video file instead of the synthetic camera (no robot moves: the commands are "
+        "computed and recorded)",
+    )
+    frames.add_argument("--images", type=Path, metavar="DIR", help="take the frames from an image folder (sorted)")
+    frames.add_argument(
+        "--camera", metavar="DEVICE", help="take the frames from a live camera (cv2.VideoCapture index or URL)"
+    )
+    p.add_argument(
+        "--max-duration", type=float, metavar="SECONDS", default=None, help="stop the run after this many seconds"
+    )
     p.set_defaults(func=_main)
+
+
+def _frame_source(args: argparse.Namespace, scenario: Scenario) -> FrameSource | None:
+    """The frame source the options name (None: the simulated camera of the scenario)."""
+    size = (scenario.camera.width, scenario.camera.height)
+    clock = FrameClock(scenario.camera.rate_hz, realtime=args.realtime)
+    if args.video is not None:
+        return VideoFileSource(args.video, rate_hz=scenario.camera.rate_hz, clock=clock, size=size)
+    if args.images is not None:
+        return ImageFolderSource(args.images, rate_hz=scenario.camera.rate_hz, clock=clock, size=size)
+    if args.camera is not None:
+        return CameraSource(args.camera, rate_hz=scenario.camera.rate_hz, size=size)
+    return None
 
 
 def format_summary(s: RunSummary) -> str:
@@ -91,13 +127,23 @@ def _main(args: argparse.Namespace) -> int:
     scenario = load_scenario(path)
     out = args.out if args.out is not None else Path("out") / f"{scenario.name}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
+    if args.max_duration is not None and not args.max_duration > 0:
+        raise ValueError(f"--max-duration must be > 0 s, got {args.max_duration}")
+    source = _frame_source(args, scenario)
     stop = StopRequest()
-    with stop_on_signals(stop) as received:
-        try:
-            summary = run_scenario(scenario, out, stop_request=stop)
-        except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
-            out.unlink(missing_ok=True)
-            raise TargetLost(f"{path}: pose.desired: {e}") from None
+    try:
+        with stop_on_signals(stop) as received:
+            try:
+                summary = run_scenario(
+                    scenario, out, realtime=args.realtime, stop_request=stop, source=source,
+                    max_duration_s=args.max_duration,
+                )
+            except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
+                out.unlink(missing_ok=True)
+                raise TargetLost(f"{path}: pose.desired: {e}") from None
+    finally:
+        if source is not None:
+            source.close()
     if args.json:
         json.dump(summary.to_json(), sys.stdout)
         sys.stdout.write("\n")
