@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import gc
 import json
+from array import array
 import logging
 import math
 import platform
@@ -24,7 +25,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -107,7 +108,7 @@ def _finite_or_none(x: Any) -> Any:
     return x
 
 
-def percentiles(values: list[float]) -> dict[str, float | None]:
+def percentiles(values: Sequence[float]) -> dict[str, float | None]:
     """p50, p99, max and mean of ``values`` (None when empty)."""
     if not values:
         return {"p50": None, "p99": None, "max": None, "mean": None}
@@ -834,8 +835,9 @@ class _RunState:
     wall_end: float = math.nan
     t_cmd_first: float | None = None
     t_cmd_last: float | None = None
-    latency_ms: list[float] = field(default_factory=list)
-    stages_ms: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in STAGES})
+    # Per-frame timings as packed doubles (8 bytes a value, not a float object each: long runs stay small).
+    latency_ms: array = field(default_factory=lambda: array("d"))
+    stages_ms: dict[str, array] = field(default_factory=lambda: {k: array("d") for k in STAGES})
 
 
 def run_scenario(
