@@ -161,6 +161,19 @@ Mat3 dlt_core(const double *p_star, const double *p, const std::vector<size_t> &
   return G;
 }
 
+// The rotation closest to U diag(w) V^T (Frobenius norm): U diag(1, 1, det(U V^T)) V^T, a proper rotation even
+// when U V^T is a reflection (e.g. a mirrored view: det H < 0).
+vpMatrix closest_rotation(const vpMatrix &U, const vpMatrix &V)
+{
+  vpMatrix UVt = U * V.t();
+  const double det = UVt.det();
+  if (det >= 0) return UVt;
+  vpMatrix D(3, 3);
+  D.eye();
+  D[2][2] = -1.0;  // the smallest singular value's direction is flipped (U and V are sorted, decreasing)
+  return U * D * V.t();
+}
+
 // Twice the signed area of the triangle (a, b, c).
 double area2(const double *pts, size_t a, size_t b, size_t c)
 {
@@ -372,7 +385,7 @@ HomographyDecomposition decompose_homography(const Mat3 &H_in, const double *x_s
     vpMatrix Uh, Vh;
     vpColVector wh;
     sorted_svd(Hn, Uh, wh, Vh);
-    vpMatrix R = Uh * Vh.t();
+    vpMatrix R = closest_rotation(Uh, Vh);
     HomographySolution sol;
     for (int k = 0; k < 9; ++k) sol.R[k] = R[k / 3][k % 3];
     sol.t_over_d = {0, 0, 0};
@@ -404,7 +417,7 @@ HomographyDecomposition decompose_homography(const Mat3 &H_in, const double *x_s
       vpColVector wr;
       for (int k = 0; k < 9; ++k) Rm[k / 3][k % 3] = R[k];
       sorted_svd(Rm, Ur, wr, Vr);
-      vpMatrix Rc = Ur * Vr.t();
+      vpMatrix Rc = closest_rotation(Ur, Vr);
       for (int k = 0; k < 9; ++k) R[k] = Rc[k / 3][k % 3];
     }
     // t = (H - R) n.
