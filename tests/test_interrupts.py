@@ -153,7 +153,12 @@ def test_a_kill_in_the_middle_of_a_chunk_write_loses_only_that_chunk(tmp_path, c
     assert "TRUNCATED" in capsys.readouterr().out
     rec = load_recording(cut)
     assert 0 < len(rec.frame) < len(whole.frame)
-    np.testing.assert_array_equal(rec.velocity, whole.velocity[: len(rec.frame)])  # what is read is exact
+    # What is read is exact; only a frame whose messages straddle the cut chunk (the last one, or the one after it,
+    # of which only some messages were read) is incomplete.
+    cut_frames = rec.report.incomplete_frames
+    assert all(f >= rec.frame[-1] for f in cut_frames) and len(cut_frames) <= 2
+    n = int(np.sum(~np.isin(rec.frame, cut_frames)))
+    np.testing.assert_array_equal(rec.velocity[:n], whole.velocity[:n])
     assert "stopped at byte" in rec.report.describe()
 
 
