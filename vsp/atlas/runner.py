@@ -42,20 +42,6 @@ COLUMNS = (
 )
 
 
-class _CachedPointsTarget(TargetModel):
-    """A :class:`TargetModel` whose ``points`` are computed once (read-only), since laws read them every iteration."""
-
-    def __init__(self, model: TargetModel) -> None:
-        super().__init__(model.family, model.tags, model.border_cells)
-        points = TargetModel.points.fget(self)  # type: ignore[attr-defined]
-        points.setflags(write=False)
-        object.__setattr__(self, "_points", points)
-
-    @property
-    def points(self) -> Array:  # type: ignore[override]
-        return self._points  # type: ignore[attr-defined,no-any-return]
-
-
 @dataclass
 class RunOutcome:
     """The end of one run (the dynamic part of a result row)."""
@@ -261,7 +247,7 @@ class SweepRunner:
         self._goals: dict[tuple[int, int], Goal] = {}
         self._poses: dict[int, SampledPose] = {}
         base = sweep.scenario(0, 0)
-        self.target = _CachedPointsTarget(base.target.model)
+        self.target = base.target.model  # its points are computed once (TargetModel caches them)
         self.true_intrinsics = base.camera.intrinsics
         self.cdMo = base.pose.desired.cMo
 
