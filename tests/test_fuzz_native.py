@@ -667,3 +667,10 @@ def test_huge_point_sets_give_valid_results():
     cMo, residual = core.estimate_pose(P, uv, 600.0, 600.0, 320.0, 240.0)
     check_pose(cMo)
     np.testing.assert_allclose(cMo, cMo_true, atol=1e-6)
+
+
+def test_the_fuzz_budget_is_at_least_ten_thousand_cases():
+    """Issue 8 asks for >= 10,000 cases in the suite: the sum of the property tests' max_examples (at scale 1)."""
+    budgets = [f._hypothesis_internal_use_settings.max_examples for name, f in globals().items()
+               if name.startswith("test_") and hasattr(f, "_hypothesis_internal_use_settings")]
+    assert len(budgets) == 13 and sum(budgets) >= 10_000 * FUZZ_SCALE
