@@ -81,22 +81,24 @@ def test_frame_clock_waits_for_the_next_frame_and_skips_to_the_newest_after_an_o
 
 
 def test_at_a_rate_the_machine_holds_the_loop_runs_within_2_percent_of_it_without_drops(default_scenario):
-    """25 Hz with ideal features and recording: about 1 ms of work per 40 ms period (the margin covers the
-    scheduling delays of a shared 2-core machine; vsp bench measures the demanding rates). When other processes
+    """10 Hz with ideal features and recording: about 1 ms of work per 100 ms period. The margin covers the
+    platform's own scheduling stalls: on the project VM a plain time.sleep(0.01) overshoots by up to ~60 ms even
+    when the machine is idle (docs/performance.md), which made 25 Hz drop a frame now and then; vsp bench measures
+    the demanding rates. When other processes
     keep more runnable threads than there are cores, no rate is one "the machine can hold" (sleeps overshoot by tens
     of ms): the test is skipped, saying so."""
     load, cores = os.getloadavg()[0], os.cpu_count() or 1
     if load > cores:
         pytest.skip(f"machine saturated by other processes (load average {load:.1f} on {cores} cores)")
-    s = _endless(default_scenario, 25.0, features="ideal")
+    s = _endless(default_scenario, 10.0, features="ideal")
     out = io.BytesIO()
     with Recorder(out) as rec:
-        summary = ServoLoop(s, rec, realtime=True, max_duration_s=1.2).run()
+        summary = ServoLoop(s, rec, realtime=True, max_duration_s=2.0).run()
     assert summary.status == "max_duration"
     assert summary.dropped_frames == 0
-    assert summary.frames == summary.frames_captured == 30
-    assert abs(summary.achieved_rate_hz - 25.0) / 25.0 < 0.02
-    assert summary.latency_ms["p99"] < 40.0  # within one frame period
+    assert summary.frames == summary.frames_captured == 20
+    assert abs(summary.achieved_rate_hz - 10.0) / 10.0 < 0.02
+    assert summary.latency_ms["p99"] < 100.0  # within one frame period
     counts = _counts(_messages(out.getvalue()))
     assert counts[topics.COMMAND] == counts[topics.TIMING] == summary.frames
 
