@@ -2,7 +2,11 @@
 
 #include <stdexcept>
 
-#if __has_include(<gsl/gsl_errno.h>)
+#include <visp3/core/vpConfig.h>
+
+// Only when ViSP itself is built on GSL (Debian 12's 3.5 is): then libgsl is loaded with ViSP and its default error
+// handler would abort() the process. A ViSP without GSL (other LAPACK back-ends) needs no handler.
+#if defined(VISP_HAVE_GSL) && __has_include(<gsl/gsl_errno.h>)
 #include <gsl/gsl_errno.h>
 #define VSP_HAVE_GSL_HEADERS 1
 #endif
