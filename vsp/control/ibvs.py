@@ -24,6 +24,15 @@ from vsp.features.partial_pose import DegenerateGeometry, PartialPoseEstimator
 from vsp.features.points import point_interaction_matrix
 
 DEPTH_SOURCES = ("true", "pose", "homography", "desired")
+INTERACTION_CHOICES = ("current", "desired", "mean")
+
+
+def check_interaction_and_depth(interaction: str, depth: str) -> None:
+    """Raise ValueError naming the option when ``interaction`` or ``depth`` is not one the IBVS laws know."""
+    if interaction not in INTERACTION_CHOICES:
+        raise ValueError(f"interaction must be current, desired or mean, got {interaction!r}")
+    if depth not in DEPTH_SOURCES:
+        raise ValueError(f"depth must be one of {', '.join(DEPTH_SOURCES)}, got {depth!r}")
 
 
 class IBVSPoints(ControlLaw):
@@ -56,10 +65,7 @@ class IBVSPoints(ControlLaw):
         max_condition_number: float = 1e6,
         settings: ServoSettings | None = None,
     ) -> None:
-        if interaction not in ("current", "desired", "mean"):
-            raise ValueError(f"interaction must be current, desired or mean, got {interaction!r}")
-        if depth not in DEPTH_SOURCES:
-            raise ValueError(f"depth must be one of {', '.join(DEPTH_SOURCES)}, got {depth!r}")
+        check_interaction_and_depth(interaction, depth)
         self.goal = goal
         self.settings = settings if settings is not None else ServoSettings.constant(gain, max_condition_number)
         self.interaction = interaction

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, servo_command
-from vsp.control.ibvs import DEPTH_SOURCES
+from vsp.control.ibvs import check_interaction_and_depth
 from vsp.features.lines import line_error, line_interaction_matrix, line_parameters, plane_in_camera, target_edges
 from vsp.features.observation import Observation
 from vsp.features.partial_pose import DegenerateGeometry, PartialPoseEstimator
@@ -49,10 +49,7 @@ class IBVSLines(ControlLaw):
     def __init__(
         self, goal: Goal, settings: ServoSettings, interaction: str = "current", depth: str = "pose"
     ) -> None:
-        if interaction not in ("current", "desired", "mean"):
-            raise ValueError(f"interaction must be current, desired or mean, got {interaction!r}")
-        if depth not in DEPTH_SOURCES:
-            raise ValueError(f"depth must be one of {', '.join(DEPTH_SOURCES)}, got {depth!r}")
+        check_interaction_and_depth(interaction, depth)
         self.goal = goal
         self.settings = settings
         self.interaction = interaction
