@@ -230,18 +230,20 @@ EXPECTED: dict[tuple[str, str], tuple[int, str]] = {
     ("truncated", "info"): (0, "TRUNCATED"),
     ("truncated", "replay"): (1, "recording incomplete: truncated: the CHUNK record at byte"),
     ("truncated", "trajectories"): (1, "recording incomplete: truncated: the CHUNK record at byte"),
-    ("header byte flipped", "check"): (1, "TRUNCATED"),
-    ("header byte flipped", "info"): (0, "TRUNCATED"),
-    ("header byte flipped", "replay"): (2, "no frame could be read"),
-    ("header byte flipped", "trajectories"): (2, "no frame could be read"),
+    # The Header's length field is damaged: the records after it are intact and read.
+    ("header byte flipped", "check"): (1, "CORRUPTED"),
+    ("header byte flipped", "info"): (0, "DAMAGED (see vsp check)"),
+    ("header byte flipped", "replay"): (1, "recording incomplete: corrupted: HEADER record at byte 8"),
+    ("header byte flipped", "trajectories"): (1, "recording incomplete: corrupted: HEADER record at byte 8"),
     ("chunk byte flipped", "check"): (1, "CORRUPTED"),
     ("chunk byte flipped", "info"): (0, "DAMAGED (see vsp check)\n"),
     ("chunk byte flipped", "replay"): (1, "recording incomplete: corrupted: CHUNK record at byte"),
     ("chunk byte flipped", "trajectories"): (1, "recording incomplete: corrupted: CHUNK record at byte"),
     ("summary byte flipped", "check"): (1, "CORRUPTED: 1 problem(s)\n  - summary CRC mismatch"),
     ("summary byte flipped", "info"): (0, "damage      summary CRC mismatch"),
-    ("summary byte flipped", "replay"): (0, "20 frames replayed"),  # every message is in the data section
-    ("summary byte flipped", "trajectories"): (0, "read 20 frame(s)"),
+    # Every message is in the data section: all are used, and the damage is said (exit 1).
+    ("summary byte flipped", "replay"): (1, "recording damaged (no message lost): summary CRC mismatch"),
+    ("summary byte flipped", "trajectories"): (1, "recording damaged (no message lost): summary CRC mismatch"),
     ("text", "check"): (1, "NOT MCAP"),
     ("text", "info"): (1, "not an MCAP file"),
     ("text", "replay"): (2, "not an MCAP file (it does not start with the MCAP magic)"),
@@ -259,8 +261,10 @@ EXPECTED: dict[tuple[str, str], tuple[int, str]] = {
     ("command as ROS 2", "check"): (1, "INVALID: 1 problem(s)\n  - /vsp/command: schema geometry_msgs/Twist "
                                        "(ros2msg, cdr messages), where vsp writes vsp.Command (jsonschema, json"),
     ("command as ROS 2", "info"): (0, "geometry_msgs/Twist"),
-    ("command as ROS 2", "replay"): (2, "message on /vsp/command at t = 0 ns is not valid JSON"),
-    ("command as ROS 2", "trajectories"): (2, "message on /vsp/command at t = 0 ns is not valid JSON"),
+    ("command as ROS 2", "replay"): (2, "not a vsp recording (schema mismatch): /vsp/command carries "
+                                       "geometry_msgs/Twist"),
+    ("command as ROS 2", "trajectories"): (2, "not a vsp recording (schema mismatch): /vsp/command carries "
+                                             "geometry_msgs/Twist"),
     ("no /vsp/command", "check"): (1, "INVALID: 1 problem(s)\n  - no /vsp/command although the run processed 20 "
                                       "frames"),
     ("no /vsp/command", "info"): (0, "/vsp/features"),

@@ -158,7 +158,7 @@ def test_truncated_recording_replays_the_frames_before_the_cut_and_exits_1(noisy
     assert r["identical"] is True  # what could be read replays bit for bit
 
 
-def test_corrupted_recording_replays_the_chunks_before_the_damage_and_exits_1(noisy_recording, tmp_path, capsys):
+def test_corrupted_recording_replays_every_intact_chunk_and_exits_1(noisy_recording, tmp_path, capsys):
     with open(noisy_recording, "rb") as f:
         chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     c = chunks[len(chunks) // 2]
@@ -168,8 +168,9 @@ def test_corrupted_recording_replays_the_chunks_before_the_damage_and_exits_1(no
     bad.write_bytes(bytes(data))
     code, r = _replay_json(capsys, str(bad))
     assert code == 1 and r["complete"] is False and "corrupted" in r["read"]["error"]
-    assert r["read"]["stopped_at"] == c.chunk_start_offset and r["read"]["chunks"] == len(chunks) // 2
-    assert 0 < r["frames_replayed"] < FRAMES and r["identical"] is True
+    assert r["read"]["stopped_at"] == c.chunk_start_offset and r["read"]["chunks"] == len(chunks) - 1
+    assert r["read"]["damages"][0]["resumed_at"] == chunks[len(chunks) // 2 + 1].chunk_start_offset
+    assert 0 < r["read"]["frames_lost"] and r["frames_replayed"] + r["read"]["frames_lost"] == FRAMES
 
 
 def test_replay_without_images_names_the_missing_channel(noisy_recording, tmp_path, capsys):

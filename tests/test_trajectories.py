@@ -162,17 +162,34 @@ def _chunk_middle(path: Path, k: int) -> int:
     return c.chunk_start_offset + c.chunk_length // 2
 
 
-def test_corrupted_chunk_stops_reading_there_and_says_so(tmp_path, capsys):
+def test_corrupted_chunk_loses_only_its_frames_and_reading_goes_on_after_it(tmp_path, capsys):
     data = bytearray(IBVS.read_bytes())
     data[_chunk_middle(IBVS, 20)] ^= 0xFF
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     assert main(["trajectories", str(bad)]) == 1
     out = capsys.readouterr()
-    assert "corrupted" in out.out + out.err and "stopped at byte" in out.out
+    assert "corrupted" in out.err and "reading resumed at byte" in out.out
+    full, rec = load_recording(IBVS), load_recording(bad)
+    lost = full.n_frames - rec.n_frames
+    assert rec.report.lost and 0 < lost < 10 and rec.report.frames_lost == lost
+    assert f"{lost} frame(s) lost" in out.out + out.err
+    assert rec.report.chunks == len(full.report.damages) + full.report.chunks - 1  # every chunk but the damaged one
+    # The frames after the damage are read as recorded.
+    kept = np.isin(full.frame, rec.frame)
+    assert rec.frame[-1] == full.frame[-1]
+    assert np.array_equal(rec.uv, full.uv[kept], equal_nan=True)
+    assert np.array_equal(rec.velocity, full.velocity[kept], equal_nan=True)
+
+
+def test_a_single_flipped_bit_loses_one_chunk_not_the_rest_of_the_file(tmp_path):
+    data = bytearray(IBVS.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    bad = tmp_path / "bit.mcap"
+    bad.write_bytes(bytes(data))
     rec = load_recording(bad)
-    assert rec.report.lost and 0 < rec.n_frames < REFERENCE["ibvs"]["frames"]
-    assert rec.report.chunks == 20  # the chunks before the damaged one
+    assert rec.report.lost and len(rec.report.damages) == 1
+    assert 0 < rec.report.frames_lost < 10 and rec.n_frames + rec.report.frames_lost == REFERENCE["ibvs"]["frames"]
 
 
 def test_damage_outside_the_chunks_loses_no_message(tmp_path):
@@ -198,7 +215,7 @@ def test_damaged_summary_section_loses_no_message(tmp_path):
     cut.write_bytes(data[:-40])  # the footer and part of the summary index
     rec = load_recording(cut)
     assert rec.report.complete and rec.report.warning and rec.n_frames == REFERENCE["ibvs"]["frames"]
-    assert main(["trajectories", str(cut)]) == 0
+    assert main(["trajectories", str(cut)]) == 1  # every frame is there, but the file is damaged: said, exit 1
 
 
 def test_not_an_mcap_file_is_rejected_with_exit_2(tmp_path, capsys):

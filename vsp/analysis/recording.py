@@ -1,9 +1,10 @@
 """Reading a vsp recording (MCAP) back: one linear pass over the file, tolerant of truncated and corrupted files.
 
-The file is read record by record (:mod:`vsp.analysis.mcap_scan`: chunks decompressed and CRC-checked one at a
-time), so a file cut short by a killed run, or damaged in the middle, yields every message of the chunks before the
-damage; :class:`ReadReport` says what was read and where reading stopped. The same pass serves complete files (a
-seeking reader would decompress every chunk anyway: every chunk holds features).
+The file is read record by record (:class:`vsp.recorder.reader.McapReader`: chunks decompressed and CRC-checked one
+at a time), so a file cut short by a killed run yields every message before the cut, and a file damaged in the
+middle yields every intact chunk (reading resumes after the damage); :class:`ReadReport` says what was read, what
+was lost and where. The same pass serves complete files (a seeking reader would decompress every chunk anyway:
+every chunk holds features).
 
 Two levels:
 
@@ -30,9 +31,10 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.records import Channel, Message, Schema
 from numpy.typing import NDArray
 
-from vsp.analysis.mcap_scan import MAGIC as MCAP_MAGIC
-from vsp.analysis.mcap_scan import ScanState, scan
 from vsp.recorder import topics
+from vsp.recorder.reader import MAGIC as MCAP_MAGIC
+from vsp.recorder.reader import McapReader
+from vsp.recorder.validate import vsp_schemas
 
 log = logging.getLogger(__name__)
 
@@ -92,11 +94,16 @@ class ReadReport:
     complete:
         True when the whole data section was read intact, up to the footer: nothing was lost.
     bytes_read:
-        Offset up to which the records were read intact.
+        Offset up to which the records were read intact without interruption.
     stopped_at:
-        Offset of the record where reading stopped (None when complete).
+        Offset of the first damaged record (None when complete).
     error:
-        Why reading stopped ("" when complete), e.g. ``"truncated: the file ends inside a Chunk record"``.
+        What the first damage is ("" when complete), e.g. ``"truncated: the file ends inside a Chunk record"``.
+    damages:
+        Every damaged region: ``{kind, offset, resumed_at, reason}`` (``resumed_at`` None: nothing after it).
+    messages_lost, frames_lost:
+        What the damage lost (None: unknown): messages from the summary's statistics, frames from the gaps in the
+        frame numbers and the run summary's count.
     chunks:
         Chunks read intact.
     messages:
@@ -122,11 +129,29 @@ class ReadReport:
     last_t: float | None = None
     incomplete_frames: list[int] = field(default_factory=list)
     warning: str = ""
+    damages: list[dict[str, Any]] = field(default_factory=list)
+    messages_lost: int | None = None
+    frames_lost: int | None = None
 
     @property
     def lost(self) -> bool:
         """True when part of the file could not be read."""
         return not self.complete
+
+    @property
+    def intact(self) -> bool:
+        """True when the file is undamaged: every message read and the index (summary section) valid too."""
+        return self.complete and not self.warning
+
+    def note(self) -> str:
+        """One line on what is wrong with the file ("" when intact)."""
+        if self.intact:
+            return ""
+        if self.complete:
+            return f"recording damaged (no message lost): {self.warning}"
+        lost = f"; {self.frames_lost} frame(s) lost" if self.frames_lost is not None else ""
+        more = f" and {len(self.damages) - 1} more damaged region(s)" if len(self.damages) > 1 else ""
+        return f"recording incomplete: {self.error}{more}{lost}"
 
     def describe(self) -> str:
         """One or two lines for people."""
@@ -136,14 +161,28 @@ class ReadReport:
         if self.complete:
             line = f"{self.path}: read {what}, {sum(self.messages.values())} messages; the data is complete"
             return line + (f" ({self.warning})" if self.warning else "")
-        unread = self.file_size - self.bytes_read
+        unread = sum(
+            ((d["resumed_at"] if d["resumed_at"] is not None else self.file_size) - d["offset"]) for d in self.damages
+        ) if self.damages else self.file_size - self.bytes_read
+        resumed = [d for d in self.damages if d["resumed_at"] is not None]
+        verb = "damaged" if resumed else "stopped"
         line = (
             f"{self.path}: read {what}, {sum(self.messages.values())} messages in {self.chunks} chunk(s); "
-            f"stopped at byte {self.stopped_at} of {self.file_size} ({unread} bytes not read): {self.error}"
+            f"{verb} at byte {self.stopped_at} of {self.file_size} ({unread} bytes not read): {self.error}"
         )
+        if len(self.damages) > 1:
+            line += f"; {len(self.damages)} damaged regions"
+        if self.frames_lost is not None:
+            line += f"; {self.frames_lost} frame(s) lost"
         if self.incomplete_frames:
             line += f"; frame(s) {', '.join(map(str, self.incomplete_frames))} incomplete"
         return line
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> ReadReport:
+        """The report :meth:`to_json` describes."""
+        names = set(cls.__dataclass_fields__)
+        return cls(**{k: v for k, v in d.items() if k in names})
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -160,6 +199,9 @@ class ReadReport:
             "last_t": self.last_t,
             "incomplete_frames": list(self.incomplete_frames),
             "warning": self.warning,
+            "damages": list(self.damages),
+            "messages_lost": self.messages_lost,
+            "frames_lost": self.frames_lost,
         }
 
 
@@ -233,26 +275,61 @@ def iter_messages(
     report.path, report.file_size = str(p), size
     wanted = None if topics_wanted is None else frozenset(topics_wanted)
     skipped = frozenset(topics_skipped or ())
-    state = ScanState()
 
     def accept(channel: Channel) -> bool:
         return (wanted is None or channel.topic in wanted) and channel.topic not in skipped
 
-    try:
-        for schema, channel, message in scan(str(p), state, report.messages, accept, metadata):
-            yield RawMessage(channel, schema, message)
-    finally:
-        report.bytes_read = state.bytes_read
-        report.chunks = state.chunks
-        report.complete = state.data_end
-        report.warning = state.warning
-        if state.damage is not None:
-            report.stopped_at = state.damage.offset
-            report.error = str(state.damage)
-        elif not state.data_end:
-            report.stopped_at = state.bytes_read
-        if report.warning:
-            log.info("%s: %s", p, report.warning)
+    with McapReader(p) as reader:
+        checked: set[int] = set()
+        try:
+            for schema, channel, message in reader.messages(accept):
+                if channel.id not in checked:
+                    checked.add(channel.id)
+                    _check_schema(p, channel, schema)
+                if len(reader.damages) != len(report.damages):  # kept current: readers skip what damage cut
+                    report.damages = _damages(reader)
+                yield RawMessage(channel, schema, message)
+        finally:
+            for topic, n in reader.counts.items():
+                report.messages[topic] = n
+            if metadata is not None:
+                metadata.update(reader.metadata)
+            report.bytes_read = reader.bytes_read
+            report.chunks = len(reader.chunks)
+            report.complete = reader.data_end and not reader.damages
+            notes = [text for kind, text in reader.notes if kind in ("crc", "summary")]
+            if reader.summary is not None and reader.summary.footer is None and not notes:
+                notes.append("the summary section (an index, no messages) is damaged or cut")
+            report.warning = "; ".join(dict.fromkeys(notes))
+            report.damages = _damages(reader)
+            report.messages_lost = reader.lost_messages() if reader.damages else 0
+            if reader.damages:
+                report.stopped_at = reader.damages[0].offset
+                report.error = str(reader.damages[0])
+            elif not reader.data_end:
+                report.stopped_at = reader.bytes_read
+            if report.warning:
+                log.info("%s: %s", p, report.warning)
+
+
+def _damages(reader: McapReader) -> list[dict[str, Any]]:
+    return [
+        {"kind": d.kind, "offset": d.offset, "resumed_at": d.resumed_at, "reason": d.reason} for d in reader.damages
+    ]
+
+
+def _check_schema(path: Path, channel: Channel, schema: Schema | None) -> None:
+    """A channel on one of vsp's topics must carry vsp's schema, else the file is not a vsp recording."""
+    want = vsp_schemas().get(channel.topic)
+    if want is None:
+        return
+    have = (schema.name if schema else "", schema.encoding if schema else "", channel.message_encoding)
+    if have != want:
+        raise RecordingError(
+            f"{path}: not a vsp recording (schema mismatch): {channel.topic} carries {have[0] or 'no schema'} "
+            f"({have[1] or 'no schema encoding'}, {have[2] or 'no'} messages), vsp writes {want[0]} ({want[1]}, "
+            f"{want[2]} messages)"
+        )
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -392,12 +469,21 @@ def iter_frames(
     pending: list[RawMessage] = []  # messages of the frame being assembled
     p = str(path)
 
+    gaps = 0  # frames missing between two frames read (a damaged chunk in between)
+    partial = 0  # frames read in part (the rest was in a damaged chunk)
+    image_seen = False  # images are read (not skipped) and the recording has some
+
     def finish(frame_msgs: list[RawMessage]) -> RecordedFrame:
+        nonlocal gaps, partial
         fr = _assemble(frame_msgs, names, images, p)
         if keep_messages:
             fr.messages = frame_msgs
         if fr.index < 0:  # a frame cut before its features/command: it follows the previous one
             fr.index = (report.last_frame + 1) if report.last_frame is not None else 0
+        previous = report.last_frame if report.last_frame is not None else -1
+        gaps += max(0, fr.index - previous - 1)
+        if fr.features is None or fr.command is None or (not fr.has_image and image_seen):
+            partial += 1
         report.frames += 1
         report.last_frame, report.last_t = fr.index, fr.t
         return fr
@@ -408,6 +494,7 @@ def iter_frames(
         topic = raw.topic
         if topic not in header.channels:
             header.channels[topic] = raw.schema.name if raw.schema is not None else ""
+            image_seen = image_seen or topic == topics.IMAGE
         if topic in once:
             obj = decode_json(raw, p)
             if topic == names["scenario"]:
@@ -427,6 +514,13 @@ def iter_frames(
         pending.append(raw)
     if pending:
         yield finish(pending)
+    if report.damages:
+        total = (header.summary or {}).get("frames", (header.summary or {}).get("iterations"))
+        # The run summary counts the frames processed; without it (cut off), the gaps in the frame numbers.
+        whole = report.frames - partial
+        report.frames_lost = max(0, total - whole) if isinstance(total, int) else gaps + partial
+    else:
+        report.frames_lost = 0
     for topic in report.messages:  # skipped topics too
         header.channels.setdefault(topic, "")
     if header.scenario is None and "scenario" in header.metadata:

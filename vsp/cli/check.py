@@ -33,6 +33,8 @@ def verdict(report: McapReport) -> str:
         )
     if not report.is_mcap:
         head = "NOT MCAP"
+    elif report.corrupted:  # wrong bytes somewhere (the file may also end early): not just cut short
+        head = "CORRUPTED"
     elif report.truncated:
         head = "TRUNCATED"
     else:

@@ -10,6 +10,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from vsp.analysis.recording import ReadReport
 from vsp.replay.replay import ReplayResult, replay
 
 
@@ -125,8 +126,9 @@ def _main(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         print(format_result(result))
-    if not result.complete:
-        print(f"vsp replay: recording incomplete: {result.read.get('error', '')}", file=sys.stderr)
+    read = ReadReport.from_json(result.read)
+    if not result.complete or not read.intact:
+        print(f"vsp replay: {read.note()}", file=sys.stderr)
         return 1
     if not result.what_if and not result.identical:
         return 1

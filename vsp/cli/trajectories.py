@@ -63,7 +63,7 @@ def _main(args: argparse.Namespace) -> int:
                 print(f"  {key:6s} {out[key]['path']} ({out[key]['rows']} rows)")
         if "plot" in out:
             print(f"  plot   {out['plot']['path']} ({out['plot']['width']}x{out['plot']['height']} px)")
-    if rec.report.lost:
-        print(f"vsp trajectories: recording incomplete: {rec.report.error}", file=sys.stderr)
+    if not rec.report.intact:
+        print(f"vsp trajectories: {rec.report.note()}", file=sys.stderr)
         return 1
     return 0

@@ -1,9 +1,11 @@
-"""Reading a recording back record by record, to describe it (``vsp info``) and to validate it (``vsp check``).
+"""Validating a recording (``vsp check``) and describing it (``vsp info``), on the one record reader
+(:class:`vsp.recorder.reader.McapReader`).
 
-The file is walked from its first byte, record after record (MCAP: opcode, length, body), so that a truncated or
-corrupted file is described up to the damage and the damage is located (byte offset). Checked:
+The reader walks the file from its first byte, record after record, and goes on past damage (the next intact chunk);
+this module adds what validation needs on top:
 
-- framing: magic at both ends, every record within the file, a footer;
+- framing and damage: magic at both ends, every record within the file, a footer; each damaged region located
+  (byte offsets) and called TRUNCATED (the file ends inside a record) or CORRUPTED (bytes are wrong);
 - CRCs: every chunk's (of its uncompressed records), the data section's (DataEnd), the summary section's (Footer);
 - every message decodes with its channel's schema (JSON messages validate against their JSON schema, protobuf
   messages parse with their descriptor set);
@@ -14,44 +16,23 @@ corrupted file is described up to the damage and the damage is located (byte off
 
 from __future__ import annotations
 
-import io
 import json
 import logging
-import mmap
-import struct
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import jsonschema
-import lz4.frame
-import zstandard
-from mcap.data_stream import ReadDataStream
-from mcap.records import (
-    Channel,
-    Chunk,
-    ChunkIndex,
-    DataEnd,
-    Footer,
-    Header,
-    Message,
-    Metadata,
-    Schema,
-    Statistics,
-)
+from mcap.records import Message, Schema, Statistics
 from mcap_protobuf.decoder import DecoderFactory
 
 from vsp.recorder import topics
+from vsp.recorder.reader import MAGIC, McapReader
 
 log = logging.getLogger(__name__)
 
-MAGIC = b"\x89MCAP0\r\n"
-_OPCODE_NAMES = {
-    0x01: "Header", 0x02: "Footer", 0x03: "Schema", 0x04: "Channel", 0x05: "Message", 0x06: "Chunk",
-    0x07: "MessageIndex", 0x08: "ChunkIndex", 0x09: "Attachment", 0x0A: "AttachmentIndex", 0x0B: "Statistics",
-    0x0C: "Metadata", 0x0D: "MetadataIndex", 0x0E: "SummaryOffset", 0x0F: "DataEnd",
-}
+__all__ = ["MAGIC", "ChannelInfo", "McapReport", "describe", "scan", "vsp_schemas"]
+
 _MAX_PROBLEMS_PER_KIND = 10
 
 
@@ -114,6 +95,8 @@ class McapReport:
     scenario: dict[str, Any] | None = None
     summary: dict[str, Any] | None = None
     readable_bytes: int = 0
+    corrupted: bool = False
+    lost_messages: int | None = None
     _kind_counts: dict[str, int] = field(default_factory=dict, repr=False)
 
     @property
@@ -182,31 +165,6 @@ class _Decoders:
         return fn
 
 
-def _parse(opcode: int, body: bytes) -> Any:
-    stream = ReadDataStream(io.BytesIO(body))
-    if opcode == 0x01:
-        return Header.read(stream)
-    if opcode == 0x02:
-        return Footer.read(stream)
-    if opcode == 0x03:
-        return Schema.read(stream)
-    if opcode == 0x04:
-        return Channel.read(stream)
-    if opcode == 0x05:
-        return Message.read(stream, len(body))
-    if opcode == 0x06:
-        return Chunk.read(stream)
-    if opcode == 0x08:
-        return ChunkIndex.read(stream)
-    if opcode == 0x0B:
-        return Statistics.read(stream)
-    if opcode == 0x0C:
-        return Metadata.read(stream)
-    if opcode == 0x0F:
-        return DataEnd.read(stream)
-    return None  # index and offset records: framing only
-
-
 def scan(path: str | Path, decode: bool = True) -> McapReport:
     """Walk ``path`` and report what it holds and what is wrong with it.
 
@@ -215,232 +173,55 @@ def scan(path: str | Path, decode: bool = True) -> McapReport:
     decode:
         Decode every message with its schema (``vsp check``); False only counts (``vsp info``).
     """
-    path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(f"{path}: is a directory, not a recording")
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    size = path.stat().st_size
-    report = McapReport(path=str(path), size_bytes=size)
-    if size == 0:
-        report.is_mcap = False
-        report.problem("framing", "the file is empty")
-        return report
-    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
-        _Walker(data, report, decode).walk()
-    if report.is_mcap:
-        _check_vsp_counts(report)
+    with McapReader(path) as reader:
+        report = McapReport(path=str(path), size_bytes=reader.size)
+        if reader.size == 0:
+            report.is_mcap = False
+            report.problem("framing", "the file is empty")
+            return report
+        if not reader.is_mcap:
+            report.is_mcap = False
+            report.problem("framing", "not an MCAP file: the first 8 bytes are not the MCAP magic")
+            return report
+        _Messages(reader, report, decode).walk()
+        _check_damage(reader, report)
+        _check_summary(reader, report)
+    _check_vsp_counts(report)
     return report
 
 
-class _Walker:
-    def __init__(self, data: mmap.mmap, report: McapReport, decode: bool) -> None:
-        self.data = data
+class _Messages:
+    """Per-message checks: channels, times, sequences, decoding."""
+
+    def __init__(self, reader: McapReader, report: McapReport, decode: bool) -> None:
+        self.reader = reader
         self.r = report
         self.decode = decode
         self.decoders = _Decoders()
-        self.chunk_offsets: dict[int, Chunk] = {}
-        self.data_end_offset: int | None = None
-        self.data_end: DataEnd | None = None
-        self.footer_offset: int | None = None
-        self.summary_chunk_indexes: list[ChunkIndex] = []
-        self.in_summary = False
-        self.summary_schemas: dict[int, Schema] = {}
-        self.summary_channels: dict[int, Channel] = {}
+        self.damage_seen: dict[int, int] = {}  # channel -> damaged regions found before its last message
 
-    # -- framing ---------------------------------------------------------------------------------------------------
     def walk(self) -> None:
-        data, r = self.data, self.r
-        n = len(data)
-        if data[:8] != MAGIC:
-            r.is_mcap = False
-            r.problem("framing", "not an MCAP file: the first 8 bytes are not the MCAP magic")
-            return
-        pos = 8
-        first = True
-        while pos < n:
-            if n - pos < 9:
-                self._truncated(pos, f"the file ends at byte {n} inside a record header (byte {pos})")
-                return
-            opcode = data[pos]
-            (length,) = struct.unpack_from("<Q", data, pos + 1)
-            name = _OPCODE_NAMES.get(opcode, f"0x{opcode:02x}")
-            body_start = pos + 9
-            if length > n - body_start:
-                self._truncated(
-                    pos,
-                    f"the {name} record at byte {pos} needs {length} bytes, the file has {n - body_start} left",
-                )
-                return
-            if 0x10 <= opcode < 0x80 or opcode == 0x00:
-                r.problem("framing", f"byte {pos}: unknown record opcode 0x{opcode:02x}: the file is corrupted")
-                return
-            if first and opcode != 0x01:
-                r.problem("framing", "the first record is not a Header")
-            first = False
-            body = bytes(data[body_start:body_start + length])
-            try:
-                record = _parse(opcode, body)
-            except Exception as e:
-                r.problem("framing", f"byte {pos}: malformed {name} record ({type(e).__name__}: {e})")
-                record = None
-            end = body_start + length
-            if record is not None:
-                self._record(pos, opcode, record)
-            if opcode == 0x02:
-                r.readable_bytes = end
-                self._finish(end)
-                return
-            pos = end
-            r.readable_bytes = pos
-        self._truncated(pos, "no footer: the recording was not finished")
+        reader, r = self.reader, self.r
+        for schema, channel, msg in reader.messages():
+            ch = r.channels.get(channel.id)
+            if ch is None:
+                ch = r.channels[channel.id] = _info(channel.id, channel.topic, channel.message_encoding, schema)
+            r.library, r.profile = reader.library, reader.profile
+            self.message(ch, schema, msg)
+        r.library, r.profile = reader.library, reader.profile
+        for cid, channel in reader.channels.items():  # declared, but no message read
+            if cid not in r.channels:
+                schema = reader.schemas.get(channel.schema_id)
+                r.channels[cid] = _info(cid, channel.topic, channel.message_encoding, schema)
+        r.schemas = dict(reader.schemas)
+        r.metadata = dict(reader.metadata)
+        r.chunks = len(reader.chunks)
+        r.compressions = {c.compression or "none" for c in reader.chunks}
+        r.readable_bytes = reader.bytes_read
+        r.finished = reader.finished
 
-    def _truncated(self, pos: int, why: str) -> None:
+    def message(self, ch: ChannelInfo, schema: Schema | None, msg: Message) -> None:
         r = self.r
-        r.truncated = True
-        r.truncated_at = pos
-        readable = f"{r.messages} messages readable"
-        if r.start_ns is not None and r.end_ns is not None:
-            readable += f" (log time {r.start_ns * 1e-9:.3f} .. {r.end_ns * 1e-9:.3f} s)"
-        r.problem("framing", f"truncated: {why}; {readable} before byte {pos} of {len(self.data)}")
-
-    def _finish(self, end: int) -> None:
-        data, r = self.data, self.r
-        if bytes(data[end:end + 8]) != MAGIC:
-            r.problem("framing", f"no closing magic after the footer (byte {end})")
-        elif end + 8 != len(data):
-            r.problem("framing", f"{len(data) - end - 8} bytes after the closing magic")
-        else:
-            r.finished = True
-        self._check_summary()
-
-    # -- records ---------------------------------------------------------------------------------------------------
-    def _record(self, pos: int, opcode: int, record: Any) -> None:
-        r = self.r
-        if isinstance(record, Header):
-            r.library, r.profile = record.library, record.profile
-        elif isinstance(record, Schema):
-            self._schema(record)
-        elif isinstance(record, Channel):
-            self._channel(record)
-        elif isinstance(record, Message):
-            if self.in_summary:
-                r.problem("framing", f"byte {pos}: a Message after the data section")
-            self._message(record, f"byte {pos}")
-        elif isinstance(record, Chunk):
-            self._chunk(pos, record)
-        elif isinstance(record, Metadata):
-            r.metadata[record.name] = dict(record.metadata)
-        elif isinstance(record, DataEnd):
-            self.data_end_offset, self.data_end = pos, record
-            self.in_summary = True
-            if record.data_section_crc != 0:
-                crc = zlib.crc32(self.data[:pos])
-                if crc != record.data_section_crc:
-                    r.problem(
-                        "crc",
-                        f"data section CRC mismatch (stored 0x{record.data_section_crc:08x}, computed "
-                        f"0x{crc:08x}): bytes before {pos} are corrupted",
-                    )
-        elif isinstance(record, ChunkIndex):
-            self.summary_chunk_indexes.append(record)
-        elif isinstance(record, Statistics):
-            r.statistics = record
-        elif isinstance(record, Footer):
-            self.footer_offset = pos
-            self.footer = record
-
-    def _schema(self, schema: Schema) -> None:
-        known = self.r.schemas.get(schema.id)
-        if self.in_summary:
-            self.summary_schemas[schema.id] = schema
-            if known is not None and (known.name, known.data) != (schema.name, schema.data):
-                self.r.problem("summary", f"schema {schema.id}: the summary's copy differs from the data section's")
-            return
-        self.r.schemas[schema.id] = schema
-
-    def _channel(self, ch: Channel) -> None:
-        r = self.r
-        if self.in_summary:
-            self.summary_channels[ch.id] = ch
-            known = r.channels.get(ch.id)
-            if known is not None and known.topic != ch.topic:
-                r.problem("summary", f"channel {ch.id}: the summary names it {ch.topic}, the data {known.topic}")
-            return
-        if ch.id in r.channels:
-            return
-        schema = r.schemas.get(ch.schema_id)
-        if ch.schema_id != 0 and schema is None:
-            r.problem("schema", f"channel {ch.topic}: schema {ch.schema_id} is not defined before it")
-        r.channels[ch.id] = ChannelInfo(
-            ch.id, ch.topic, ch.message_encoding, schema.name if schema else "", schema.encoding if schema else "",
-            ch.schema_id,
-        )
-
-    def _chunk(self, pos: int, chunk: Chunk) -> None:
-        r = self.r
-        r.chunks += 1
-        r.compressions.add(chunk.compression or "none")
-        self.chunk_offsets[pos] = chunk
-        try:
-            if chunk.compression == "zstd":
-                raw = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-            elif chunk.compression == "lz4":
-                raw = lz4.frame.decompress(chunk.data)
-            elif chunk.compression == "":
-                raw = chunk.data
-            else:
-                r.problem("chunk", f"byte {pos}: chunk compression {chunk.compression!r} is not supported")
-                return
-        except Exception as e:
-            r.problem("chunk", f"byte {pos}: the chunk does not decompress ({chunk.compression}: {e}): corrupted")
-            return
-        if len(raw) != chunk.uncompressed_size:
-            r.problem(
-                "chunk", f"byte {pos}: the chunk holds {len(raw)} bytes decompressed, its header says "
-                f"{chunk.uncompressed_size}: corrupted",
-            )
-        if chunk.uncompressed_crc != 0:
-            crc = zlib.crc32(raw)
-            if crc != chunk.uncompressed_crc:
-                r.problem(
-                    "crc", f"byte {pos}: chunk CRC mismatch (stored 0x{chunk.uncompressed_crc:08x}, computed "
-                    f"0x{crc:08x}): the chunk is corrupted",
-                )
-                return
-        i, n = 0, len(raw)
-        while i < n:
-            if n - i < 9:
-                r.problem("chunk", f"byte {pos}: the chunk ends inside a record header")
-                return
-            opcode = raw[i]
-            (length,) = struct.unpack_from("<Q", raw, i + 1)
-            if length > n - i - 9:
-                r.problem("chunk", f"byte {pos}: a record inside the chunk runs past its end")
-                return
-            body = raw[i + 9:i + 9 + length]
-            where = f"chunk at byte {pos}"
-            try:
-                record = _parse(opcode, body)
-            except Exception as e:
-                r.problem("chunk", f"{where}: malformed {_OPCODE_NAMES.get(opcode, hex(opcode))} record ({e})")
-                record = None
-            if isinstance(record, Schema):
-                self._schema(record)
-            elif isinstance(record, Channel):
-                self._channel(record)
-            elif isinstance(record, Message):
-                self._message(record, where)
-                if not chunk.message_start_time <= record.log_time <= chunk.message_end_time:
-                    r.problem("chunk", f"{where}: a message's log time is outside the chunk's time range")
-            i += 9 + length
-
-    def _message(self, msg: Message, where: str) -> None:
-        r = self.r
-        ch = r.channels.get(msg.channel_id)
-        if ch is None:
-            r.problem("schema", f"{where}: a message on channel {msg.channel_id}, which is not defined before it")
-            return
         r.messages += 1
         ch.count += 1
         r.start_ns = msg.log_time if r.start_ns is None else min(r.start_ns, msg.log_time)
@@ -453,7 +234,10 @@ class _Walker:
         if ch.first_ns is None:
             ch.first_ns = msg.log_time
         ch.last_ns = msg.log_time if ch.last_ns is None else max(ch.last_ns, msg.log_time)
-        if r.library.startswith("vsp"):
+        damaged = len(self.reader.damages)
+        after_damage = self.damage_seen.get(ch.id, 0) != damaged  # the gap is the damage's, already reported
+        self.damage_seen[ch.id] = damaged
+        if r.library.startswith("vsp") and not after_damage:
             expected = 0 if ch.last_sequence is None else ch.last_sequence + 1
             if msg.sequence != expected:
                 r.problem(
@@ -462,10 +246,9 @@ class _Walker:
                 )
         ch.last_sequence = msg.sequence
         if ch.topic in (topics.SCENARIO, topics.SUMMARY) or self.decode:
-            schema = r.schemas.get(ch.schema_id)
             try:
                 decoded = self.decoders.get(schema, ch.message_encoding)(msg.data)
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001  (JSON, jsonschema and protobuf errors alike)
                 text = str(e).splitlines()[0] if str(e) else type(e).__name__
                 r.problem(
                     "decode", f"{ch.topic} message #{ch.count - 1} (log time {msg.log_time} ns) does not decode "
@@ -478,48 +261,78 @@ class _Walker:
             elif ch.topic == topics.SUMMARY and isinstance(decoded, dict):
                 r.summary = decoded
 
-    # -- summary section ------------------------------------------------------------------------------------------
-    def _check_summary(self) -> None:
-        r = self.r
-        footer: Footer = self.footer
-        assert self.footer_offset is not None
-        if footer.summary_crc != 0:
-            start = footer.summary_start if footer.summary_start else self.footer_offset
-            crc = zlib.crc32(self.data[start:self.footer_offset + 9 + 16])
-            if crc != footer.summary_crc:
-                r.problem(
-                    "crc", f"summary CRC mismatch (stored 0x{footer.summary_crc:08x}, computed 0x{crc:08x}): the "
-                    "summary section or the footer is corrupted",
-                )
-        if self.data_end is None:
-            r.problem("framing", "no DataEnd record before the footer")
-        stats = r.statistics
-        if stats is not None:
-            if stats.message_count != r.messages:
-                r.problem("count", f"the statistics say {stats.message_count} messages, the file holds {r.messages}")
-            for cid, n in stats.channel_message_counts.items():
-                ch = r.channels.get(cid)
-                held = ch.count if ch else 0
-                if n != held:
-                    r.problem("count", f"{ch.topic if ch else f'channel {cid}'}: the statistics say {n} messages, "
-                              f"the file holds {held}")
-            if stats.chunk_count != r.chunks:
-                r.problem("count", f"the statistics say {stats.chunk_count} chunks, the file holds {r.chunks}")
-            if stats.channel_count != len(r.channels):
-                r.problem("count", f"the statistics say {stats.channel_count} channels, the file has {len(r.channels)}")
-            if r.messages and (stats.message_start_time, stats.message_end_time) != (r.start_ns, r.end_ns):
-                r.problem("count", "the statistics' time range differs from the messages'")
-        for index in self.summary_chunk_indexes:
-            chunk = self.chunk_offsets.get(index.chunk_start_offset)
-            if chunk is None:
-                r.problem("index", f"a chunk index points to byte {index.chunk_start_offset}, where no chunk starts")
-            elif (index.message_start_time, index.message_end_time) != (chunk.message_start_time, chunk.message_end_time):
-                r.problem("index", f"the chunk index of byte {index.chunk_start_offset} has another time range")
-        if self.summary_chunk_indexes and len(self.summary_chunk_indexes) != r.chunks:
-            r.problem("index", f"{len(self.summary_chunk_indexes)} chunk indexes for {r.chunks} chunks")
+
+def _info(cid: int, topic: str, encoding: str, schema: Schema | None) -> ChannelInfo:
+    return ChannelInfo(
+        cid, topic, encoding, schema.name if schema else "", schema.encoding if schema else "",
+        schema.id if schema else 0,
+    )
 
 
-def _vsp_schemas() -> dict[str, tuple[str, str, str]]:
+def _check_damage(reader: McapReader, r: McapReport) -> None:
+    """The damaged regions and the notes of the reading, as problems."""
+    for d in reader.damages:
+        if d.kind == "truncated":
+            r.truncated = True
+            r.truncated_at = d.offset
+            readable = f"{r.messages} messages readable"
+            if r.start_ns is not None and r.end_ns is not None:
+                readable += f" (log time {r.start_ns * 1e-9:.3f} .. {r.end_ns * 1e-9:.3f} s)"
+            r.problem("framing", f"truncated: {d.reason}; {readable} before byte {d.offset} of {reader.size}")
+        else:
+            r.corrupted = True
+            r.problem("crc" if "CRC" in d.reason else "framing", f"corrupted: {d.reason}")
+    for kind, text in reader.notes:
+        r.problem(kind, text)
+    r.lost_messages = reader.lost_messages() if reader.damages else 0
+    if reader.damages and r.lost_messages:
+        r.problem("lost", f"{r.lost_messages} messages lost in the damaged part(s) (the summary's statistics)")
+
+
+def _check_summary(reader: McapReader, r: McapReport) -> None:
+    """The summary section (statistics, chunk indexes, copies of schemas and channels) against the data."""
+    s = reader.summary
+    if s is None or s.footer is None:
+        return
+    r.statistics = s.statistics
+    for sid, schema in s.schemas.items():
+        known = reader.schemas.get(sid)
+        if known is not None and (known.name, known.data) != (schema.name, schema.data):
+            r.problem("summary", f"schema {sid}: the summary's copy differs from the data section's")
+    for cid, ch in s.channels.items():
+        known_ch = reader.channels.get(cid)
+        if known_ch is not None and known_ch.topic != ch.topic:
+            r.problem("summary", f"channel {cid}: the summary names it {ch.topic}, the data {known_ch.topic}")
+    if reader.damages:
+        return  # the counts below differ by what the damage lost, reported already
+    stats: Statistics | None = s.statistics
+    if stats is not None:
+        if stats.message_count != r.messages:
+            r.problem("count", f"the statistics say {stats.message_count} messages, the file holds {r.messages}")
+        for cid, n in stats.channel_message_counts.items():
+            info = r.channels.get(cid)
+            held = info.count if info else 0
+            if n != held:
+                r.problem("count", f"{info.topic if info else f'channel {cid}'}: the statistics say {n} messages, "
+                          f"the file holds {held}")
+        if stats.chunk_count != r.chunks:
+            r.problem("count", f"the statistics say {stats.chunk_count} chunks, the file holds {r.chunks}")
+        if stats.channel_count != len(r.channels):
+            r.problem("count", f"the statistics say {stats.channel_count} channels, the file has {len(r.channels)}")
+        if r.messages and (stats.message_start_time, stats.message_end_time) != (r.start_ns, r.end_ns):
+            r.problem("count", "the statistics' time range differs from the messages'")
+    chunks = {c.offset: c for c in reader.chunks}
+    for index in s.chunk_indexes:
+        chunk = chunks.get(index.chunk_start_offset)
+        if chunk is None:
+            r.problem("index", f"a chunk index points to byte {index.chunk_start_offset}, where no chunk starts")
+        elif (index.message_start_time, index.message_end_time) != (chunk.start_ns, chunk.end_ns):
+            r.problem("index", f"the chunk index of byte {index.chunk_start_offset} has another time range")
+    if s.chunk_indexes and len(s.chunk_indexes) != r.chunks:
+        r.problem("index", f"{len(s.chunk_indexes)} chunk indexes for {r.chunks} chunks")
+
+
+def vsp_schemas() -> dict[str, tuple[str, str, str]]:
     """Topic -> (schema name, schema encoding, message encoding) of what vsp's recorder writes."""
     from vsp.recorder.mcap_recorder import _JSON_TOPICS, _PROTO_TOPICS
 
@@ -532,7 +345,7 @@ def _check_vsp_counts(r: McapReport) -> None:
     """A vsp recording: one scenario, one summary, one message per processed frame on every per-frame topic."""
     if not r.library.startswith("vsp"):
         return
-    expected = _vsp_schemas()
+    expected = vsp_schemas()
     for c in r.channels.values():
         want = expected.get(c.topic)
         if want is not None and (c.schema_name, c.schema_encoding, c.message_encoding) != want:
@@ -548,7 +361,7 @@ def _check_vsp_counts(r: McapReport) -> None:
         r.problem("vsp", f"no {topics.SUMMARY}: the run did not finish (killed, or the file was cut)")
     elif summ.count != 1:
         r.problem("vsp", f"{topics.SUMMARY}: {summ.count} messages, a run writes exactly one")
-    counts = {t: (c.count if (c := r.topic(t)) else None) for t in topics.PER_FRAME}
+    counts = {t: (info.count if (info := r.topic(t)) else None) for t in topics.PER_FRAME}
     present = {t: n for t, n in counts.items() if n is not None}
     if r.summary is not None:
         frames = r.summary.get("frames", r.summary.get("iterations"))

@@ -438,6 +438,8 @@ def replay(
             if fr.features is None and fr.command is None:
                 continue  # a frame cut off by the end of the readable data: its image only
             if scenario.features == "rendered" and fr.image is None:
+                if report.damages:  # its image was in a damaged chunk: the frame is lost, the others replay
+                    continue
                 raise RecordingError(f"{p}: frame {fr.index} has no image to replay")
             if scenario.features == "ideal" and fr.cMo_true is None:
                 raise RecordingError(f"{p}: frame {fr.index} has no ground-truth pose to replay")
