@@ -16,15 +16,17 @@ from __future__ import annotations
 import io
 import sys
 import time
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
 from vsp.cli import main
 from vsp.cli.bench import MATRIX, bench_scenario
 from vsp.pipeline import ServoLoop
+from vsp.pipeline.summary import RunStats
+from vsp.pipeline.tap import RecordingTap
 from vsp.recorder import Recorder
-from vsp.scenario import load_scenario
+from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.frame import Frame
 
@@ -68,29 +70,34 @@ def cpu_budget(supersample: int = 2) -> str:
         if r is not None:
             top_rate[(w, h)] = max(top_rate.get((w, h), 0.0), r)
     for (w, h), rate in top_rate.items():
-        s = bench_scenario(base, w, h, rate, None)
-        loop = ServoLoop(s, None, supersample=supersample)
-        cMo = s.pose.initial.cMo
-        camera = loop._camera  # noqa: SLF001 (the bench times the renderer alone)
-        assert camera is not None
-        image = camera.render(cMo)
-        frame = Frame(0, 0.0, image, cMo, None)
-        render = _cpu_ms(lambda: camera.render(cMo))
-        process = _cpu_ms(lambda: loop.process(frame))
-        stats = _cpu_ms(lambda: loop._ground_truth_stats(cMo))  # noqa: SLF001
-        loop.recorder = Recorder(io.BytesIO())
-        loop.recorder.prepare(loop._recorded_topics())  # noqa: SLF001
-        step = loop.process(frame)
-        stages = {k: 0.0 for k in ("acquire", "detect", "features", "law", "robot")}
-        record = _cpu_ms(
-            lambda: loop._submit_frame(_InlineWriter(), 0, step, np.eye(4), 0, 0, 0.0, stages)  # noqa: SLF001
-        )
-        total = render + process + stats
-        rows.append(
-            f"| {w}x{h} | {render:.2f} | {process:.2f} | {stats:.2f} | {total:.2f} | {record:.2f} "
-            f"| {100 * total * rate / 1e3:.0f} % of {1e3 / rate:.2f} ms ({rate:g} Hz) |"
-        )
+        rows.append(_budget_row(bench_scenario(base, w, h, rate, None), supersample, rate))
     return "\n".join(rows)
+
+
+def _budget_row(s: Scenario, supersample: int, rate: float) -> str:
+    """One row of :func:`cpu_budget`: the parts of one frame of ``s`` timed on this thread's CPU clock."""
+    loop = ServoLoop(s, None, supersample=supersample)
+    cMo = s.pose.initial.cMo
+    camera = loop._camera  # noqa: SLF001 (the bench times the renderer alone)
+    assert camera is not None
+    image = camera.render(cMo)
+    frame = Frame(0, 0.0, image, cMo, None)
+    render = _cpu_ms(lambda: camera.render(cMo))
+    process = _cpu_ms(lambda: loop.process(frame))
+    run_stats = RunStats()
+    stats = _cpu_ms(lambda: run_stats.observe_ground_truth(cMo, loop.true_intrinsics, loop.target))
+    tap = RecordingTap(Recorder(io.BytesIO()), s, loop.goal, loop.law)
+    tap.recorder.prepare(tap.topics(simulated_source=True))
+    step = loop.process(frame)
+    stages = {k: 0.0 for k in ("acquire", "detect", "features", "law", "robot")}
+    writer: Any = _InlineWriter()
+    record = _cpu_ms(lambda: tap.submit_frame(writer, 0, step, np.eye(4), 0, 0, 0.0, stages))
+    total = render + process + stats
+    w, h = s.camera.intrinsics.width, s.camera.intrinsics.height
+    return (
+        f"| {w}x{h} | {render:.2f} | {process:.2f} | {stats:.2f} | {total:.2f} | {record:.2f} "
+        f"| {100 * total * rate / 1e3:.0f} % of {1e3 / rate:.2f} ms ({rate:g} Hz) |"
+    )
 
 
 if __name__ == "__main__":

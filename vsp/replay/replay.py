@@ -1,7 +1,7 @@
 """Open-loop replay of a recording: the recorded frames through tracker -> features -> law again.
 
-The frames are fixed (open loop): each recorded frame goes through :meth:`vsp.pipeline.loop.ServoLoop.process`, the
-very code the live loop runs, on a fresh loop built from the recording's scenario (the goal is taught again from
+The frames are fixed (open loop): each recorded frame goes through :meth:`vsp.pipeline.step.ServoStep.process`, the
+very code the live loop runs, on a fresh step built from the recording's scenario (the goal is taught again from
 the rendered desired view, the pixel-noise generator starts from the scenario's seed), and the velocity it would
 send is compared bit for bit with the recorded one.
 
@@ -38,8 +38,10 @@ from vsp.analysis.recording import (
     RecordingHeader,
     iter_frames,
 )
-from vsp.pipeline.loop import ServoLoop, StepResult
+from vsp.pipeline.compose import build_step
+from vsp.pipeline.step import ServoStep, StepResult
 from vsp.recorder import schemas, topics
+from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario, ScenarioError, scenario_from_dict
 from vsp.source.frame import Frame
 
@@ -244,7 +246,7 @@ def _none_if_nan(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
-def _write_step(w: _ReplayWriter, fr: RecordedFrame, step: StepResult, loop: ServoLoop) -> None:
+def _write_step(w: _ReplayWriter, fr: RecordedFrame, step: StepResult, servo: ServoStep) -> None:
     """The replay's messages of one frame, in the layout the loop records (``docs/recording.md``)."""
     obs, cmd = step.observation, step.command
     base = {"frame": fr.index, "t": fr.t}
@@ -253,7 +255,7 @@ def _write_step(w: _ReplayWriter, fr: RecordedFrame, step: StepResult, loop: Ser
         "indices": obs.indices.tolist(),
         "tag_ids": [int(i) for i in step.detections.ids],
         "uv": obs.uv.tolist(),
-        "uv_star": loop.goal.uv_star.tolist(),
+        "uv_star": servo.goal.uv_star.tolist(),
         "tracker_path": step.detections.path,
     })
     w.write_json("error", fr.t_ns, {
@@ -270,7 +272,7 @@ def _write_step(w: _ReplayWriter, fr: RecordedFrame, step: StepResult, loop: Ser
         "velocity": [float(x) for x in step.velocity],
         "status": cmd.status,
         "condition_number": _none_if_nan(cmd.condition_number),
-        "law": loop.law.name,
+        "law": servo.law.name,
         "outcome": step.outcome,
     })
 
@@ -325,8 +327,8 @@ class _GroundTruth:
     """The exact ground-truth pose of each recorded frame of a simulated run.
 
     The recording holds the true pose as a ``foxglove.FrameTransform`` (a quaternion), which rounds it in the last
-    bits. The simulated world is deterministic, so the exact pose is the replay loop's own
-    :class:`~vsp.robot.simulated.SimulatedRobot`, started at the scenario's initial pose and driven by the recorded
+    bits. The simulated world is deterministic, so the exact pose is that of a
+    :class:`~vsp.robot.simulated.SimulatedRobot` started at the scenario's initial pose and driven by the recorded
     velocities exactly as the live loop drove it (the source lets the robot run up to the frame's time, then the
     command is sent for one period). Each re-simulated pose is checked against the recorded one; past the first
     disagreement (a recording not made by the simulated robot) the recorded poses are used, and a note says so.
@@ -334,16 +336,15 @@ class _GroundTruth:
 
     TOLERANCE = 1e-9  # m and rotation-matrix entries: rounding is ~1e-16, a wrong re-simulation is far larger
 
-    def __init__(self, loop: ServoLoop, dt: float) -> None:
-        self.robot = getattr(loop, "robot", None)
-        self.dt = dt
-        self.enabled = self.robot is not None and hasattr(self.robot, "advance_to")
+    def __init__(self, scenario: Scenario) -> None:
+        self.robot = SimulatedRobot(scenario.pose.initial.cMo)
+        self.dt = scenario.dt
+        self.enabled = True
         self.note = ""
 
     def pose(self, fr: RecordedFrame) -> np.ndarray | None:
         if fr.cMo_true is None or not self.enabled:
             return fr.cMo_true
-        assert self.robot is not None
         self.robot.advance_to(fr.t)
         cMo = self.robot.target_pose()
         gap = float(np.max(np.abs(cMo - fr.cMo_true)))
@@ -359,7 +360,6 @@ class _GroundTruth:
 
     def after(self, fr: RecordedFrame) -> None:
         if self.enabled and fr.command is not None:
-            assert self.robot is not None
             self.robot.send_velocity(np.asarray(fr.command["velocity"], dtype=np.float64), self.dt)
 
 
@@ -412,7 +412,7 @@ def replay(
     frames: Iterator[RecordedFrame] = iter_frames(p, report, header, images=True, keep_messages=out is not None)
     if prefetch:
         frames = _prefetch(frames)
-    loop: ServoLoop | None = None
+    servo: ServoStep | None = None
     truth: _GroundTruth | None = None
     result: ReplayResult | None = None
     recorded_v: list[np.ndarray] = []
@@ -422,16 +422,16 @@ def replay(
     try:
         for fr in frames:
             last_t_ns = fr.t_ns
-            if loop is None:
-                scenario, loop, result = _start(p, header, fr, overrides, goal_image)
-                truth = _GroundTruth(loop, scenario.dt)
+            if servo is None:
+                scenario, servo, result = _start(p, header, fr, overrides, goal_image)
+                truth = _GroundTruth(scenario)
                 if out_path is not None:
                     writer = _ReplayWriter(out_path)
                     for raw in header.pre_frame_messages:
                         writer.copy(raw)
                     writer.write_json("scenario", 0, {"scenario": scenario.to_dict(), "vsp_version": __version__,
                                                       "overrides": overrides, "replay_of": str(p)})
-            assert result is not None
+            assert result is not None and truth is not None
             if writer is not None:
                 for raw in fr.messages:
                     writer.copy(raw)
@@ -441,7 +441,7 @@ def replay(
                 raise RecordingError(f"{p}: frame {fr.index} has no image to replay")
             if scenario.features == "ideal" and fr.cMo_true is None:
                 raise RecordingError(f"{p}: frame {fr.index} has no ground-truth pose to replay")
-            step = loop.process(Frame(fr.index, fr.t, fr.image, truth.pose(fr)))
+            step = servo.process(Frame(fr.index, fr.t, fr.image, truth.pose(fr)))
             truth.after(fr)
             result.frames_replayed += 1
             result.outcomes[step.outcome] = result.outcomes.get(step.outcome, 0) + 1
@@ -463,9 +463,9 @@ def replay(
                     result.features_identical = False
                 if result.goal_identical is None and "uv_star" in fr.features:
                     result.goal_identical = _bits_equal(np.asarray(fr.features["uv_star"], dtype=np.float64),
-                                                        loop.goal.uv_star)
+                                                        servo.goal.uv_star)
             if writer is not None:
-                _write_step(writer, fr, step, loop)
+                _write_step(writer, fr, step, servo)
     except BaseException:
         if writer is not None:  # no half-written what-if file is left behind
             writer.close()
@@ -517,8 +517,8 @@ _SIMULATED_SOURCES = ("RenderedSource", "IdealSource")
 def _start(
     p: Path, header: RecordingHeader, first: RecordedFrame, overrides: dict[str, Any],
     goal_image: np.ndarray | None = None,
-) -> tuple[Scenario, ServoLoop, ReplayResult]:
-    """The replay's scenario and loop, once the first frame is in (the scenario message comes before it)."""
+) -> tuple[Scenario, ServoStep, ReplayResult]:
+    """The replay's scenario and step, once the first frame is in (the scenario message comes before it)."""
     missing = []
     if header.scenario is None:
         missing.append(topics.SCENARIO)
@@ -534,8 +534,7 @@ def _start(
         raise MissingChannels(p, missing, header.channels, "replay")
     assert header.scenario is not None
     scenario = replay_scenario(header.scenario, overrides)
-    # The loop's own simulated source and robot are built but never grabbed from: frames come from the file.
-    loop = ServoLoop(scenario, recorder=None, goal_image=goal_image)
+    servo = build_step(scenario, goal_image)
     result = ReplayResult(recording=str(p), law=scenario.law, overrides=overrides, what_if=bool(overrides))
     source = header.metadata.get("vsp", {}).get("source")
     if source is not None and source not in _SIMULATED_SOURCES and goal_image is None:
@@ -543,4 +542,4 @@ def _start(
             f"recorded from {source}: the run was taught from a desired image the recording does not hold; the "
             "replay teaches from the rendered desired view (give the image with --goal-image)"
         )
-    return scenario, loop, result
+    return scenario, servo, result

@@ -1,0 +1,130 @@
+"""The pipeline's parts on their own: the per-frame step without a loop, the driver's interpreter settings."""
+
+from __future__ import annotations
+
+import gc
+import io
+import sys
+
+import numpy as np
+import pytest
+
+from vsp.pipeline import ServoLoop
+from vsp.pipeline.compose import build_step
+from vsp.pipeline.driver import LOOP_SWITCH_INTERVAL_S
+from vsp.recorder import Recorder
+from vsp.robot.simulated import SimulatedRobot
+from vsp.scenario import Scenario, load_scenario
+from vsp.scenarios import resolve
+from vsp.source.base import FrameClock
+from vsp.source.frame import Frame
+
+
+class FakeClock:
+    """Simulated time: only sleeping moves it."""
+
+    def __init__(self) -> None:
+        self.now = 50.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def sleep(self, dt: float) -> None:
+        self.now += max(dt, 0.0)
+
+
+def _ideal(**changes: object) -> Scenario:
+    settings: dict[str, object] = {"name": "parts", "features": "ideal", "max_iterations": 40, **changes}
+    return load_scenario(resolve("default")).replace(**settings)
+
+
+def test_the_step_alone_gives_the_commands_the_loop_sends():
+    """A step built from the scenario alone (no source, robot or driver) reproduces, bit for bit, the velocities
+    a ServoLoop run sends, frame by frame, when it is fed the frames that run saw (with pixel noise: the seeded
+    generator is the step's own)."""
+    s = _ideal(errors={"pixel_noise_std": 0.2, "seed": 5})
+    loop = ServoLoop(s)
+    frames: list[Frame] = []
+    sent: list[np.ndarray] = []
+    process, send = loop.process, loop.robot.send_velocity
+
+    def keep(frame: Frame):
+        frames.append(frame)
+        return process(frame)
+
+    loop.process = keep  # type: ignore[method-assign]
+    def sending(v: np.ndarray, dt: float) -> None:
+        sent.append(np.array(v))
+        send(v, dt)
+
+    loop.robot.send_velocity = sending  # type: ignore[method-assign]
+    summary = loop.run()
+    assert summary.frames == len(frames) > 10 and len(sent) >= summary.frames - 1
+
+    step = build_step(s)
+    again = [step.process(f).velocity for f in frames[: len(sent)]]
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(again, sent, strict=True))
+    assert step.goal.uv_star.tobytes() == loop.goal.uv_star.tobytes()
+
+
+def test_interpreter_settings_are_restored_when_a_run_raises_mid_run():
+    """A paced, recorded run changes the thread switch interval and freezes the collector while it runs; a law
+    that raises at its fifth frame ends the run with the error, and both settings are back as they were."""
+    s = _ideal()
+    fake = FakeClock()
+    before_interval, before_frozen = sys.getswitchinterval(), gc.get_freeze_count()
+    assert before_interval > LOOP_SWITCH_INTERVAL_S  # Python's default (5 ms): the run must change it
+    seen: list[tuple[float, int]] = []
+    with Recorder(io.BytesIO()) as rec:
+        loop = ServoLoop(s, rec, realtime=True, clock=FrameClock(s.camera.rate_hz, True, fake, fake.sleep))
+        compute = loop.law.compute
+
+        def failing(obs, t):
+            seen.append((sys.getswitchinterval(), gc.get_freeze_count()))
+            if len(seen) == 5:
+                raise RuntimeError("a bug in the law")
+            return compute(obs, t)
+
+        loop.law.compute = failing  # type: ignore[method-assign]
+        with pytest.raises(RuntimeError, match="a bug in the law"):
+            loop.run()
+    assert len(seen) == 5
+    assert all(interval == LOOP_SWITCH_INTERVAL_S and frozen > before_frozen for interval, frozen in seen)
+    assert sys.getswitchinterval() == before_interval
+    assert gc.get_freeze_count() == before_frozen
+
+
+def test_a_batch_run_leaves_the_collector_alone_and_restores_the_switch_interval():
+    """Batch without a recorder: neither setting changes during the run."""
+    s = _ideal(max_iterations=5)
+    before_interval = sys.getswitchinterval()
+    loop = ServoLoop(s)
+    compute = loop.law.compute
+    seen: list[tuple[float, int]] = []
+
+    def spy(obs, t):
+        seen.append((sys.getswitchinterval(), gc.get_freeze_count()))
+        return compute(obs, t)
+
+    loop.law.compute = spy  # type: ignore[method-assign]
+    loop.run()
+    assert seen and all(interval == before_interval for interval, _ in seen)
+    assert sys.getswitchinterval() == before_interval
+
+
+def test_a_given_robot_that_is_not_simulated_is_refused_with_the_simulated_camera():
+    """The composition root refuses stages that cannot work together, naming the problem."""
+
+    class Arm:
+        def send_velocity(self, v, dt):
+            pass
+
+        def target_pose(self):
+            return None
+
+        def stop(self):
+            pass
+
+    with pytest.raises(ValueError, match="needs the simulated robot"):
+        ServoLoop(_ideal(), robot=Arm())
+    ServoLoop(_ideal(), robot=SimulatedRobot(_ideal().pose.initial.cMo))  # the simulated one is fine

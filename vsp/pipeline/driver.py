@@ -1,0 +1,344 @@
+"""The driver: acquire, step, command, record, once per frame until the run ends; pacing, drops and latency.
+
+:class:`Driver` takes the newest frame from the source (paced by the source's clock in real time, as fast as
+possible in batch), hands it to the per-frame step, sends the velocity to the robot and the frame's messages to the
+recording tap. Frames the source captured while the loop was busy are counted as dropped (the frame index says how
+many); per-stage times and the capture-to-command latency are measured on the pacing clock.
+
+The run ends when the step says so ("converged", "target_lost", "singular", ...), at ``max_iterations``, when the
+target gets too far ("diverged"), the source ends ("end_of_stream"), ``max_duration_s`` of frames have been taken
+("max_duration"), on a :class:`StopRequest` ("interrupted"), or on an exception ("error", "interrupted";
+re-raised). On every ending the robot is stopped, what is queued is written and the summary goes into the
+recording. The interpreter-wide settings a run changes (:func:`interpreter_settings`) are restored on every exit.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import sys
+import time
+from array import array
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vsp.geometry import pose_error
+from vsp.pipeline.step import StepResult
+from vsp.pipeline.summary import RunStats, RunSummary, nan_to_none, percentiles, run_metadata
+from vsp.pipeline.tap import RecordingTap
+from vsp.recorder.writer import BackgroundWriter, RecorderError, WriterStats
+from vsp.robot.base import Robot
+from vsp.scenario import Scenario
+from vsp.source.base import FrameSource
+from vsp.source.frame import Frame
+from vsp.target import TargetModel
+
+log = logging.getLogger(__name__)
+
+STAGES = ("acquire", "detect", "features", "law", "robot", "record")
+#: The interpreter's thread switch interval during a run with a writer thread or a pacing clock (s).
+LOOP_SWITCH_INTERVAL_S = 5e-4
+
+
+class StopRequest:
+    """Asks a running loop to stop before its next frame, with status ``"interrupted"``.
+
+    Safe to call from a signal handler or another thread: :meth:`request` only sets an attribute, which the loop
+    reads once per frame. The first reason given is kept.
+    """
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+
+    def request(self, reason: str) -> None:
+        """Stop before the next frame because of ``reason`` (e.g. ``"SIGTERM"``)."""
+        if self.reason is None:
+            self.reason = reason
+
+    @property
+    def requested(self) -> bool:
+        return self.reason is not None
+
+
+@contextmanager
+def interpreter_settings(fast_switch: bool, freeze: bool) -> Iterator[None]:
+    """The interpreter-wide settings of a run, restored on exit whatever ends it.
+
+    ``fast_switch``: the writer thread runs Python too: hand the GIL back and forth every 0.5 ms rather than every
+    5 ms, so the loop thread (waking up for a frame, or back from a native call) does not wait for the writer's
+    slice to end. ``freeze`` (a paced run): everything built so far lives for the whole run: out of the collector's
+    way (``gc.freeze``), so that its collections during the run only traverse the run's own objects (pauses of a
+    few ms otherwise).
+    """
+    switch_interval = sys.getswitchinterval()
+    try:
+        if fast_switch:
+            sys.setswitchinterval(min(switch_interval, LOOP_SWITCH_INTERVAL_S))
+        if freeze:
+            gc.collect()
+            gc.freeze()
+        yield
+    finally:
+        sys.setswitchinterval(switch_interval)
+        if freeze:
+            gc.unfreeze()
+
+
+@dataclass
+class RunState:
+    """What the driver accumulates over a run."""
+
+    time_base_ns: int = 0
+    status: str = "max_iterations"
+    reason: str = ""
+    iterations: int = 0
+    dropped: int = 0
+    lost: int = 0
+    first_index: int = 0
+    last_frame: Frame | None = None
+    wall_start: float | None = None
+    wall_end: float = math.nan
+    t_cmd_first: float | None = None
+    t_cmd_last: float | None = None
+    stats: RunStats = field(default_factory=RunStats)
+    # Per-frame timings as packed doubles (8 bytes a value, not a float object each: long runs stay small).
+    latency_ms: array = field(default_factory=lambda: array("d"))
+    stages_ms: dict[str, array] = field(default_factory=lambda: {k: array("d") for k in STAGES})
+
+
+class Driver:
+    """Runs ``process`` on the frames of ``source`` and sends its velocities to ``robot`` until the run ends.
+
+    Parameters
+    ----------
+    scenario:
+        The run's scenario (iteration limit, safety distance, frame period, summary fields).
+    process:
+        The per-frame step (:meth:`~vsp.pipeline.step.ServoStep.process`).
+    source, robot:
+        Where frames come from and commands go.
+    target:
+        The target model (ground-truth statistics).
+    now:
+        The clock of latency and stage times (the pacing clock's).
+    paced:
+        The run follows a clock (real time): interpreter settings for it, the writer works in idle windows.
+    owns_source:
+        Close the source when the run ends.
+    tap:
+        Where the frames' messages go (None: not recorded).
+    max_duration_s, stop_request, queue_frames, queue_bytes:
+        As :class:`~vsp.pipeline.loop.ServoLoop` takes them.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        process: Callable[[Frame], StepResult],
+        source: FrameSource,
+        robot: Robot,
+        *,
+        target: TargetModel,
+        now: Callable[[], float],
+        paced: bool,
+        owns_source: bool,
+        tap: RecordingTap | None = None,
+        max_duration_s: float | None = None,
+        stop_request: StopRequest | None = None,
+        queue_frames: int = 256,
+        queue_bytes: int = 256 << 20,
+    ) -> None:
+        self.scenario = scenario
+        self.process = process
+        self.source = source
+        self.robot = robot
+        self.target = target
+        self.now = now
+        self.paced = paced
+        self.owns_source = owns_source
+        self.tap = tap
+        self.max_duration_s = max_duration_s
+        self.stop_request = stop_request
+        self.queue_frames = queue_frames
+        self.queue_bytes = queue_bytes
+
+    def run(self) -> RunSummary:
+        """Drive the loop until the run ends. The robot is stopped and everything recorded so far is written,
+        whatever ends the run (an exception included, re-raised after the recording is finished)."""
+        run = RunState(time_base_ns=time.time_ns() if getattr(self.source, "live", False) else 0)
+        writer = None
+        if self.tap is not None:
+            self.tap.recorder.prepare(self.tap.topics(bool(getattr(self.source, "simulated", False))))
+            idle = getattr(self.source, "idle", None) or getattr(getattr(self.source, "clock", None), "idle", None)
+            writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle if self.paced else None)
+            self.tap.submit_header(writer, run.time_base_ns, self._metadata())
+        with interpreter_settings(fast_switch=writer is not None or self.paced, freeze=self.paced):
+            try:
+                self._loop(run, writer)
+            except BaseException as e:
+                run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
+                run.reason = f"{type(e).__name__}: {e}"
+                try:
+                    self._finish(run, writer, failing=True)
+                except BaseException as e2:  # the original error matters more
+                    log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
+                raise
+        return self._finish(run, writer, failing=False)
+
+    def _rate_hz(self) -> float:
+        return float(getattr(self.source, "rate_hz", self.scenario.camera.rate_hz))
+
+    def _metadata(self) -> dict[str, str]:
+        live = bool(getattr(self.source, "live", False))
+        return run_metadata(type(self.source).__name__, self.paced, live, self._rate_hz())
+
+    def _loop(self, run: RunState, writer: BackgroundWriter | None) -> None:
+        s = self.scenario
+        source_rate = float(getattr(self.source, "rate_hz", math.nan))
+        dt = 1.0 / source_rate if math.isfinite(source_rate) and source_rate > 0 else s.dt  # the frame period
+        perf = self.now
+        true_intrinsics = s.camera.intrinsics
+        run.wall_start = perf()
+        last_index: int | None = None
+        while run.iterations < s.max_iterations:
+            if self.stop_request is not None and self.stop_request.reason is not None:
+                run.status, run.reason = "interrupted", self.stop_request.reason
+                return
+            t_call = perf()
+            frame = self.source.grab()
+            t_got = perf()
+            if frame is None:
+                run.status, run.reason = "end_of_stream", "the source has no more frames"
+                return
+            if self.max_duration_s is not None and frame.t >= self.max_duration_s:
+                run.status, run.reason = "max_duration", f"ran for {self.max_duration_s:g} s"
+                return
+            capture = frame.capture_wall if frame.capture_wall is not None else t_call
+            if last_index is not None:
+                gap = frame.index - last_index - 1
+                if gap < 0:
+                    raise RuntimeError(f"the frame source went back in time: frame {frame.index} after {last_index}")
+                run.dropped += gap
+                dropped_before = gap
+            else:
+                dropped_before = 0
+                run.first_index = frame.index
+            last_index = frame.index
+            run.last_frame = frame
+            wMc = getattr(self.robot, "wMc", None)  # camera pose at capture, before the command moves it
+            step = self.process(frame)
+            run.stats.observe_step(step)
+            run.iterations += 1
+            run.lost += step.target_lost
+            t_r0 = perf()
+            if step.outcome == "continue":
+                self.robot.send_velocity(step.velocity, dt)
+            t_cmd = perf()
+            latency_ms = (t_cmd - capture) * 1e3
+            if frame.cMo_true is not None:  # statistics only: after the command, off the latency path
+                run.stats.observe_ground_truth(frame.cMo_true, true_intrinsics, self.target)
+            stages = {"acquire": (t_got - max(t_call, capture)) * 1e3, **step.timings_ms, "robot": (t_cmd - t_r0) * 1e3}
+            if run.t_cmd_first is None:
+                run.t_cmd_first = t_cmd
+            run.t_cmd_last = t_cmd
+            if writer is not None and self.tap is not None:
+                t_ns = run.time_base_ns + int(round(frame.t * 1e9))
+                stages["record"] = self.tap.submit_frame(
+                    writer, t_ns, step, wMc, dropped_before, run.dropped, latency_ms, stages
+                )
+            else:
+                stages["record"] = 0.0
+            run.latency_ms.append(latency_ms)
+            for k in STAGES:
+                run.stages_ms[k].append(stages[k])
+            if step.done:
+                run.status, run.reason = step.outcome, step.reason
+                return
+            cMo = self.robot.target_pose()
+            if cMo is not None:
+                dist = float(np.linalg.norm(cMo[:3, 3]))
+                if not math.isfinite(dist) or dist > s.safety.max_target_distance_m:
+                    run.status = "diverged"
+                    run.reason = f"target distance {dist:.3g} m beyond {s.safety.max_target_distance_m} m"
+                    return
+        run.status, run.reason = "max_iterations", ""
+
+    def _finish(self, run: RunState, writer: BackgroundWriter | None, failing: bool) -> RunSummary:
+        """Stop the robot, drain the writer, write the summary; raise what went wrong unless already failing."""
+        errors: list[BaseException] = []
+        try:
+            self.robot.stop()
+        except Exception as e:
+            log.error("robot.stop() failed: %s", e)
+            errors.append(e)
+        run.wall_end = self.now()
+        if self.owns_source:
+            try:
+                self.source.close()
+            except Exception as e:
+                log.error("closing the frame source failed: %s", e)
+        writer_stats = None
+        if writer is not None:
+            writer.close(raise_errors=False)
+            writer_stats = writer.stats
+            if writer.error is not None:
+                errors.append(RecorderError(f"recording failed: {writer.error}"))
+        summary = self._summary(run, writer_stats)
+        if self.tap is not None and (writer is None or writer.error is None):
+            try:
+                t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
+                self.tap.write_summary(t_ns, summary, writer_stats)
+            except Exception as e:
+                log.error("writing the summary failed: %s", e)
+                errors.append(e)
+        if errors and not failing:
+            raise errors[0]
+        return summary
+
+    def _summary(self, run: RunState, writer_stats: WriterStats | None) -> RunSummary:
+        s = self.scenario
+        stats = run.stats
+        wall = run.wall_end - run.wall_start if run.wall_start is not None else math.nan
+        cMo = self.robot.target_pose()
+        t_err, r_err = pose_error(cMo, s.pose.desired.cMo) if cMo is not None else (math.nan, math.nan)
+        if run.t_cmd_first is not None and run.t_cmd_last is not None and run.iterations > 1:
+            achieved = (run.iterations - 1) / (run.t_cmd_last - run.t_cmd_first)
+        else:
+            achieved = math.nan
+        captured = run.last_frame.index - run.first_index + 1 if run.last_frame is not None else 0
+        latency = percentiles(run.latency_ms)
+        latency.pop("mean")
+        path = self.tap.recorder.path if self.tap is not None else None
+        return RunSummary(
+            status=run.status,
+            iterations=run.iterations,
+            final_error_px=stats.last_error_px,
+            final_translation_error_m=t_err,
+            final_rotation_error_deg=r_err,
+            min_border_margin_px=stats.min_margin,
+            camera_path_length_m=float(getattr(self.robot, "path_length_m", math.nan)),
+            max_target_distance_m=stats.max_dist,
+            min_target_distance_m=stats.min_dist,
+            loop_rate_hz=run.iterations / wall if wall > 0 else math.nan,
+            recording=str(path) if path is not None else None,
+            law=s.law,
+            scenario=s.name,
+            condition_number_min=nan_to_none(stats.cond_min),
+            condition_number_max=nan_to_none(stats.cond_max),
+            frames=run.iterations,
+            reason=run.reason,
+            source=type(self.source).__name__,
+            realtime=self.paced,
+            target_rate_hz=self._rate_hz(),
+            achieved_rate_hz=achieved,
+            frames_captured=captured,
+            dropped_frames=run.dropped,
+            lost_frames=run.lost,
+            latency_ms=latency,
+            stages_ms={k: percentiles(v) for k, v in run.stages_ms.items()},
+            recorder=writer_stats.to_json() if writer_stats is not None else None,
+        )

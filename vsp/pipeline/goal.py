@@ -1,0 +1,78 @@
+"""Teach by showing: the desired features from the desired view, and the desired pose the controller estimates."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vsp._core import estimate_pose
+from vsp.control.base import Goal, desired_depth_estimates
+from vsp.features.points import project_points
+from vsp.scenario import Scenario
+from vsp.source.frame import Frame
+from vsp.source.synthetic import SyntheticCamera
+from vsp.target import TargetModel
+from vsp.tracker.apriltag import TagTracker
+from vsp.tracker.ideal import IdealTracker
+
+
+class TargetLost(ValueError):
+    """The desired image shows no usable target (a scenario problem: the message says what the view shows)."""
+
+
+def teach_goal(
+    scenario: Scenario,
+    tracker: TagTracker | IdealTracker,
+    camera: SyntheticCamera | None,
+    goal_image: np.ndarray | None = None,
+    *,
+    target: TargetModel | None = None,
+) -> Goal:
+    """Desired features taught from the desired view (teach by showing), and the desired pose estimated from them
+    with the controller's intrinsics.
+
+    The desired view is ``goal_image`` when given, else the scenario's desired pose rendered by ``camera`` (rendered
+    features) or projected exactly (ideal features). The tracker is reset after an image. ``target``: the model
+    the tracker and the camera were built with (default: the scenario's).
+
+    Raises
+    ------
+    TargetLost
+        The desired view does not show every tag of the target.
+    """
+    target = target if target is not None else scenario.target.model
+    cdMo = scenario.pose.desired.cMo
+    if goal_image is not None:
+        detections = tracker.process(np.ascontiguousarray(goal_image))  # type: ignore[arg-type]
+        tracker.reset()
+    elif camera is not None:
+        frame = Frame(-1, 0.0, camera.render(cdMo), cdMo)
+        detections = tracker.process(frame.image)  # type: ignore[arg-type]
+        tracker.reset()
+    else:
+        detections = tracker.process(Frame(-1, 0.0, None, cdMo))  # type: ignore[arg-type]
+    indices, uv = detections.model_points(target)
+    if len(indices) != len(target.points):
+        seen = sorted({int(i) for i in detections.ids} & set(target.ids))
+        raise TargetLost(
+            f"the desired view shows {len(seen)} of the target's {len(target.tags)} tags "
+            f"(seen: {seen or 'none'}){_desired_view_hint(scenario, goal_image is not None)}"
+        )
+    cam = scenario.camera.intrinsics.scaled(scenario.errors.intrinsics_factor)
+    cdMo_est, _ = estimate_pose(target.points, uv, cam.px, cam.py, cam.u0, cam.v0)
+    Z_star, d_star = desired_depth_estimates(cdMo, target, scenario.errors.depth_factor)
+    return Goal(
+        uv_star=uv, cdMo=cdMo_est, intrinsics=cam, target=target, Z_star_estimate=Z_star,
+        d_star_estimate=d_star, cdMo_true=cdMo,
+    )
+
+
+def _desired_view_hint(scenario: Scenario, from_image: bool) -> str:
+    """Why a desired view may show too little: the smallest tag's side in pixels at the desired pose."""
+    if from_image:
+        return " in the goal image"
+    xy, Z = project_points(scenario.pose.desired.cMo, scenario.target.model.points)
+    if not np.all(Z > 0):
+        return ""
+    uv = scenario.camera.intrinsics.to_pixels(xy).reshape(-1, 4, 2)
+    side = float(np.min(np.linalg.norm(uv - np.roll(uv, 1, axis=1), axis=2)))
+    return f"; the smallest tag is {side:.3g} px wide at pose.desired (the detector needs about 10 px or more)"

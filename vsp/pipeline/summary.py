@@ -1,0 +1,139 @@
+"""The run summary (what ``vsp run --json`` prints and ``/vsp/summary`` holds), the statistics it is made of, and
+the run metadata of a recording."""
+
+from __future__ import annotations
+
+import math
+import platform
+from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from vsp import __version__
+from vsp.camera import CameraIntrinsics
+from vsp.features.points import project_points
+from vsp.pipeline.step import StepResult
+from vsp.target import TargetModel
+
+
+@dataclass
+class RunSummary:
+    """What ``vsp run --json`` prints (and what the recording's ``/vsp/summary`` holds).
+
+    Real-time fields: ``realtime`` (paced by the wall clock) and ``target_rate_hz``; ``achieved_rate_hz`` (processed
+    frames per second between the first and the last command); ``frames`` processed and ``frames_captured`` by the
+    source (``dropped_frames`` = captured but not processed: the loop was still busy when a newer one came);
+    ``latency_ms`` (frame capture to command: p50, p99, max); ``stages_ms`` (per stage: p50, p99, max, mean);
+    ``recorder`` (how the writer thread kept up, see :class:`~vsp.recorder.writer.WriterStats`). ``lost_frames``:
+    frames processed with the target lost (zero velocity sent, see ``occlusion.lost_timeout_s``).
+    """
+
+    status: str
+    iterations: int
+    final_error_px: float
+    final_translation_error_m: float
+    final_rotation_error_deg: float
+    min_border_margin_px: float
+    camera_path_length_m: float
+    max_target_distance_m: float
+    min_target_distance_m: float
+    loop_rate_hz: float
+    recording: str | None
+    law: str
+    scenario: str
+    condition_number_min: float | None = None
+    condition_number_max: float | None = None
+    frames: int = 0
+    reason: str = ""
+    source: str = "simulated"
+    realtime: bool = False
+    target_rate_hz: float = math.nan
+    achieved_rate_hz: float = math.nan
+    frames_captured: int = 0
+    dropped_frames: int = 0
+    lost_frames: int = 0
+    latency_ms: dict[str, float | None] = field(default_factory=dict)
+    stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
+    recorder: dict[str, Any] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return finite_or_none(asdict(self))
+
+
+def finite_or_none(x: Any) -> Any:
+    """JSON-ready copy: non-finite floats become None (JSON has no nan/inf)."""
+    if isinstance(x, dict):
+        return {k: finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [finite_or_none(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def nan_to_none(x: float) -> float | None:
+    """``x`` as a float, or None when it is not finite."""
+    return float(x) if math.isfinite(x) else None
+
+
+def percentiles(values: Sequence[float]) -> dict[str, float | None]:
+    """p50, p99, max and mean of ``values`` (None when empty)."""
+    if not values:
+        return {"p50": None, "p99": None, "max": None, "mean": None}
+    a = np.asarray(values, dtype=float)
+    p50, p99 = np.percentile(a, [50.0, 99.0])
+    return {"p50": float(p50), "p99": float(p99), "max": float(a.max()), "mean": float(a.mean())}
+
+
+@dataclass
+class RunStats:
+    """What the summary says of the geometry of a run: the last pixel error, the range of the law's condition
+    number, and (from the ground truth, when the source knows it) the smallest border margin and the target's
+    distance range."""
+
+    min_margin: float = math.inf
+    max_dist: float = -math.inf
+    min_dist: float = math.inf
+    cond_min: float = math.inf
+    cond_max: float = -math.inf
+    last_error_px: float = math.nan
+
+    def observe_step(self, step: StepResult) -> None:
+        """The pixel error and the condition number of one processed frame."""
+        self.last_error_px = step.error_px
+        c = step.command.condition_number
+        if not math.isnan(c):  # +inf (an exactly singular matrix) belongs to the range
+            self.cond_min = min(self.cond_min, c)
+            self.cond_max = max(self.cond_max, c)
+
+    def observe_ground_truth(self, cMo: np.ndarray, intrinsics: CameraIntrinsics, target: TargetModel) -> None:
+        """The border margin (true intrinsics) and the target distance of the true pose ``cMo``."""
+        xy, Z = project_points(cMo, target.points)
+        if np.all(Z > 0):
+            uv = intrinsics.to_pixels(xy)
+            self.min_margin = min(self.min_margin, intrinsics.border_margin(uv))
+        else:
+            self.min_margin = min(self.min_margin, -math.inf)
+        dist = float(np.linalg.norm(cMo[:3, :3] @ target.centroid + cMo[:3, 3]))
+        self.max_dist = max(self.max_dist, dist)
+        self.min_dist = min(self.min_dist, dist)
+
+
+def run_metadata(source_name: str, paced: bool, live: bool, rate_hz: float) -> dict[str, str]:
+    """The ``vsp`` metadata record of a recording: versions, source, mode, clock and rate."""
+    import cv2
+
+    from vsp._core import visp_version
+
+    return {
+        "vsp_version": __version__,
+        "visp_version": str(visp_version),
+        "opencv_version": cv2.__version__,
+        "numpy_version": np.__version__,
+        "python_version": platform.python_version(),
+        "source": source_name,
+        "mode": "realtime" if paced else "batch",
+        "clock": "wall (log_time = Unix ns)" if live else "simulated (log_time = ns since the first frame)",
+        "rate_hz": repr(float(rate_hz)),
+    }

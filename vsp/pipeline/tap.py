@@ -1,0 +1,193 @@
+"""The recording tap: what a run hands the recording thread (the header, each frame's messages, the summary).
+
+The driver calls :meth:`RecordingTap.submit_frame` once per processed frame; the messages are built and written by
+the :class:`~vsp.recorder.writer.BackgroundWriter`'s thread, off the loop's latency path.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from typing import Any, Iterator
+
+import numpy as np
+
+from vsp import __version__
+from vsp.control.base import ControlLaw, Goal
+from vsp.pipeline.step import StepResult
+from vsp.pipeline.summary import RunSummary, finite_or_none, nan_to_none
+from vsp.recorder import Recorder, topics
+from vsp.recorder.writer import BackgroundWriter, WriterStats
+from vsp.scenario import Scenario
+
+log = logging.getLogger(__name__)
+
+
+def chunk_size(scenario: Scenario) -> int:
+    """The MCAP chunk size of a live recording of ``scenario``.
+
+    A run killed without warning (SIGKILL, power loss) loses the chunk being written: 1 MiB holds ~3 rendered VGA
+    frames, 64 KiB ~27 frames of an image-less (ideal) run, ~1 s at 30 Hz.
+    """
+    return (1 << 20) if scenario.features == "rendered" else (64 << 10)
+
+
+class RecordingTap:
+    """Writes a run of ``scenario`` to ``recorder`` through a background writer.
+
+    Parameters
+    ----------
+    recorder:
+        The open recorder (the caller closes it).
+    scenario, goal, law:
+        What the run servoes to and with (the goal's desired pixels and the law's plan are recorded).
+    """
+
+    def __init__(self, recorder: Recorder, scenario: Scenario, goal: Goal, law: ControlLaw) -> None:
+        self.recorder = recorder
+        self.scenario = scenario
+        self.goal = goal
+        self.law = law
+        self.calibration = scenario.camera.intrinsics  # the true intrinsics
+        self._plan_recorded = False  # law "planned": its plan goes into the recording once
+
+    def topics(self, simulated_source: bool) -> list[str]:
+        """The topics this run writes (registered before the first frame)."""
+        names = [topics.SCENARIO, topics.CALIBRATION, topics.ANNOTATIONS, topics.FEATURES, topics.ERROR,
+                 topics.COMMAND, topics.TIMING, topics.SUMMARY, topics.TF_TARGET_ESTIMATED]
+        if self.scenario.features == "rendered":
+            names.append(topics.IMAGE)
+        if simulated_source:
+            names += [topics.TF_CAMERA, topics.TF_TARGET]
+        if callable(getattr(self.law, "plan_record", None)):
+            names += [topics.PLAN, topics.TRACKING]
+        return names
+
+    def submit_header(self, writer: BackgroundWriter, t0_ns: int, meta: dict[str, str]) -> None:
+        """The scenario message and the ``scenario`` and ``vsp`` metadata records."""
+        rec, s = self.recorder, self.scenario
+        scenario_msg = {"scenario": s.to_dict(), "vsp_version": __version__}
+
+        def header() -> None:
+            rec.write_json(topics.SCENARIO, t0_ns, scenario_msg)
+            rec.metadata("scenario", {"toml_json": json.dumps(s.to_dict()), "vsp_version": __version__})
+            rec.metadata("vsp", meta)
+
+        writer.submit(header)
+
+    def write_summary(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
+        """The summary message and the ``recorder`` metadata record (after the writer thread has finished)."""
+        self.recorder.write_json(topics.SUMMARY, t_ns, summary.to_json())
+        if writer_stats is not None:
+            self.recorder.metadata("recorder", {k: json.dumps(v) for k, v in writer_stats.to_json().items()})
+
+    def submit_frame(
+        self,
+        writer: BackgroundWriter,
+        t_ns: int,
+        step: StepResult,
+        wMc: np.ndarray | None,
+        dropped_before: int,
+        dropped_total: int,
+        latency_ms: float,
+        stages: dict[str, float],
+    ) -> float:
+        """Hand the frame's messages to the writer thread; returns the milliseconds that took (the record stage)."""
+        t0 = time.perf_counter()
+        rec = self.recorder
+        frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
+        cam, goal, law_name = self.calibration, self.goal, self.law.name
+        velocity, error_px = step.velocity, step.error_px
+        planned_fn = getattr(self.law, "planned_image_paths", None)
+        planned = planned_fn() if callable(planned_fn) else None
+        plan_fn = getattr(self.law, "plan_record", None)
+        plan_msg = plan_fn() if callable(plan_fn) and not self._plan_recorded else None
+        self._plan_recorded = self._plan_recorded or plan_msg is not None
+        tracking = cmd.extras.get("tracking")
+        queue_frames = writer.queued_frames()
+
+        def write_frame() -> Iterator[None]:
+            # A generator: the writer may pause at each yield while the loop is busy (see BackgroundWriter).
+            if frame.image is not None:
+                rec.image(t_ns, frame.image)
+                yield
+            rec.calibration(t_ns, cam)
+            rec.annotations(t_ns, obs.uv, goal.uv_star, planned)
+            yield
+            if wMc is not None:
+                rec.transform(topics.TF_CAMERA, t_ns, topics.FRAME_WORLD, topics.FRAME_CAMERA, wMc)
+            if frame.cMo_true is not None:
+                rec.transform(topics.TF_TARGET, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET, frame.cMo_true)
+            if len(obs.indices) >= 4:
+                try:
+                    cMo_est = obs.pose()
+                except Exception as e:  # a degenerate view: no estimate this frame
+                    log.debug("frame %d: no pose estimate (%s)", frame.index, e)
+                else:
+                    rec.transform(
+                        topics.TF_TARGET_ESTIMATED, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET_ESTIMATED, cMo_est
+                    )
+            yield
+            rec.write_json(
+                topics.FEATURES,
+                t_ns,
+                {
+                    "frame": frame.index,
+                    "t": frame.t,
+                    "indices": obs.indices.tolist(),
+                    "tag_ids": [int(i) for i in detections.ids],
+                    "uv": obs.uv.tolist(),
+                    "uv_star": goal.uv_star.tolist(),
+                    "tracker_path": detections.path,
+                },
+            )
+            yield
+            rec.write_json(
+                topics.ERROR,
+                t_ns,
+                {
+                    "frame": frame.index,
+                    "t": frame.t,
+                    "error": cmd.error.tolist(),
+                    "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
+                    "max_px": nan_to_none(error_px),
+                },
+            )
+            if plan_msg is not None:
+                rec.write_json(topics.PLAN, t_ns, plan_msg)
+            if tracking is not None:
+                rec.write_json(topics.TRACKING, t_ns, {"frame": frame.index, "t": frame.t, **tracking})
+            rec.write_json(
+                topics.COMMAND,
+                t_ns,
+                {
+                    "frame": frame.index,
+                    "t": frame.t,
+                    "velocity": [float(x) for x in velocity],
+                    "status": cmd.status,
+                    "condition_number": nan_to_none(cmd.condition_number),
+                    "law": law_name,
+                },
+            )
+
+        nbytes = frame.image.nbytes if frame.image is not None else 0
+        writer.submit(write_frame, nbytes=nbytes, frame=True)
+        record_ms = (time.perf_counter() - t0) * 1e3
+        timing: dict[str, Any] = {
+            "frame": frame.index,
+            "t": frame.t,
+            "stages_ms": {**stages, "record": record_ms},
+            "latency_ms": latency_ms,
+            "dropped_before": dropped_before,
+            "dropped_total": dropped_total,
+            "queue_frames": queue_frames,
+        }
+
+        def write_timing() -> None:
+            timing["writer_lag_ms"] = writer.last_lag_ms
+            timing["writer_ms"] = writer.last_job_ms
+            rec.write_json(topics.TIMING, t_ns, finite_or_none(timing))
+
+        writer.submit(write_timing)
+        return record_ms
