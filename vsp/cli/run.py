@@ -20,7 +20,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
 
-from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
+from vsp.pipeline.loop import RunSummary, SetupError, StopRequest, TargetLost, run_scenario
+from vsp.recorder.output import check_output, default_output
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.base import FrameClock, FrameSource
@@ -38,6 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", help="scenario file (TOML) or built-in scenario name")
     p.add_argument(
         "--out", type=Path, default=None, help="recording to write (default: out/<scenario name>.mcap)"
+    )
+    p.add_argument(
+        "--force", action="store_true",
+        help="replace the recording at --out if it exists (it stays intact until the new one has its first frame)",
     )
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
     p.add_argument(
@@ -125,8 +130,8 @@ def stop_on_signals(stop: StopRequest) -> Iterator[dict[str, int]]:
 def _main(args: argparse.Namespace) -> int:
     path = resolve(args.scenario)
     scenario = load_scenario(path)
-    out = args.out if args.out is not None else Path("out") / f"{scenario.name}.mcap"
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = args.out if args.out is not None else default_output(scenario.name)
+    check_output(out, force=args.force)  # refused now, before any work: nothing is created or changed
     if args.max_duration is not None and not args.max_duration > 0:
         raise ValueError(f"--max-duration must be > 0 s, got {args.max_duration}")
     source = _frame_source(args, scenario)
@@ -136,11 +141,12 @@ def _main(args: argparse.Namespace) -> int:
             try:
                 summary = run_scenario(
                     scenario, out, realtime=args.realtime, stop_request=stop, source=source,
-                    max_duration_s=args.max_duration,
+                    max_duration_s=args.max_duration, force=args.force,
                 )
             except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
-                out.unlink(missing_ok=True)
                 raise TargetLost(f"{path}: pose.desired: {e}") from None
+            except SetupError as e:  # a law or a stage refused the scenario's settings
+                raise SetupError(f"{path}: {e}") from None
     finally:
         if source is not None:
             source.close()

@@ -25,14 +25,15 @@ from vsp.pipeline.summary import RunSummary, percentiles
 from vsp.pipeline.tap import RecordingTap, chunk_size
 from vsp.recorder import Recorder
 from vsp.robot.base import Robot
-from vsp.scenario import Scenario
+from vsp.scenario import Scenario, ScenarioError
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.frame import Frame
 from vsp.tracker.apriltag import TagTracker
 from vsp.tracker.ideal import IdealTracker
 
 __all__ = [
-    "STAGES", "RunSummary", "ServoLoop", "StepResult", "StopRequest", "TargetLost", "percentiles", "run_scenario",
+    "STAGES", "RunSummary", "ServoLoop", "SetupError", "StepResult", "StopRequest", "TargetLost", "percentiles",
+    "run_scenario",
 ]
 
 
@@ -151,18 +152,37 @@ class ServoLoop:
         return driver.run()
 
 
+class SetupError(ValueError):
+    """The scenario cannot be set up (a law's or a stage's refusal of its settings); raised before any output."""
+
+
 def run_scenario(
-    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, **loop_options: Any
+    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, force: bool = False,
+    **loop_options: Any,
 ) -> RunSummary:
     """Run ``scenario`` on the simulated camera and robot, recording to ``out`` (an MCAP path) when given.
+
+    ``force``: ``out`` may exist (it is replaced at the first frame; a run refused before it leaves it intact).
 
     ``realtime``: pace the synthetic camera by the wall clock at ``camera.rate_hz`` (default: batch, as fast as
     possible, deterministic). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
     file) whatever ends the run.
     """
-    recorder = Recorder(out, chunk_size=chunk_size(scenario)) if out is not None else None
+    # Everything that can refuse the run (the law built, the goal taught) happens before the output is touched.
     try:
-        return ServoLoop(scenario, recorder, realtime=realtime, **loop_options).run()
+        loop = ServoLoop(scenario, None, realtime=realtime, **loop_options)
+    except (TargetLost, ScenarioError):
+        raise
+    except ValueError as e:
+        raise SetupError(str(e)) from e
+    recorder = Recorder(out, chunk_size=chunk_size(scenario), force=force) if out is not None else None
+    loop.recorder = recorder
+    try:
+        return loop.run()
+    except BaseException:
+        if recorder is not None:  # failed before the first frame: no file is left (an existing one is untouched)
+            recorder.abort()
+        raise
     finally:
         if recorder is not None:
             recorder.close()

@@ -20,11 +20,15 @@ from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import Message
+from mcap.records import Channel as McapChannel
+from mcap.records import Message as McapMessage
+from mcap.records import Schema as McapSchema
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from vsp.camera import CameraIntrinsics
 from vsp.recorder import schemas, topics
+from vsp.recorder.output import OutputFile
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +50,8 @@ _PROTO_TOPICS: dict[str, type[Message]] = {
     topics.TF_TARGET: FrameTransform,
     topics.TF_TARGET_ESTIMATED: FrameTransform,
 }
+# A message on one of these is a frame: the first one puts the recording in place of its output path.
+_FRAME_TOPICS = frozenset(topics.PER_FRAME) | {topics.TF_CAMERA, topics.TF_TARGET, topics.TF_TARGET_ESTIMATED}
 
 
 def _version() -> str:
@@ -123,22 +129,38 @@ class Recorder:
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
     chunk_size:
         Bytes per chunk: a run killed without warning loses at most the chunk being written.
+    force:
+        A path that exists may be replaced (else :class:`~vsp.recorder.output.OutputError`).
+
+    A path is written safely (:mod:`vsp.recorder.output`): into a locked temporary file next to it, put in place
+    at the first frame (the first message on a per-frame topic) or at :meth:`close`; :meth:`abort` before the first
+    frame leaves nothing behind (and an existing file as it was).
     """
 
-    def __init__(self, output: str | Path | IO[bytes], compression: str = "zstd", chunk_size: int = 1 << 20) -> None:
+    def __init__(
+        self, output: str | Path | IO[bytes], compression: str = "zstd", chunk_size: int = 1 << 20,
+        force: bool = False,
+    ) -> None:
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if compression not in kinds:
             raise ValueError(f"compression must be one of {sorted(kinds)}, got {compression!r}")
-        self.path = Path(output) if isinstance(output, (str, Path)) else None
-        self._stream: IO[bytes] = open(output, "wb") if self.path is not None else output  # type: ignore[assignment]
+        self._output: OutputFile | None = None
+        if isinstance(output, (str, Path)):
+            self._output = OutputFile(output, force=force)
+            self.path: Path | None = self._output.path
+            self._stream: IO[bytes] = self._output.open()
+        else:
+            self.path = None
+            self._stream = output
+        self._committed = self._output is None
         try:
             self._writer = Writer(
                 self._stream, chunk_size=chunk_size, compression=kinds[compression], enable_data_crcs=True
             )
             self._writer.start(profile="", library=f"vsp {_version()}")
         except BaseException:
-            if self.path is not None:
-                self._stream.close()
+            if self._output is not None:
+                self._output.discard()
             raise
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
@@ -183,6 +205,8 @@ class Recorder:
             raise RuntimeError("recorder is closed")
         ch = self._channel(topic)
         seq = self._sequence.get(topic, 0)
+        if not self._committed and topic in _FRAME_TOPICS:
+            self._commit()
         self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
         self._sequence[topic] = seq + 1
         self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -260,19 +284,62 @@ class Recorder:
         """An MCAP metadata record (string keys and values)."""
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
+    def _commit(self) -> None:
+        """The first frame: the recording takes the place of the output path (see :mod:`vsp.recorder.output`)."""
+        assert self._output is not None
+        self._output.commit()
+        self._committed = True
+
+    # -- copying records of another file (vsp recover) --------------------------------------------------------------
+    def copy_channel(self, channel: McapChannel, schema: McapSchema | None) -> int:
+        """Declare ``channel`` (and its schema) as another file has them; the id to pass to :meth:`copy_message`."""
+        key = f"copy:{channel.id}"
+        if key in self._channels:
+            return self._channels[key]
+        schema_id = 0
+        if schema is not None:
+            skey = f"copy:{schema.id}"
+            if skey not in self._schemas:
+                self._schemas[skey] = self._writer.register_schema(schema.name, schema.encoding, schema.data)
+            schema_id = self._schemas[skey]
+        ch = self._writer.register_channel(channel.topic, channel.message_encoding, schema_id, dict(channel.metadata))
+        self._channels[key] = ch
+        return ch
+
+    def copy_message(self, channel_id: int, message: McapMessage) -> None:
+        """A message of another file, stamps and sequence number kept."""
+        if self.closed:
+            raise RuntimeError("recorder is closed")
+        self._writer.add_message(
+            channel_id=channel_id, log_time=message.log_time, publish_time=message.publish_time, data=message.data,
+            sequence=message.sequence,
+        )
+
     def close(self) -> None:
-        """Finish the file (last chunk, summary, index, footer) and close it. Safe to call twice; the file is
-        closed even when finishing fails (the error is raised after)."""
+        """Finish the file (last chunk, summary, index, footer) and close it (a path: put in place, if no frame did
+        it yet). Safe to call twice; the file is closed even when finishing fails (the error is raised after)."""
         if self.closed:
             return
         self.closed = True
         try:
             self._writer.finish()
         finally:
-            if self.path is not None:
-                self._stream.close()
+            if self._output is not None:
+                self._output.close()
             else:
                 self._stream.flush()
+
+    def abort(self) -> None:
+        """The run was refused or failed: before the first frame, nothing is kept (an existing file stays as it
+        was); after it, the same as :meth:`close` (a valid file with the frames written)."""
+        if self.closed:
+            return
+        if self._committed:
+            self.close()
+            return
+        self.closed = True
+        assert self._output is not None
+        self._output.discard()
 
     def __enter__(self) -> "Recorder":
         return self
