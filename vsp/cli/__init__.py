@@ -20,12 +20,13 @@ from vsp.cli import replay as _replay
 from vsp.cli import trajectories as _trajectories
 from vsp.cli import bench as _bench
 from vsp.cli import check as _check
+from vsp.cli import recover as _recover
 from vsp.cli import info as _info
 from vsp.cli import scenarios as _scenarios
 from vsp.cli import reproduce as _reproduce
 
 # Subcommand modules, in the order ``vsp --help`` lists them.
-SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check, _scenarios, _reproduce]
+SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check, _recover, _scenarios, _reproduce]
 
 log = logging.getLogger("vsp")
 

@@ -27,10 +27,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 def verdict(report: McapReport) -> str:
     """The one-line verdict, then one line per problem."""
     if report.ok:
-        return (
+        line = (
             f"{report.path}: OK: {report.messages} messages on {len(report.channels)} channels in {report.chunks} "
             f"chunks; CRCs, schemas ({report.decoded} messages decoded), timestamps and counts verified"
         )
+        if report.recovered is not None:
+            line += (f" (recovered from {report.recovered.get('from')}: "
+                     f"{report.recovered.get('messages_lost')} messages lost, so frames are missing)")
+        return line
     if not report.is_mcap:
         head = "NOT MCAP"
     elif report.corrupted:  # wrong bytes somewhere (the file may also end early): not just cut short

@@ -44,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--out", type=Path, default=None, metavar="NEW.mcap",
                    help="write the recorded messages plus the replayed features/error/command on /replay/*")
+    p.add_argument("--force", action="store_true", help="replace the file at --out if it exists")
     p.add_argument("--goal-image", type=Path, default=None, metavar="IMAGE",
                    help="desired image to teach the goal from (recordings of a camera or video source; default: "
                    "the rendered desired view, as simulated runs do)")
@@ -120,7 +121,8 @@ def _goal_image(path: Path | None) -> Any:
 
 
 def _main(args: argparse.Namespace) -> int:
-    result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image))
+    result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image),
+                    force=args.force)
     if args.json:
         json.dump(result.to_json(), sys.stdout)
         sys.stdout.write("\n")

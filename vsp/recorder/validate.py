@@ -34,6 +34,8 @@ log = logging.getLogger(__name__)
 __all__ = ["MAGIC", "ChannelInfo", "McapReport", "describe", "scan", "vsp_schemas"]
 
 _MAX_PROBLEMS_PER_KIND = 10
+#: Metadata record ``vsp recover`` writes into what it recovered: the gaps the damage left are expected there.
+RECOVERED = "vsp_recovered"
 
 
 @dataclass
@@ -97,6 +99,7 @@ class McapReport:
     readable_bytes: int = 0
     corrupted: bool = False
     lost_messages: int | None = None
+    recovered: dict[str, str] | None = None
     _kind_counts: dict[str, int] = field(default_factory=dict, repr=False)
 
     @property
@@ -199,6 +202,7 @@ class _Messages:
         self.decode = decode
         self.decoders = _Decoders()
         self.damage_seen: dict[int, int] = {}  # channel -> damaged regions found before its last message
+        self.gaps: list[str] = []  # sequence gaps (expected in a recovered file)
 
     def walk(self) -> None:
         reader, r = self.reader, self.r
@@ -219,6 +223,10 @@ class _Messages:
         r.compressions = {c.compression or "none" for c in reader.chunks}
         r.readable_bytes = reader.bytes_read
         r.finished = reader.finished
+        r.recovered = r.metadata.get(RECOVERED)
+        if r.recovered is None:
+            for text in self.gaps:
+                r.problem("sequence", text)
 
     def message(self, ch: ChannelInfo, schema: Schema | None, msg: Message) -> None:
         r = self.r
@@ -240,9 +248,9 @@ class _Messages:
         if r.library.startswith("vsp") and not after_damage:
             expected = 0 if ch.last_sequence is None else ch.last_sequence + 1
             if msg.sequence != expected:
-                r.problem(
-                    "sequence", f"{ch.topic}: sequence {msg.sequence} where {expected} was due "
-                    f"({msg.sequence - expected:+d} messages)",
+                self.gaps.append(
+                    f"{ch.topic}: sequence {msg.sequence} where {expected} was due "
+                    f"({msg.sequence - expected:+d} messages)"
                 )
         ch.last_sequence = msg.sequence
         if ch.topic in (topics.SCENARIO, topics.SUMMARY) or self.decode:
@@ -363,6 +371,8 @@ def _check_vsp_counts(r: McapReport) -> None:
         r.problem("vsp", f"{topics.SUMMARY}: {summ.count} messages, a run writes exactly one")
     counts = {t: (info.count if (info := r.topic(t)) else None) for t in topics.PER_FRAME}
     present = {t: n for t, n in counts.items() if n is not None}
+    if r.recovered is not None:  # recovered from a damaged file: frames are missing, as its metadata says
+        return
     if r.summary is not None:
         frames = r.summary.get("frames", r.summary.get("iterations"))
         for t, n in present.items():

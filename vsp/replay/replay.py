@@ -41,6 +41,7 @@ from vsp.analysis.recording import (
 from vsp.pipeline.compose import build_step
 from vsp.pipeline.step import ServoStep, StepResult
 from vsp.recorder import schemas, topics
+from vsp.recorder.output import OutputFile, check_output
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario, ScenarioError, scenario_from_dict
 from vsp.source.frame import Frame
@@ -189,11 +190,12 @@ def replay_scenario(recorded: dict[str, Any], overrides: dict[str, Any] | None) 
 class _ReplayWriter:
     """A new MCAP: every recorded message copied as it was, plus the replay's messages on ``/replay/*``."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, force: bool = False) -> None:
         from mcap.writer import CompressionType, Writer
 
         self.path = path
-        self._file = open(path, "wb")
+        self._output = OutputFile(path, force=force)  # put in place when finished (vsp.recorder.output)
+        self._file = self._output.open()
         self._writer = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"vsp {__version__} replay")
         self._schemas: dict[tuple[str, str, bytes], int] = {}
@@ -239,7 +241,11 @@ class _ReplayWriter:
         try:
             self._writer.finish()
         finally:
-            self._file.close()
+            self._output.close()
+
+    def abort(self) -> None:
+        """Nothing is kept (an existing file at the path stays as it was)."""
+        self._output.discard()
 
 
 def _none_if_nan(x: float) -> float | None:
@@ -375,6 +381,7 @@ def replay(
     out: str | Path | None = None,
     prefetch: bool = True,
     goal_image: np.ndarray | None = None,
+    force: bool = False,
 ) -> ReplayResult:
     """Replay the recording at ``path`` (see the module doc).
 
@@ -391,6 +398,8 @@ def replay(
     goal_image:
         The desired image to teach the goal from (a recording of a camera or video source: the run was taught
         from an image the recording does not hold); default: the rendered desired view, as simulated runs do.
+    force:
+        ``out`` may exist (it is replaced when the new file is finished; until then it stays as it was).
 
     Raises
     ------
@@ -409,6 +418,8 @@ def replay(
     out_path = Path(out) if out is not None else None
     if out_path is not None and out_path.resolve() == p.resolve():
         raise RecordingError(f"{p}: --out must be a new file, not the recording being replayed")
+    if out_path is not None:
+        check_output(out_path, force=force)  # refused now, before any work
     frames: Iterator[RecordedFrame] = iter_frames(p, report, header, images=True, keep_messages=out is not None)
     if prefetch:
         frames = _prefetch(frames)
@@ -426,7 +437,7 @@ def replay(
                 scenario, servo, result = _start(p, header, fr, overrides, goal_image)
                 truth = _GroundTruth(scenario)
                 if out_path is not None:
-                    writer = _ReplayWriter(out_path)
+                    writer = _ReplayWriter(out_path, force=force)
                     for raw in header.pre_frame_messages:
                         writer.copy(raw)
                     writer.write_json("scenario", 0, {"scenario": scenario.to_dict(), "vsp_version": __version__,
@@ -470,8 +481,7 @@ def replay(
                 _write_step(writer, fr, step, servo)
     except BaseException:
         if writer is not None:  # no half-written what-if file is left behind
-            writer.close()
-            writer.path.unlink(missing_ok=True)
+            writer.abort()
         raise
     wall = time.perf_counter() - start
     if result is None:

@@ -138,6 +138,9 @@ class ImageFolderSource:
         self.files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
         if not self.files:
             raise ValueError(f"{self.folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+        for path in self.files:  # refused before the run starts (a file whose content is not an image)
+            if not cv2.haveImageReader(str(path)):
+                raise ValueError(f"{path}: not an image OpenCV can read")
         self.rate_hz = float(rate_hz)
         self.clock = clock if clock is not None else FrameClock(self.rate_hz, realtime=False)
         self.size = size
