@@ -16,7 +16,6 @@ from vsp.cli import main
 from vsp.recorder.mcap_recorder import Recorder
 from vsp.recorder.output import OutputError, OutputFile, check_output, default_output
 from vsp.recorder.validate import scan
-
 from vsp.scenarios import resolve
 
 DEFAULT = resolve("default").read_text()
