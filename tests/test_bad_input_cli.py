@@ -106,11 +106,12 @@ def test_a_bad_scenario_gives_one_line_naming_file_key_and_value_and_exit_2(tmp_
     assert not out.exists()  # no half-made recording left behind
 
 
-def test_debug_shows_the_traceback(tmp_path):
+def test_debug_shows_the_traceback_and_keeps_exit_status_2(tmp_path, capsys):
     path = tmp_path / "bad.toml"
     path.write_text(BASE.replace("gain = 0.8", "gain = nan"))
-    with pytest.raises(ScenarioError, match="gain: must be finite"):
-        main(["--debug", "run", str(path)])
+    assert main(["--debug", "run", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "ScenarioError" in err and "gain: must be finite" in err.strip().splitlines()[-1]
 
 
 @pytest.mark.parametrize(
@@ -129,7 +130,7 @@ def test_a_scenario_that_is_not_text_names_the_file(tmp_path, capsys, content, m
 def test_a_directory_or_a_missing_scenario_names_the_path(tmp_path, capsys):
     assert main(["run", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and str(tmp_path) in err[0] and "no such scenario file" in err[0]
+    assert len(err) == 1 and str(tmp_path) in err[0] and "is a directory, not a scenario file" in err[0]
     assert main(["run", str(tmp_path / "none.toml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "none.toml: no such scenario file or built-in scenario" in err[0]
@@ -328,5 +329,14 @@ def test_an_unexpected_exception_is_still_one_line_and_the_traceback_needs_debug
     assert main(["run", "default"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["vsp run: internal error: KeyError: 'boom' (--debug shows the traceback)"]
-    with pytest.raises(KeyError):
-        main(["--debug", "run", "default"])
+    assert main(["--debug", "run", "default"]) == 3  # the same exit status, the traceback before the line
+    err = capsys.readouterr().err
+    assert "Traceback" in err and err.strip().splitlines()[-1].startswith("vsp run: internal error: KeyError")
+
+
+def test_debug_keeps_exit_status_2_for_bad_input(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("this is = not toml [")
+    assert main(["--debug", "run", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and err.strip().splitlines()[-1].startswith(f"vsp run: error: {bad}")

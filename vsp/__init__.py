@@ -6,16 +6,22 @@ with ``recorder`` tapping each stage and ``pipeline`` running the loop at camera
 
 from __future__ import annotations
 
-from vsp._core import (
-    AprilTagDetector,
-    apriltag_families,
-    decompose_homography,
-    estimate_homography,
-    estimate_pose,
-    estimate_pose_hypotheses,
-    refine_tag_corners,
-    visp_version,
-)
+try:
+    from vsp._core import (
+        AprilTagDetector,
+        apriltag_families,
+        decompose_homography,
+        estimate_homography,
+        estimate_pose,
+        estimate_pose_hypotheses,
+        refine_tag_corners,
+        visp_version,
+    )
+except KeyboardInterrupt:  # Ctrl-C while the native module loads (start-up): one line and 130, not a traceback
+    import sys
+
+    sys.stderr.write("vsp: interrupted\n")
+    raise SystemExit(130) from None
 
 __version__ = "0.1.0"
 

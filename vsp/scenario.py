@@ -37,6 +37,15 @@ def positive(required: bool = False) -> dict[str, Any]:
     return {**_range(0.0, None, lo_open=True), "required": required}
 
 
+#: A gain beyond this makes no sense for a discrete loop (a step overshoots once lambda * dt > 2, i.e. lambda > 60 at
+#: 30 Hz) and near the float limits it overflows the command: refused.
+MAX_GAIN = 1e3
+
+
+def gain_range(required: bool = False) -> dict[str, Any]:
+    return {**_range(0.0, MAX_GAIN, lo_open=True), "required": required}
+
+
 def non_negative(required: bool = False) -> dict[str, Any]:
     return {**_range(0.0, None), "required": required}
 
@@ -137,8 +146,8 @@ class AdaptiveGainSection:
     """
 
     enabled: bool = False
-    at_zero: float = field(default=0.5, metadata=positive())
-    at_infinity: float = field(default=2.0, metadata=positive())
+    at_zero: float = field(default=0.5, metadata=gain_range())
+    at_infinity: float = field(default=2.0, metadata=gain_range())
     slope_at_zero: float = field(default=10.0, metadata=positive())
 
 
@@ -188,7 +197,7 @@ class PlanningSection:
     step: float = field(default=0.01, metadata=positive())
     max_steps: int = field(default=5000, metadata=positive())
     duration_s: float = field(default=10.0, metadata=positive())
-    final_gain: float = field(default=0.3, metadata=positive())
+    final_gain: float = field(default=0.3, metadata=gain_range())
     feed_forward: Literal["backward", "forward"] = "backward"
 
 
@@ -234,7 +243,7 @@ class Scenario:
     law: Literal["ibvs", "ibvs-lines", "pbvs", "hybrid", "hybrid-t", "planned"] = field(
         default="ibvs", metadata=REQUIRED
     )
-    gain: float = field(default=0.5, metadata=positive(required=True))
+    gain: float = field(default=0.5, metadata=gain_range(required=True))
     max_iterations: int = field(default=1000, metadata=positive(required=True))
     tolerance_px: float = field(default=0.1, metadata=positive(required=True))
     interaction: Literal["current", "desired", "mean"] = "current"
@@ -404,8 +413,8 @@ def _check_semantics(s: Scenario) -> None:
                 )
     if 2.0 * s.planning.margin_px >= min(s.camera.width, s.camera.height) - 1:
         raise ScenarioError(
-            f"planning.margin_px: {s.planning.margin_px} px leaves no free region in a "
-            f"{s.camera.width} x {s.camera.height} image"
+            f"camera.width, camera.height: a {s.camera.width} x {s.camera.height} image is too small: it leaves no "
+            f"free region inside the {s.planning.margin_px} px border margin (planning.margin_px)"
         )
     intervals = [("occluders", o) for o in s.occlusion.occluders] + [("blank", b) for b in s.occlusion.blank]
     for i, (kind, o) in enumerate(intervals):
@@ -452,6 +461,8 @@ def scenario_from_dict(data: dict[str, Any], source: str = "scenario") -> Scenar
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     path = Path(path)
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, not a scenario file")
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
@@ -462,9 +473,15 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def loads_scenario(text: str, source: str = "scenario") -> Scenario:
-    """Parse and validate scenario TOML text."""
+    """Parse and validate scenario TOML text (a UTF-8 byte order mark at its start is accepted)."""
+    text = text.removeprefix("\ufeff")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{source}: not valid TOML ({e})") from None
-    return scenario_from_dict(data, source)
+    except RecursionError:
+        raise ScenarioError(f"{source}: arrays or tables nested too deeply to read") from None
+    try:
+        return scenario_from_dict(data, source)
+    except RecursionError:
+        raise ScenarioError(f"{source}: arrays or tables nested too deeply (a value nested hundreds deep)") from None

@@ -11,19 +11,25 @@ import argparse
 import logging
 import os
 import sys
+import traceback
+import warnings
 from collections.abc import Sequence
 
-from vsp import __version__
-from vsp.cli import run as _run
-from vsp.cli import sweep as _sweep
-from vsp.cli import replay as _replay
-from vsp.cli import trajectories as _trajectories
-from vsp.cli import bench as _bench
-from vsp.cli import check as _check
-from vsp.cli import recover as _recover
-from vsp.cli import info as _info
-from vsp.cli import scenarios as _scenarios
-from vsp.cli import reproduce as _reproduce
+try:  # the subcommands import numpy, OpenCV, mcap...: Ctrl-C during start-up is one line and 130, not a traceback
+    from vsp import __version__
+    from vsp.cli import bench as _bench
+    from vsp.cli import check as _check
+    from vsp.cli import info as _info
+    from vsp.cli import recover as _recover
+    from vsp.cli import replay as _replay
+    from vsp.cli import reproduce as _reproduce
+    from vsp.cli import run as _run
+    from vsp.cli import scenarios as _scenarios
+    from vsp.cli import sweep as _sweep
+    from vsp.cli import trajectories as _trajectories
+except KeyboardInterrupt:
+    sys.stderr.write("vsp: interrupted\n")
+    raise SystemExit(130) from None
 
 # Subcommand modules, in the order ``vsp --help`` lists them.
 SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check, _recover, _scenarios, _reproduce]
@@ -62,7 +68,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     try:
-        return int(args.func(args))
+        with warnings.catch_warnings():
+            if not args.debug:  # numpy's overflow warnings: the run's outcome says what went wrong, in one line
+                warnings.simplefilter("ignore", RuntimeWarning)
+            return int(args.func(args))
     except KeyboardInterrupt:
         print("vsp: interrupted", file=sys.stderr)
         return 130
@@ -70,14 +79,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush must not raise again
         return 0
+    except RecursionError as e:  # input nested too deeply for some parser: still the user's input
+        print(f"vsp {args.command}: error: input nested too deeply to read ({e})", file=sys.stderr)
+        return 2
     except (UserError, ValueError, FileNotFoundError, OSError, RuntimeError) as e:
-        if args.debug:
-            raise
+        if args.debug:  # the traceback, then the same one line and the same exit status
+            traceback.print_exc()
         print(f"vsp {args.command}: error: {e}", file=sys.stderr)
         return 2
     except Exception as e:  # a bug, not the user's input: still one line, the traceback with --debug
         if args.debug:
-            raise
+            traceback.print_exc()
+            print(f"vsp {args.command}: internal error: {type(e).__name__}: {e}", file=sys.stderr)
+            return 3
         print(f"vsp {args.command}: internal error: {type(e).__name__}: {e} (--debug shows the traceback)",
               file=sys.stderr)
         return 3

@@ -263,7 +263,10 @@ class Driver:
                 dist = float(np.linalg.norm(cMo[:3, 3]))
                 if not math.isfinite(dist) or dist > s.safety.max_target_distance_m:
                     run.status = "diverged"
-                    run.reason = f"target distance {dist:.3g} m beyond {s.safety.max_target_distance_m} m"
+                    run.reason = (
+                        f"target distance {dist:.3g} m beyond {s.safety.max_target_distance_m} m"
+                        if math.isfinite(dist) else "the camera pose is no longer finite (the command overflowed)"
+                    )
                     return
         run.status, run.reason = "max_iterations", ""
 

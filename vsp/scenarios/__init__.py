@@ -28,6 +28,8 @@ def resolve(name_or_path: str) -> Path:
     p = Path(name_or_path)
     if p.is_file():
         return p
+    if p.is_dir():
+        raise IsADirectoryError(f"{name_or_path}: is a directory, not a scenario file")
     builtin = builtin_path(name_or_path)
     if builtin is not None:
         return builtin

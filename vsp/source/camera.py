@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import threading
 import time
 
@@ -30,6 +31,13 @@ def parse_device(spec: str | int) -> str | int:
         return spec
     return int(spec) if spec.strip().isdigit() else spec
 
+
+
+def quiet_opencv() -> None:
+    """Silence OpenCV's and FFmpeg's own logging (``[ WARN:0] ... can't open camera by index``, ``[tcp @ ...]
+    Connection refused``): vsp says what failed, in one line."""
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET, read when FFmpeg opens a stream
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
 
 class CameraSource:
     """Newest-frame-wins capture from ``cv2.VideoCapture``.
@@ -61,6 +69,7 @@ class CameraSource:
         self.timeout_s = float(timeout_s)
         if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
             raise ValueError(f"camera {self.device!r}: timeout must be a positive number of seconds, got {timeout_s!r}")
+        quiet_opencv()
         if isinstance(self.device, str) and "://" in self.device:
             # A network camera (http MJPEG, rtsp, ...) through FFmpeg, with its own timeouts: a stream that stops
             # sending makes grab() raise after timeout_s, and the driver's read gives up one second later, so that
