@@ -66,6 +66,10 @@ def teach_goal(
     )
 
 
+#: Below this side, AprilTag detection of a rendered tag becomes unreliable (about 10 px is the hard floor).
+_RELIABLE_TAG_SIDE_PX = 20.0
+
+
 def _desired_view_hint(scenario: Scenario, from_image: bool) -> str:
     """Why a desired view may show too little: the smallest tag's side in pixels at the desired pose."""
     if from_image:
@@ -75,4 +79,14 @@ def _desired_view_hint(scenario: Scenario, from_image: bool) -> str:
         return ""
     uv = scenario.camera.intrinsics.to_pixels(xy).reshape(-1, 4, 2)
     side = float(np.min(np.linalg.norm(uv - np.roll(uv, 1, axis=1), axis=2)))
-    return f"; the smallest tag is {side:.3g} px wide at pose.desired (the detector needs about 10 px or more)"
+    cam = scenario.camera
+    u, v = uv[..., 0], uv[..., 1]
+    inside = np.all((u >= 0) & (u <= cam.width - 1) & (v >= 0) & (v <= cam.height - 1))
+    if not inside:
+        return f"; part of the target is outside the {cam.width} x {cam.height} image at pose.desired"
+    if side < _RELIABLE_TAG_SIDE_PX:
+        return (
+            f"; the smallest tag is {side:.3g} px wide at pose.desired, and tags narrower than about "
+            f"{_RELIABLE_TAG_SIDE_PX:.0f} px are often missed: bring pose.desired closer or use larger tags"
+        )
+    return f"; the smallest tag is {side:.3g} px wide and inside the image at pose.desired (seen too obliquely?)"

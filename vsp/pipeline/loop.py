@@ -20,6 +20,7 @@ from vsp.features.observation import Observation
 from vsp.pipeline.compose import build_camera, build_stages, build_tracker
 from vsp.pipeline.driver import STAGES, Driver, StopRequest
 from vsp.pipeline.goal import TargetLost, teach_goal
+from vsp.pipeline.memory import check_fits
 from vsp.pipeline.step import ServoStep, StepResult
 from vsp.pipeline.summary import RunSummary, percentiles
 from vsp.pipeline.tap import RecordingTap, chunk_size
@@ -170,6 +171,11 @@ def run_scenario(
     """
     # Everything that can refuse the run (the law built, the goal taught) happens before the output is touched.
     try:
+        check_fits(  # a run too large for the machine is refused here, not killed by a signal in the detector
+            scenario, supersample=int(loop_options.get("supersample", 4)),
+            queue_bytes=int(loop_options.get("queue_bytes", 256 << 20)),
+            queue_frames=int(loop_options.get("queue_frames", 256)),
+        )
         loop = ServoLoop(scenario, None, realtime=realtime, **loop_options)
     except (TargetLost, ScenarioError):
         raise
