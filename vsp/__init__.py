@@ -6,22 +6,21 @@ with ``recorder`` tapping each stage and ``pipeline`` running the loop at camera
 
 from __future__ import annotations
 
-try:
-    from vsp._core import (
-        AprilTagDetector,
-        apriltag_families,
-        decompose_homography,
-        estimate_homography,
-        estimate_pose,
-        estimate_pose_hypotheses,
-        refine_tag_corners,
-        visp_version,
-    )
-except KeyboardInterrupt:  # Ctrl-C while the native module loads (start-up): one line and 130, not a traceback
-    import sys
+from vsp import _startup
 
-    sys.stderr.write("vsp: interrupted\n")
-    raise SystemExit(130) from None
+if _startup.is_cli():  # Ctrl-C while the command starts: one line and 130 (see vsp/_startup.py)
+    _startup.defer_sigint()
+
+from vsp._core import (  # noqa: E402
+    AprilTagDetector,
+    apriltag_families,
+    decompose_homography,
+    estimate_homography,
+    estimate_pose,
+    estimate_pose_hypotheses,
+    refine_tag_corners,
+    visp_version,
+)
 
 __version__ = "0.1.0"
 

@@ -15,21 +15,19 @@ import traceback
 import warnings
 from collections.abc import Sequence
 
-try:  # the subcommands import numpy, OpenCV, mcap...: Ctrl-C during start-up is one line and 130, not a traceback
-    from vsp import __version__
-    from vsp.cli import bench as _bench
-    from vsp.cli import check as _check
-    from vsp.cli import info as _info
-    from vsp.cli import recover as _recover
-    from vsp.cli import replay as _replay
-    from vsp.cli import reproduce as _reproduce
-    from vsp.cli import run as _run
-    from vsp.cli import scenarios as _scenarios
-    from vsp.cli import sweep as _sweep
-    from vsp.cli import trajectories as _trajectories
-except KeyboardInterrupt:
-    sys.stderr.write("vsp: interrupted\n")
-    raise SystemExit(130) from None
+from vsp import __version__, _startup
+from vsp.cli import bench as _bench
+from vsp.cli import check as _check
+from vsp.cli import info as _info
+from vsp.cli import recover as _recover
+from vsp.cli import replay as _replay
+from vsp.cli import reproduce as _reproduce
+from vsp.cli import run as _run
+from vsp.cli import scenarios as _scenarios
+from vsp.cli import sweep as _sweep
+from vsp.cli import trajectories as _trajectories
+
+_startup.end_of_startup()  # the command's modules are imported: Ctrl-C is handled by main() from here
 
 # Subcommand modules, in the order ``vsp --help`` lists them.
 SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check, _recover, _scenarios, _reproduce]
