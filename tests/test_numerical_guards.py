@@ -18,15 +18,14 @@ import numpy as np
 import pytest
 
 import vsp._core as core
-from vsp.analysis.recording import rotation_from_quaternion
 from vsp.control.base import Command, ServoSettings, damped_pinv, servo_command
 from vsp.features.observation import Observation
 from vsp.features.partial_pose import DegenerateGeometry, partial_pose_from_homography
 from vsp.features.points import point_interaction_matrix
 from vsp.features.thetau import sinc, thetau_interaction_matrix
 from vsp.geometry import exp_se3, log_se3, pose_from_tu, rotation_from_thetau, skew, thetau_from_rotation
+from vsp.layout.foxglove import quaternion, rotation_from_quaternion
 from vsp.pipeline.loop import ServoLoop
-from vsp.recorder.mcap_recorder import _quaternion
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.frame import Frame
@@ -102,7 +101,7 @@ def test_se3_log_and_exp_round_trip_at_half_turns(below_pi):
 def test_recorded_quaternions_of_half_turns_decode_to_the_rotation(below_pi):
     for axis in AXES:
         R = rotation_from_thetau((math.pi - below_pi) * unit(axis))
-        q = _quaternion(R)
+        q = quaternion(R)
         assert all(math.isfinite(c) for c in q) and q[3] >= 0.0
         np.testing.assert_allclose(rotation_from_quaternion(*q), R, atol=1e-12)
 

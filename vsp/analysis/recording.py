@@ -18,49 +18,28 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.records import Channel, Message, Schema
 from numpy.typing import NDArray
 
 from vsp.analysis.mcap_scan import MAGIC as MCAP_MAGIC
 from vsp.analysis.mcap_scan import ScanState, scan
-from vsp.recorder import topics
+from vsp.layout import topics
+from vsp.layout.foxglove import PayloadError, decode_image, decode_transform
+from vsp.layout.payloads import CommandRecord, ErrorRecord, FeaturesRecord, TrackingRecord
+from vsp.layout.version import LayoutVersionError, check_layout
 
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 
-#: Law "planned": s*(t) per frame (``{frame, t, phase, indices, uv_planned, error_px}``), and the plan, once.
-TRACKING = getattr(topics, "TRACKING", "/vsp/tracking")
-PLAN = getattr(topics, "PLAN", "/vsp/plan")
-
 #: The topics of one recording source: what ``vsp run`` records, or what ``vsp replay --out`` adds next to it.
-SOURCE_TOPICS: dict[str, dict[str, str]] = {
-    "recorded": {
-        "features": topics.FEATURES,
-        "command": topics.COMMAND,
-        "error": topics.ERROR,
-        "tracking": TRACKING,
-        "scenario": topics.SCENARIO,
-        "summary": topics.SUMMARY,
-    },
-    "replay": {
-        "features": "/replay/features",
-        "command": "/replay/command",
-        "error": "/replay/error",
-        "tracking": "/replay/tracking",
-        "scenario": "/replay/scenario",
-        "summary": "/replay/summary",
-    },
-}
+SOURCE_TOPICS = topics.SOURCE_TOPICS
 
 
 class RecordingError(ValueError):
@@ -270,44 +249,6 @@ def decode_json(raw: RawMessage, path: str) -> dict[str, Any]:
     return obj
 
 
-def decode_image(data: bytes) -> NDArray[np.uint8]:
-    """A foxglove.RawImage (mono8) as a (height, width) uint8 array."""
-    msg = RawImage.FromString(data)
-    if msg.encoding != "mono8":
-        raise RecordingError(f"image encoding {msg.encoding!r} is not supported (vsp records mono8)")
-    step = msg.step or msg.width
-    buf = np.frombuffer(msg.data, dtype=np.uint8)
-    if buf.size < step * msg.height or step < msg.width:
-        raise RecordingError(f"image of {msg.width}x{msg.height} (step {step}) holds only {buf.size} bytes")
-    img = buf[: step * msg.height].reshape(msg.height, step)[:, : msg.width]
-    return np.ascontiguousarray(img)
-
-
-def rotation_from_quaternion(x: float, y: float, z: float, w: float) -> Array:
-    """Rotation matrix of a (normalised here) quaternion (x, y, z, w)."""
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    if n == 0.0:
-        raise RecordingError("zero quaternion in a transform")
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def decode_transform(data: bytes) -> Array:
-    """A foxglove.FrameTransform as the 4x4 pose parentMchild."""
-    msg = FrameTransform.FromString(data)
-    M = np.eye(4)
-    q = msg.rotation
-    M[:3, :3] = rotation_from_quaternion(q.x, q.y, q.z, q.w)
-    M[:3, 3] = (msg.translation.x, msg.translation.y, msg.translation.z)
-    return M
-
-
 # ----------------------------------------------------------------------------------------------------------------
 # Frames
 
@@ -354,11 +295,21 @@ class RecordingHeader:
     summary: dict[str, Any] | None = None
     channels: dict[str, str] = field(default_factory=dict)  # topic -> schema name
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    layout_version: str | None = None  # checked once the metadata is read (see vsp.layout.version)
     pre_frame_messages: list[RawMessage] = field(default_factory=list)  # e.g. the scenario message
     post_frame_messages: list[RawMessage] = field(default_factory=list)  # e.g. the summary message
 
 
 _ONCE_TOPICS = {topics.SCENARIO, topics.SUMMARY}
+
+
+def _check_layout(header: RecordingHeader, path: str) -> None:
+    """The recording's layout version, refused when of another major version (the layout record comes first in a
+    vsp file, so it is known before the first frame)."""
+    try:
+        header.layout_version = check_layout(header.metadata, path)
+    except LayoutVersionError as e:
+        raise RecordingError(str(e)) from None
 
 
 def iter_frames(
@@ -393,6 +344,8 @@ def iter_frames(
     p = str(path)
 
     def finish(frame_msgs: list[RawMessage]) -> RecordedFrame:
+        if header.layout_version is None:
+            _check_layout(header, p)
         fr = _assemble(frame_msgs, names, images, p)
         if keep_messages:
             fr.messages = frame_msgs
@@ -427,6 +380,8 @@ def iter_frames(
         pending.append(raw)
     if pending:
         yield finish(pending)
+    if header.layout_version is None:
+        _check_layout(header, p)
     for topic in report.messages:  # skipped topics too
         header.channels.setdefault(topic, "")
     if header.scenario is None and "scenario" in header.metadata:
@@ -435,6 +390,13 @@ def iter_frames(
             header.vsp_version = header.metadata["scenario"].get("vsp_version")
         except json.JSONDecodeError:
             pass
+
+
+def _transform(raw: RawMessage, path: str) -> Array:
+    try:
+        return decode_transform(raw.data)
+    except PayloadError as e:
+        raise RecordingError(f"{path}: the transform on {raw.topic} at t = {raw.log_time} ns: {e}") from e
 
 
 def _assemble(msgs: list[RawMessage], names: dict[str, str], images: bool, path: str) -> RecordedFrame:
@@ -453,9 +415,9 @@ def _assemble(msgs: list[RawMessage], names: dict[str, str], images: bool, path:
         elif topic == names["tracking"]:
             tracking = decode_json(raw, path)
         elif topic == topics.TF_TARGET:
-            cMo = decode_transform(raw.data)
+            cMo = _transform(raw, path)
         elif topic == topics.TF_CAMERA:
-            wMc = decode_transform(raw.data)
+            wMc = _transform(raw, path)
         elif topic == topics.IMAGE:
             image_data = raw.data
     t_ns = msgs[0].log_time
@@ -599,9 +561,9 @@ def load_recording(path: str | Path, source: str = "recorded") -> Recording:
     if header.scenario is not None:
         n_points = 4 * len(header.scenario.get("target", {}).get("tags", []))
     for fr in frames:
-        f = fr.features
-        assert f is not None
-        n_points = max(n_points, len(f.get("uv_star", [])), max(f.get("indices", []), default=-1) + 1)
+        assert fr.features is not None
+        fe = FeaturesRecord.read(fr.features)
+        n_points = max(n_points, len(fe.uv_star), int(fe.indices.max(initial=-1)) + 1)
     uv = np.full((n, n_points, 2), np.nan)
     uv_star = np.full((n, n_points, 2), np.nan)
     uv_plan = np.full((n, n_points, 2), np.nan)
@@ -616,43 +578,39 @@ def load_recording(path: str | Path, source: str = "recorded") -> Recording:
     paths: list[str] = []
     incomplete: list[int] = []
     for k, fr in enumerate(frames):
-        f = fr.features
-        assert f is not None
-        idx = np.asarray(f.get("indices", []), dtype=np.int64)
-        m = np.asarray(f.get("uv", []), dtype=float).reshape(-1, 2)
-        if len(idx) != len(m):
-            raise RecordingError(f"{p}: frame {fr.index}: {len(idx)} indices but {len(m)} measured points")
-        if len(idx):
-            uv[k, idx] = m
-        s = np.asarray(f.get("uv_star", []), dtype=float).reshape(-1, 2)
-        uv_star[k, : len(s)] = s
-        tr = fr.tracking
-        if tr is not None and "uv_planned" in tr:
-            pl = np.asarray(tr["uv_planned"], dtype=float).reshape(-1, 2)
-            pidx = np.asarray(tr.get("indices", f.get("indices", [])), dtype=np.int64)
-            if len(pidx) != len(pl):
-                raise RecordingError(f"{p}: frame {fr.index}: {len(pidx)} indices but {len(pl)} planned points")
-            uv_plan[k, pidx] = pl
+        assert fr.features is not None
+        f = FeaturesRecord.read(fr.features)
+        if len(f.indices) != len(f.uv):
+            raise RecordingError(f"{p}: frame {fr.index}: {len(f.indices)} indices but {len(f.uv)} measured points")
+        if len(f.indices):
+            uv[k, f.indices] = f.uv
+        uv_star[k, : len(f.uv_star)] = f.uv_star
+        if fr.tracking is not None and "uv_planned" in fr.tracking:
+            tr = TrackingRecord.read(fr.tracking)
+            pidx = tr.indices if tr.indices is not None else f.indices
+            if len(pidx) != len(tr.uv_planned):
+                raise RecordingError(
+                    f"{p}: frame {fr.index}: {len(pidx)} indices but {len(tr.uv_planned)} planned points"
+                )
+            uv_plan[k, pidx] = tr.uv_planned
             has_plan = True
-        paths.append(str(f.get("tracker_path", "")))
-        c = fr.command
-        if c is not None:
-            velocity[k] = np.asarray(c["velocity"], dtype=float)
-            status.append(str(c.get("status", "")))
-            cn = c.get("condition_number")
-            cond[k] = float(cn) if cn is not None else np.nan
+        paths.append(f.tracker_path)
+        if fr.command is not None:
+            c = CommandRecord.read(fr.command)
+            velocity[k] = c.velocity
+            status.append(c.status)
+            cond[k] = c.condition_number
         else:
             status.append("")
-        e = fr.error
-        if e is not None:
-            err_norm[k] = float(e.get("norm", np.nan))
-            mp = e.get("max_px")
-            err_max[k] = float(mp) if mp is not None else np.nan
+        if fr.error is not None:
+            e = ErrorRecord.read(fr.error)
+            err_norm[k] = e.norm
+            err_max[k] = e.max_px
         if fr.cMo_true is not None:
             cMo[k] = fr.cMo_true
         if fr.wMc is not None:
             wMc[k] = fr.wMc
-        if c is None or (topics.TF_TARGET in header.channels and fr.cMo_true is None):
+        if fr.command is None or (topics.TF_TARGET in header.channels and fr.cMo_true is None):
             incomplete.append(fr.index)
     report.incomplete_frames = sorted(incomplete + cut)
     report.frames = n

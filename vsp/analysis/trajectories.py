@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from vsp.analysis.recording import MissingChannels, Recording
 from vsp.geometry import thetau_from_rotation
-from vsp.recorder import topics
+from vsp.layout import topics
 
 Table = dict[str, NDArray[Any]]
 
@@ -131,7 +131,7 @@ def write_csv(table: Table, path: str | Path) -> int:
     n = len(columns[0]) if columns else 0
     with open(path, "w", encoding="utf-8", newline="") as f:
         f.write(",".join(names) + "\n")
-        for row in zip(*columns):
+        for row in zip(*columns, strict=True):
             f.write(",".join(_cell(x) for x in row) + "\n")
     return n
 

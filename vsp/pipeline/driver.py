@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vsp.geometry import pose_error
+from vsp.layout.schemas import STAGES
 from vsp.pipeline.step import StepResult
 from vsp.pipeline.summary import RunStats, RunSummary, nan_to_none, percentiles, run_metadata
 from vsp.pipeline.tap import RecordingTap
@@ -39,7 +40,6 @@ from vsp.target import TargetModel
 
 log = logging.getLogger(__name__)
 
-STAGES = ("acquire", "detect", "features", "law", "robot", "record")
 #: The interpreter's thread switch interval during a run with a writer thread or a pacing clock (s).
 LOOP_SWITCH_INTERVAL_S = 5e-4
 

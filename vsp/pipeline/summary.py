@@ -13,6 +13,7 @@ import numpy as np
 from vsp import __version__
 from vsp.camera import CameraIntrinsics
 from vsp.features.points import project_points
+from vsp.layout.payloads import finite_or_none
 from vsp.pipeline.step import StepResult
 from vsp.target import TargetModel
 
@@ -59,17 +60,6 @@ class RunSummary:
 
     def to_json(self) -> dict[str, Any]:
         return finite_or_none(asdict(self))
-
-
-def finite_or_none(x: Any) -> Any:
-    """JSON-ready copy: non-finite floats become None (JSON has no nan/inf)."""
-    if isinstance(x, dict):
-        return {k: finite_or_none(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [finite_or_none(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def nan_to_none(x: float) -> float | None:

@@ -9,15 +9,16 @@ from __future__ import annotations
 import json
 import logging
 import time
-from typing import Any, Iterator
+from typing import Iterator
 
 import numpy as np
 
 from vsp import __version__
 from vsp.control.base import ControlLaw, Goal
+from vsp.layout import payloads, topics
 from vsp.pipeline.step import StepResult
-from vsp.pipeline.summary import RunSummary, finite_or_none, nan_to_none
-from vsp.recorder import Recorder, topics
+from vsp.pipeline.summary import RunSummary
+from vsp.recorder import Recorder
 from vsp.recorder.writer import BackgroundWriter, WriterStats
 from vsp.scenario import Scenario
 
@@ -67,7 +68,7 @@ class RecordingTap:
     def submit_header(self, writer: BackgroundWriter, t0_ns: int, meta: dict[str, str]) -> None:
         """The scenario message and the ``scenario`` and ``vsp`` metadata records."""
         rec, s = self.recorder, self.scenario
-        scenario_msg = {"scenario": s.to_dict(), "vsp_version": __version__}
+        scenario_msg = payloads.scenario_payload(s.to_dict(), __version__)
 
         def header() -> None:
             rec.write_json(topics.SCENARIO, t0_ns, scenario_msg)
@@ -98,7 +99,7 @@ class RecordingTap:
         rec = self.recorder
         frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
         cam, goal, law_name = self.calibration, self.goal, self.law.name
-        velocity, error_px = step.velocity, step.error_px
+        velocity, error_px, outcome = step.velocity, step.error_px, step.outcome
         planned_fn = getattr(self.law, "planned_image_paths", None)
         planned = planned_fn() if callable(planned_fn) else None
         plan_fn = getattr(self.law, "plan_record", None)
@@ -132,62 +133,38 @@ class RecordingTap:
             rec.write_json(
                 topics.FEATURES,
                 t_ns,
-                {
-                    "frame": frame.index,
-                    "t": frame.t,
-                    "indices": obs.indices.tolist(),
-                    "tag_ids": [int(i) for i in detections.ids],
-                    "uv": obs.uv.tolist(),
-                    "uv_star": goal.uv_star.tolist(),
-                    "tracker_path": detections.path,
-                },
+                payloads.features_payload(
+                    frame.index, frame.t, obs.indices, detections.ids, obs.uv, goal.uv_star, detections.path
+                ),
             )
             yield
-            rec.write_json(
-                topics.ERROR,
-                t_ns,
-                {
-                    "frame": frame.index,
-                    "t": frame.t,
-                    "error": cmd.error.tolist(),
-                    "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
-                    "max_px": nan_to_none(error_px),
-                },
-            )
+            rec.write_json(topics.ERROR, t_ns, payloads.error_payload(frame.index, frame.t, cmd.error, error_px))
             if plan_msg is not None:
                 rec.write_json(topics.PLAN, t_ns, plan_msg)
             if tracking is not None:
-                rec.write_json(topics.TRACKING, t_ns, {"frame": frame.index, "t": frame.t, **tracking})
+                rec.write_json(topics.TRACKING, t_ns, payloads.tracking_payload(frame.index, frame.t, tracking))
             rec.write_json(
                 topics.COMMAND,
                 t_ns,
-                {
-                    "frame": frame.index,
-                    "t": frame.t,
-                    "velocity": [float(x) for x in velocity],
-                    "status": cmd.status,
-                    "condition_number": nan_to_none(cmd.condition_number),
-                    "law": law_name,
-                },
+                payloads.command_payload(
+                    frame.index, frame.t, velocity, cmd.status, cmd.condition_number, law_name, outcome
+                ),
             )
 
         nbytes = frame.image.nbytes if frame.image is not None else 0
         writer.submit(write_frame, nbytes=nbytes, frame=True)
         record_ms = (time.perf_counter() - t0) * 1e3
-        timing: dict[str, Any] = {
-            "frame": frame.index,
-            "t": frame.t,
-            "stages_ms": {**stages, "record": record_ms},
-            "latency_ms": latency_ms,
-            "dropped_before": dropped_before,
-            "dropped_total": dropped_total,
-            "queue_frames": queue_frames,
-        }
+        stages_ms = {**stages, "record": record_ms}
 
         def write_timing() -> None:
-            timing["writer_lag_ms"] = writer.last_lag_ms
-            timing["writer_ms"] = writer.last_job_ms
-            rec.write_json(topics.TIMING, t_ns, finite_or_none(timing))
+            rec.write_json(
+                topics.TIMING,
+                t_ns,
+                payloads.timing_payload(
+                    frame.index, frame.t, stages_ms, latency_ms, dropped_before, dropped_total, queue_frames,
+                    writer.last_lag_ms, writer.last_job_ms,
+                ),
+            )
 
         writer.submit(write_timing)
         return record_ms

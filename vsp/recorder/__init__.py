@@ -1,6 +1,9 @@
-"""Recorder: taps every stage of the loop into one MCAP file, readable in Foxglove."""
+"""Recorder: taps every stage of the loop into one MCAP file, readable in Foxglove.
 
+The layout it writes is :mod:`vsp.layout`'s; ``topics`` and ``schemas`` are re-exported here for older imports.
+"""
+
+from vsp.layout import schemas, topics
 from vsp.recorder.mcap_recorder import Recorder
-from vsp.recorder import topics
 
-__all__ = ["Recorder", "topics"]
+__all__ = ["Recorder", "schemas", "topics"]

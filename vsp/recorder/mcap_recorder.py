@@ -1,5 +1,6 @@
 """MCAP writer for vsp recordings: Foxglove protobuf schemas for images, annotations, calibration and transforms,
-JSON (with a JSON schema) for vsp's own messages. All messages of one frame share its timestamp.
+JSON (with a JSON schema) for vsp's own messages. All messages of one frame share its timestamp. What goes on each
+topic is the layout's (:mod:`vsp.layout`); the recorder writes it.
 
 A :class:`Recorder` is used from one thread at a time: the servo loop hands it to a
 :class:`~vsp.recorder.writer.BackgroundWriter` thread while it runs. Topics and schemas: ``docs/recording.md``.
@@ -9,107 +10,44 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 import numpy as np
-from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
-from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
-from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import Message
+from mcap.records import Channel, Schema
+from mcap.records import Message as McapMessage
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from vsp.camera import CameraIntrinsics
-from vsp.recorder import schemas, topics
+from vsp.layout import foxglove, schemas, topics, version
+
+
+class RawMessage(Protocol):
+    """A message as read from a recording (e.g. :class:`vsp.analysis.recording.RawMessage`), to copy."""
+
+    @property
+    def channel(self) -> Channel: ...
+
+    @property
+    def schema(self) -> Schema | None: ...
+
+    @property
+    def message(self) -> McapMessage: ...
+
 
 log = logging.getLogger(__name__)
 
-_JSON_TOPICS = {
-    topics.FEATURES: "vsp.Features",
-    topics.ERROR: "vsp.Error",
-    topics.COMMAND: "vsp.Command",
-    topics.TIMING: "vsp.Timing",
-    topics.SCENARIO: "vsp.Scenario",
-    topics.SUMMARY: "vsp.Summary",
-    topics.PLAN: "vsp.Plan",
-    topics.TRACKING: "vsp.Tracking",
-}
-_PROTO_TOPICS: dict[str, type[Message]] = {
-    topics.IMAGE: RawImage,
-    topics.CALIBRATION: CameraCalibration,
-    topics.ANNOTATIONS: ImageAnnotations,
-    topics.TF_CAMERA: FrameTransform,
-    topics.TF_TARGET: FrameTransform,
-    topics.TF_TARGET_ESTIMATED: FrameTransform,
-}
+#: Topic -> JSON schema name, and topic -> protobuf class, of everything a recorder writes (``vsp check`` reads them).
+_JSON_TOPICS = topics.JSON_SCHEMA_OF
+_PROTO_TOPICS: dict[str, type[Message]] = foxglove.PROTO_CLASSES
 
 
 def _version() -> str:
     from vsp import __version__
 
     return __version__
-
-
-def _varint(n: int) -> bytes:
-    out = bytearray()
-    while True:
-        b = n & 0x7F
-        n >>= 7
-        if n:
-            out.append(b | 0x80)
-        else:
-            out.append(b)
-            return bytes(out)
-
-
-def encode_mono8(t_ns: int, frame: np.ndarray) -> bytes:
-    """A serialized ``foxglove.RawImage`` (mono8) of ``frame``, copying the pixels once.
-
-    Protobuf lets a message be the concatenation of its fields, so the small fields are serialized by protobuf and
-    the pixel field (``data``, field 6, length-delimited) is appended as its tag, its length and the raw bytes.
-    """
-    if frame.ndim != 2 or frame.dtype != np.uint8:
-        raise ValueError(f"a mono8 image is a 2-D uint8 array, got {frame.dtype} {frame.shape}")
-    frame = np.ascontiguousarray(frame)
-    head = RawImage(frame_id=topics.FRAME_CAMERA, width=frame.shape[1], height=frame.shape[0], encoding="mono8")
-    head.timestamp.FromNanoseconds(t_ns)
-    head.step = frame.shape[1]
-    return b"".join((head.SerializeToString(), b"\x32", _varint(frame.nbytes), memoryview(frame).cast("B")))
-
-
-def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w) of a rotation matrix, w >= 0 (Shepperd's method: from the largest of w, x, y, z, so it is
-    accurate at every angle, 180 degrees included)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (
-        (float(R[0, 0]), float(R[0, 1]), float(R[0, 2])),
-        (float(R[1, 0]), float(R[1, 1]), float(R[1, 2])),
-        (float(R[2, 0]), float(R[2, 1]), float(R[2, 2])),
-    )
-    trace = r00 + r11 + r22
-    if trace >= max(r00, r11, r22):
-        w = 0.5 * math.sqrt(max(1.0 + trace, 0.0))
-        f = 0.25 / w
-        x, y, z = (r21 - r12) * f, (r02 - r20) * f, (r10 - r01) * f
-    elif r00 >= r11 and r00 >= r22:
-        x = 0.5 * math.sqrt(max(1.0 + r00 - r11 - r22, 0.0))
-        f = 0.25 / x
-        w, y, z = (r21 - r12) * f, (r01 + r10) * f, (r02 + r20) * f
-    elif r11 >= r22:
-        y = 0.5 * math.sqrt(max(1.0 - r00 + r11 - r22, 0.0))
-        f = 0.25 / y
-        w, x, z = (r02 - r20) * f, (r01 + r10) * f, (r12 + r21) * f
-    else:
-        z = 0.5 * math.sqrt(max(1.0 - r00 - r11 + r22, 0.0))
-        f = 0.25 / z
-        w, x, y = (r10 - r01) * f, (r02 + r20) * f, (r12 + r21) * f
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    return x / n, y / n, z / n, w / n
 
 
 class Recorder:
@@ -123,25 +61,38 @@ class Recorder:
         ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
     chunk_size:
         Bytes per chunk: a run killed without warning loses at most the chunk being written.
+    library:
+        What wrote the file (the MCAP header's ``library``), after ``vsp <version>``: e.g. ``"replay"``.
+
+    Every file starts with the layout's metadata record (:func:`vsp.layout.version.layout_metadata`).
     """
 
-    def __init__(self, output: str | Path | IO[bytes], compression: str = "zstd", chunk_size: int = 1 << 20) -> None:
+    def __init__(
+        self,
+        output: str | Path | IO[bytes],
+        compression: str = "zstd",
+        chunk_size: int = 1 << 20,
+        library: str = "",
+    ) -> None:
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if compression not in kinds:
             raise ValueError(f"compression must be one of {sorted(kinds)}, got {compression!r}")
         self.path = Path(output) if isinstance(output, (str, Path)) else None
-        self._stream: IO[bytes] = open(output, "wb") if self.path is not None else output  # type: ignore[assignment]
+        self._stream: IO[bytes] = open(self.path, "wb") if self.path is not None else output  # type: ignore[assignment]
         try:
             self._writer = Writer(
                 self._stream, chunk_size=chunk_size, compression=kinds[compression], enable_data_crcs=True
             )
-            self._writer.start(profile="", library=f"vsp {_version()}")
+            self._writer.start(profile="", library=f"vsp {_version()}" + (f" {library}" if library else ""))
+            self._writer.add_metadata(version.METADATA_NAME, version.layout_metadata())
         except BaseException:
             if self.path is not None:
                 self._stream.close()
             raise
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
+        self._copied_schemas: dict[tuple[str, str, bytes], int] = {}
+        self._copied_channels: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
         self.counts: dict[str, int] = {}
         self.closed = False
@@ -151,6 +102,8 @@ class Recorder:
     def _channel(self, topic: str) -> int:
         if topic in self._channels:
             return self._channels[topic]
+        if topic in self._copied_channels:
+            raise ValueError(f"{topic}: this recorder copies the topic from another recording; it cannot write it")
         if topic in _JSON_TOPICS:
             name = _JSON_TOPICS[topic]
             if name not in self._schemas:
@@ -194,10 +147,37 @@ class Recorder:
     def write_proto(self, topic: str, t_ns: int, message: Message) -> None:
         self._write(topic, t_ns, message.SerializeToString())
 
+    def copy(self, raw: RawMessage) -> None:
+        """A message of another recording, byte for byte: its schema, channel, times and sequence number as they
+        were (a copied topic is not written by this recorder otherwise)."""
+        if self.closed:
+            raise RuntimeError("recorder is closed")
+        topic = raw.channel.topic
+        if topic in self._channels:
+            raise ValueError(f"{topic}: this recorder writes the topic itself; it cannot also copy it")
+        ch = self._copied_channels.get(topic)
+        if ch is None:
+            sid = 0
+            if raw.schema is not None:
+                key = (raw.schema.name, raw.schema.encoding, raw.schema.data)
+                if key not in self._copied_schemas:
+                    self._copied_schemas[key] = self._writer.register_schema(*key)
+                sid = self._copied_schemas[key]
+            ch = self._writer.register_channel(
+                topic=topic, message_encoding=raw.channel.message_encoding, schema_id=sid,
+                metadata=dict(raw.channel.metadata),
+            )
+            self._copied_channels[topic] = ch
+        m = raw.message
+        self._writer.add_message(
+            channel_id=ch, log_time=m.log_time, publish_time=m.publish_time, data=m.data, sequence=m.sequence
+        )
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
     # -- Foxglove messages ------------------------------------------------------------------------------------------
     def image(self, t_ns: int, frame: np.ndarray) -> None:
         """A mono8 frame (2-D uint8)."""
-        self._write(topics.IMAGE, t_ns, encode_mono8(t_ns, frame))
+        self._write(topics.IMAGE, t_ns, foxglove.encode_mono8(t_ns, frame))
 
     def calibration(self, t_ns: int, cam: CameraIntrinsics) -> None:
         """The pinhole calibration (no distortion) as a foxglove.CameraCalibration."""
@@ -205,56 +185,23 @@ class Recorder:
         # concatenation of its fields, so the timestamp is serialized alone and prepended.
         cached = self._calibration_cache
         if cached is None or cached[0] != cam:
-            cached = (cam, self._calibration_body(cam))
+            cached = (cam, foxglove.calibration_body(cam))
             self._calibration_cache = cached
-        stamp = CameraCalibration()
-        stamp.timestamp.FromNanoseconds(t_ns)
-        self._write(topics.CALIBRATION, t_ns, stamp.SerializeToString() + cached[1])
-
-    @staticmethod
-    def _calibration_body(cam: CameraIntrinsics) -> bytes:
-        msg = CameraCalibration(frame_id=topics.FRAME_CAMERA, width=cam.width, height=cam.height)
-        msg.distortion_model = "plumb_bob"
-        msg.D.extend([0.0] * 5)
-        msg.K.extend([cam.px, 0.0, cam.u0, 0.0, cam.py, cam.v0, 0.0, 0.0, 1.0])
-        msg.R.extend([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
-        msg.P.extend([cam.px, 0.0, cam.u0, 0.0, 0.0, cam.py, cam.v0, 0.0, 0.0, 0.0, 1.0, 0.0])
-        return msg.SerializeToString()
+        self._write(topics.CALIBRATION, t_ns, foxglove.calibration_stamp(t_ns) + cached[1])
 
     def transform(self, topic: str, t_ns: int, parent: str, child: str, parentMchild: np.ndarray) -> None:
         """Pose of ``child`` in ``parent`` (ViSP's parentMchild) as a foxglove.FrameTransform."""
-        msg = FrameTransform(parent_frame_id=parent, child_frame_id=child)
-        msg.timestamp.FromNanoseconds(t_ns)
-        t = parentMchild[:3, 3]
-        msg.translation.x, msg.translation.y, msg.translation.z = float(t[0]), float(t[1]), float(t[2])
-        q = _quaternion(parentMchild[:3, :3])
-        msg.rotation.x, msg.rotation.y, msg.rotation.z, msg.rotation.w = q
-        self.write_proto(topic, t_ns, msg)
+        self.write_proto(topic, t_ns, foxglove.transform_message(t_ns, parent, child, parentMchild))
 
     def annotations(
-        self, t_ns: int, measured: np.ndarray | None, desired: np.ndarray | None, planned: list[np.ndarray] | None = None
+        self,
+        t_ns: int,
+        measured: np.ndarray | None,
+        desired: np.ndarray | None,
+        planned: list[np.ndarray] | None = None,
     ) -> None:
         """Detected corners (green points), desired features (red points) and planned paths (blue lines)."""
-        msg = ImageAnnotations()
-        msg.timestamp.FromNanoseconds(t_ns)
-
-        def add(points: np.ndarray, kind: int, rgba: tuple[float, float, float, float], size: float) -> None:
-            a = msg.points.add()
-            a.timestamp.FromNanoseconds(t_ns)
-            a.type = kind
-            a.thickness = size
-            a.outline_color.r, a.outline_color.g, a.outline_color.b, a.outline_color.a = rgba
-            for u, v in np.asarray(points, dtype=float).reshape(-1, 2):
-                p = a.points.add()
-                p.x, p.y = float(u), float(v)
-
-        if measured is not None and len(measured):
-            add(measured, PointsAnnotation.POINTS, (0.1, 0.9, 0.2, 1.0), 6.0)
-        if desired is not None and len(desired):
-            add(desired, PointsAnnotation.POINTS, (0.95, 0.15, 0.1, 1.0), 6.0)
-        for path in planned or []:
-            add(path, PointsAnnotation.LINE_STRIP, (0.2, 0.4, 1.0, 0.8), 1.5)
-        self.write_proto(topics.ANNOTATIONS, t_ns, msg)
+        self.write_proto(topics.ANNOTATIONS, t_ns, foxglove.annotations_message(t_ns, measured, desired, planned))
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         """An MCAP metadata record (string keys and values)."""

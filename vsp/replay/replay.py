@@ -38,24 +38,16 @@ from vsp.analysis.recording import (
     RecordingHeader,
     iter_frames,
 )
+from vsp.layout import payloads, topics
+from vsp.layout.payloads import CommandRecord, FeaturesRecord
 from vsp.pipeline.compose import build_step
 from vsp.pipeline.step import ServoStep, StepResult
-from vsp.recorder import schemas, topics
+from vsp.recorder import Recorder
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario, ScenarioError, scenario_from_dict
 from vsp.source.frame import Frame
 
 log = logging.getLogger(__name__)
-
-#: Topics a replay writes next to the recorded ones (same JSON layout and schema as their ``/vsp/*`` namesakes).
-REPLAY_TOPICS = {
-    "features": ("/replay/features", "vsp.Features"),
-    "error": ("/replay/error", "vsp.Error"),
-    "command": ("/replay/command", "vsp.Command"),
-    "tracking": ("/replay/tracking", "vsp.Tracking"),
-    "scenario": ("/replay/scenario", "vsp.Scenario"),
-    "summary": ("/replay/summary", "vsp.Summary"),
-}
 
 #: Scenario keys a what-if may change: they act on what the controller makes of the frames, not on the frames.
 OVERRIDABLE = {
@@ -186,95 +178,22 @@ def replay_scenario(recorded: dict[str, Any], overrides: dict[str, Any] | None) 
 # Output file
 
 
-class _ReplayWriter:
-    """A new MCAP: every recorded message copied as it was, plus the replay's messages on ``/replay/*``."""
-
-    def __init__(self, path: Path) -> None:
-        from mcap.writer import CompressionType, Writer
-
-        self.path = path
-        self._file = open(path, "wb")
-        self._writer = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=f"vsp {__version__} replay")
-        self._schemas: dict[tuple[str, str, bytes], int] = {}
-        self._channels: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}
-
-    def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
-        key = (name, encoding, data)
-        if key not in self._schemas:
-            self._schemas[key] = self._writer.register_schema(name=name, encoding=encoding, data=data)
-        return self._schemas[key]
-
-    def _channel_id(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
-        if topic not in self._channels:
-            self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding=message_encoding, schema_id=schema_id, metadata=metadata
-            )
-        return self._channels[topic]
-
-    def copy(self, raw: Any) -> None:
-        """A recorded message, byte for byte."""
-        sid = 0
-        if raw.schema is not None:
-            sid = self._schema_id(raw.schema.name, raw.schema.encoding, raw.schema.data)
-        ch = self._channel_id(raw.channel.topic, raw.channel.message_encoding, sid, dict(raw.channel.metadata))
-        m = raw.message
-        self._writer.add_message(channel_id=ch, log_time=m.log_time, publish_time=m.publish_time, data=m.data,
-                                 sequence=m.sequence)
-
-    def write_json(self, kind: str, t_ns: int, obj: dict[str, Any]) -> None:
-        topic, schema_name = REPLAY_TOPICS[kind]
-        sid = self._schema_id(schema_name, "jsonschema", json.dumps(schemas.BY_NAME[schema_name]).encode())
-        ch = self._channel_id(topic, "json", sid, {})
-        seq = self._sequence.get(ch, 0)
-        self._sequence[ch] = seq + 1
-        data = json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
-        self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
-
-    def metadata(self, name: str, data: dict[str, str]) -> None:
-        self._writer.add_metadata(name, data)
-
-    def close(self) -> None:
-        try:
-            self._writer.finish()
-        finally:
-            self._file.close()
+def _open_output(path: Path) -> Recorder:
+    """The what-if file: written by the Recorder like any recording (its library says ``replay``)."""
+    return Recorder(path, library="replay")
 
 
-def _none_if_nan(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-def _write_step(w: _ReplayWriter, fr: RecordedFrame, step: StepResult, servo: ServoStep) -> None:
+def _write_step(w: Recorder, fr: RecordedFrame, step: StepResult, servo: ServoStep) -> None:
     """The replay's messages of one frame, in the layout the loop records (``docs/recording.md``)."""
-    obs, cmd = step.observation, step.command
-    base = {"frame": fr.index, "t": fr.t}
-    w.write_json("features", fr.t_ns, {
-        **base,
-        "indices": obs.indices.tolist(),
-        "tag_ids": [int(i) for i in step.detections.ids],
-        "uv": obs.uv.tolist(),
-        "uv_star": servo.goal.uv_star.tolist(),
-        "tracker_path": step.detections.path,
-    })
-    w.write_json("error", fr.t_ns, {
-        **base,
-        "error": cmd.error.tolist(),
-        "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
-        "max_px": _none_if_nan(step.error_px),
-    })
+    obs, cmd, det = step.observation, step.command, step.detections
+    w.write_json(topics.REPLAY_FEATURES, fr.t_ns, payloads.features_payload(
+        fr.index, fr.t, obs.indices, det.ids, obs.uv, servo.goal.uv_star, det.path))
+    w.write_json(topics.REPLAY_ERROR, fr.t_ns, payloads.error_payload(fr.index, fr.t, cmd.error, step.error_px))
     tracking = cmd.extras.get("tracking")
-    if tracking is not None and REPLAY_TOPICS["tracking"][1] in schemas.BY_NAME:
-        w.write_json("tracking", fr.t_ns, {**base, **tracking})
-    w.write_json("command", fr.t_ns, {
-        **base,
-        "velocity": [float(x) for x in step.velocity],
-        "status": cmd.status,
-        "condition_number": _none_if_nan(cmd.condition_number),
-        "law": servo.law.name,
-        "outcome": step.outcome,
-    })
+    if tracking is not None:
+        w.write_json(topics.REPLAY_TRACKING, fr.t_ns, payloads.tracking_payload(fr.index, fr.t, tracking))
+    w.write_json(topics.REPLAY_COMMAND, fr.t_ns, payloads.command_payload(
+        fr.index, fr.t, step.velocity, cmd.status, cmd.condition_number, servo.law.name, step.outcome))
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -360,7 +279,7 @@ class _GroundTruth:
 
     def after(self, fr: RecordedFrame) -> None:
         if self.enabled and fr.command is not None:
-            self.robot.send_velocity(np.asarray(fr.command["velocity"], dtype=np.float64), self.dt)
+            self.robot.send_velocity(CommandRecord.read(fr.command).velocity, self.dt)
 
 
 def _bits_equal(a: np.ndarray, b: np.ndarray) -> bool:
@@ -405,7 +324,7 @@ def replay(
     report = ReadReport(str(p), 0)
     header = RecordingHeader()
     overrides = overrides or {}
-    writer: _ReplayWriter | None = None
+    writer: Recorder | None = None
     out_path = Path(out) if out is not None else None
     if out_path is not None and out_path.resolve() == p.resolve():
         raise RecordingError(f"{p}: --out must be a new file, not the recording being replayed")
@@ -426,11 +345,11 @@ def replay(
                 scenario, servo, result = _start(p, header, fr, overrides, goal_image)
                 truth = _GroundTruth(scenario)
                 if out_path is not None:
-                    writer = _ReplayWriter(out_path)
+                    writer = _open_output(out_path)
                     for raw in header.pre_frame_messages:
                         writer.copy(raw)
-                    writer.write_json("scenario", 0, {"scenario": scenario.to_dict(), "vsp_version": __version__,
-                                                      "overrides": overrides, "replay_of": str(p)})
+                    writer.write_json(topics.REPLAY_SCENARIO, 0, payloads.scenario_payload(
+                        scenario.to_dict(), __version__, overrides=overrides, replay_of=str(p)))
             assert result is not None and truth is not None
             if writer is not None:
                 for raw in fr.messages:
@@ -448,28 +367,29 @@ def replay(
             if step.outcome != "continue" and result.first_stop is None:
                 result.first_stop = {"frame": fr.index, "outcome": step.outcome, "reason": step.reason}
             if fr.command is not None:
-                rv = np.asarray(fr.command["velocity"], dtype=np.float64)
+                rv = CommandRecord.read(fr.command).velocity
                 recorded_v.append(rv)
                 replayed_v.append(np.asarray(step.velocity, dtype=np.float64))
                 if result.first_differing_frame is None and not _bits_equal(rv, step.velocity):
                     result.first_differing_frame = fr.index
             if fr.features is not None:
                 result.features_compared += 1
-                same = _bits_equal(np.asarray(fr.features.get("indices", []), dtype=np.float64),
-                                   step.observation.indices.astype(np.float64)) and _bits_equal(
-                    np.asarray(fr.features.get("uv", []), dtype=np.float64).reshape(-1, 2), step.observation.uv)
+                f = FeaturesRecord.read(fr.features)
+                same = _bits_equal(f.indices.astype(np.float64), step.observation.indices.astype(np.float64)) and (
+                    _bits_equal(f.uv, step.observation.uv))
                 if not same and result.first_features_differing_frame is None:
                     result.first_features_differing_frame = fr.index
                     result.features_identical = False
                 if result.goal_identical is None and "uv_star" in fr.features:
-                    result.goal_identical = _bits_equal(np.asarray(fr.features["uv_star"], dtype=np.float64),
-                                                        servo.goal.uv_star)
+                    result.goal_identical = _bits_equal(f.uv_star, servo.goal.uv_star)
             if writer is not None:
                 _write_step(writer, fr, step, servo)
     except BaseException:
-        if writer is not None:  # no half-written what-if file is left behind
-            writer.close()
-            writer.path.unlink(missing_ok=True)
+        if writer is not None and out_path is not None:  # no half-written what-if file is left behind
+            try:
+                writer.close()
+            finally:
+                out_path.unlink(missing_ok=True)
         raise
     wall = time.perf_counter() - start
     if result is None:
@@ -503,7 +423,7 @@ def replay(
     if writer is not None:
         summary = {"status": (result.first_stop or {}).get("outcome", "max_iterations"),
                    "iterations": result.frames_replayed, **result.to_json()}
-        writer.write_json("summary", last_t_ns, summary)
+        writer.write_json(topics.REPLAY_SUMMARY, last_t_ns, summary)
         writer.metadata("replay", {"replay_of": str(p), "overrides": json.dumps(overrides),
                                    "vsp_version": __version__})
         writer.close()

@@ -24,8 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsp.analysis import Recording, iter_messages, load_recording
+from vsp.layout import topics
 from vsp.pipeline.loop import RunSummary, ServoLoop
-from vsp.recorder import Recorder, topics
+from vsp.recorder import Recorder
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import builtin_path

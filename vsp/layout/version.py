@@ -1,0 +1,54 @@
+"""The layout version of a recording: ``major.minor`` in the MCAP metadata record ``layout``.
+
+A minor version adds messages or fields (declared in the embedded schemas) and nothing else, so a reader of the
+same major version reads a newer file: it takes the keys it knows and ignores the others. A new major version
+changes or removes something; a reader refuses it with one line saying why. Recordings made before the layout was
+versioned have no ``layout`` record: they are version 1.0.
+"""
+
+from __future__ import annotations
+
+#: What this vsp writes. 1.1: every JSON schema declares every key (``additionalProperties: false``); commands
+#: say the step's outcome; the replay summary has a schema of its own (``vsp.ReplaySummary``).
+LAYOUT_VERSION = "1.1"
+#: The metadata record that holds it (``{"version": LAYOUT_VERSION}``).
+METADATA_NAME = "layout"
+#: The version of a recording without the record.
+UNVERSIONED = "1.0"
+
+
+class LayoutVersionError(ValueError):
+    """A recording of another major layout version (the message says which, and which this vsp reads)."""
+
+
+def layout_metadata() -> dict[str, str]:
+    """The metadata record a writer adds to every recording."""
+    return {"version": LAYOUT_VERSION}
+
+
+def _major(version: str) -> int:
+    head = version.split(".", 1)[0]
+    if not head.isdigit():
+        raise LayoutVersionError(f"layout version {version!r} is not of the form major.minor")
+    return int(head)
+
+
+def check_layout(metadata: dict[str, dict[str, str]], source: str) -> str:
+    """The layout version of a recording whose metadata records are ``metadata``; ``source`` names it in errors.
+
+    Raises
+    ------
+    LayoutVersionError
+        Another major version, or a version that does not parse.
+    """
+    version = metadata.get(METADATA_NAME, {}).get("version", UNVERSIONED)
+    try:
+        major = _major(version)
+    except LayoutVersionError as e:
+        raise LayoutVersionError(f"{source}: {e}") from None
+    if major != _major(LAYOUT_VERSION):
+        raise LayoutVersionError(
+            f"{source}: recorded with layout version {version}; this vsp reads layout {_major(LAYOUT_VERSION)}.x "
+            f"(version {LAYOUT_VERSION})"
+        )
+    return version
