@@ -28,8 +28,8 @@ from pathlib import Path
 
 import vsp.atlas.runner as runner_module
 from vsp.atlas.engines import run_sweep
-from vsp.atlas.sweep import load_sweep, loads_sweep
 from vsp.atlas.runner import SweepRunner
+from vsp.atlas.sweep import load_sweep, loads_sweep
 
 TARGET = """
 name = "bench-target"
@@ -181,7 +181,8 @@ def main() -> int:
     print(f"# vsp atlas benchmark ({os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start)")
     if not args.skip_per_law:
         print(f"\nPer law, serial, CPU time, {args.per_law_runs} runs of the comparison sweep each (no errors):\n")
-        print("| law | runs | iterations | us/iter | in law.compute | in runner | runs/s/core | iter/s/core | converged |")
+        print("| law | runs | iterations | us/iter | in law.compute | in runner | runs/s/core | iter/s/core "
+              "| converged |")
         print("|---|---|---|---|---|---|---|---|---|")
         for r in per_law(args.per_law_runs):
             print(

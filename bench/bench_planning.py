@@ -44,7 +44,8 @@ def _seed_experiment(base: Scenario) -> Scenario:
     cdMo = homogeneous(np.column_stack([x, np.cross(z, x), z]), P)
 
     def spec(M: np.ndarray) -> dict[str, list[float]]:
-        return {"t": [float(v) for v in M[:3, 3]], "tu_deg": [float(v) for v in np.degrees(thetau_from_rotation(M[:3, :3]))]}
+        return {"t": [float(v) for v in M[:3, 3]], "tu_deg": [float(v) for v in np.degrees(thetau_from_rotation(M[:3,
+            :3]))]}
 
     return base.replace(
         camera={"width": 640, "height": 480, "px": 200.0, "py": 200.0, "u0": 320.0, "v0": 240.0, "rate_hz": 30.0},
@@ -131,7 +132,7 @@ def outcomes() -> None:
         if s.law == "planned":
             compute = loop.law.compute
 
-            def spy(obs, t, compute=compute):  # type: ignore[no-untyped-def]
+            def spy(obs, t, compute=compute, track=track):  # type: ignore[no-untyped-def]
                 cmd = compute(obs, t)
                 tr = cmd.extras.get("tracking")
                 if tr is not None and tr["phase"] == "tracking":

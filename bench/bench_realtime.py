@@ -75,15 +75,17 @@ def cpu_budget(supersample: int = 2) -> str:
         assert camera is not None
         image = camera.render(cMo)
         frame = Frame(0, 0.0, image, cMo, None)
-        render = _cpu_ms(lambda: camera.render(cMo))
-        process = _cpu_ms(lambda: loop.process(frame))
-        stats = _cpu_ms(lambda: loop._ground_truth_stats(cMo))  # noqa: SLF001
+        render = _cpu_ms(lambda camera=camera, cMo=cMo: camera.render(cMo))
+        process = _cpu_ms(lambda loop=loop, frame=frame: loop.process(frame))
+        stats = _cpu_ms(lambda loop=loop, cMo=cMo: loop._ground_truth_stats(cMo))  # noqa: SLF001
         loop.recorder = Recorder(io.BytesIO())
         loop.recorder.prepare(loop._recorded_topics())  # noqa: SLF001
         step = loop.process(frame)
         stages = {k: 0.0 for k in ("acquire", "detect", "features", "law", "robot")}
         record = _cpu_ms(
-            lambda: loop._submit_frame(_InlineWriter(), 0, step, np.eye(4), 0, 0, 0.0, stages)  # noqa: SLF001
+            lambda loop=loop, step=step, stages=stages: loop._submit_frame(
+                _InlineWriter(), 0, step, np.eye(4), 0, 0, 0.0, stages
+            )  # noqa: SLF001
         )
         total = render + process + stats
         rows.append(

@@ -4,7 +4,8 @@
     python3 bench/bench_replay.py [--frames 1000] [--repeat 3]
 
 Makes two recordings of the default scene (rendered 640x480 at 30 Hz, one tag; the gain is lowered to 0.05 so
-that the runs are still moving when the frame budget ends): a 300-frame one for replay and an N-frame one (default 1,000) for
+that the runs are still moving when the frame budget ends): a 300-frame one for replay and an N-frame one (default
+1,000) for
 extraction. Then times, best and median of ``--repeat`` runs (best: the machine's speed with the least
 interference from other processes; median: what a busy machine gives):
 
@@ -26,8 +27,8 @@ from pathlib import Path
 from typing import Callable
 
 from vsp.analysis import feature_table, load_recording, pose_table, write_csv
-from vsp.analysis.recording import ReadReport, RecordingHeader, iter_frames
 from vsp.analysis.plots import save_plot
+from vsp.analysis.recording import ReadReport, RecordingHeader, iter_frames
 from vsp.pipeline import run_scenario
 from vsp.pipeline.loop import ServoLoop
 from vsp.replay import replay
@@ -96,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
             ("what-if --law hybrid", {"law": "hybrid", "depth": "homography"}, None),
             ("what-if --law pbvs --out NEW.mcap", {"law": "pbvs"}, d / "whatif.mcap"),
         ):
-            tm = _Timing(lambda: replay(rec_replay, overrides, out=out), args.repeat)
+            tm = _Timing(lambda overrides=overrides, out=out: replay(rec_replay, overrides, out=out), args.repeat)
             note = "bit-identical" if getattr(tm.result, "identical", False) else "differs (what-if)"
             rows.append((label, f"{n / tm.best:.0f} frames/s = {n / tm.best / rate:.1f}x real time",
                          f"median {n / tm.median / rate:.1f}x; {tm.cpu / n * 1e3:.2f} CPU-ms/frame; {note}"))

@@ -26,7 +26,7 @@ import vsp
 from vsp import _core
 from vsp.camera import CameraIntrinsics
 from vsp.features.homography import HomographyDecomposition
-from vsp.geometry import homogeneous, inverse, pose_from_tu, rotation_from_thetau, transform_points
+from vsp.geometry import homogeneous, pose_from_tu, rotation_from_thetau, transform_points
 from vsp.source.synthetic import SyntheticCamera
 from vsp.target import TagSpec, TargetModel
 from vsp.tracker import TagTracker
@@ -136,7 +136,7 @@ def bench_tracker(n_frames: int, noises: list[float]) -> None:
                         tracker.reset()
                         start = tracker.stats["roi_frames"]
                     times, errors, found = [], [], 0
-                    for frame, truth in zip(frames, truths):
+                    for frame, truth in zip(frames, truths, strict=False):
                         t0 = time.perf_counter()
                         ids, corners = run(frame)
                         times.append(time.perf_counter() - t0)
@@ -150,7 +150,8 @@ def bench_tracker(n_frames: int, noises: list[float]) -> None:
                     rms = np.sqrt((e**2).sum(axis=1).mean()) if len(e) else float("nan")
                     roi_col = f"{tracker.stats['roi_frames'] - start}/{n_frames}" if tracker is not None else ""
                     print(f"| {W}x{H} | {coverage:.0%} | {noise:g} | {m.name} | {np.median(ms):.2f} | "
-                          f"{np.percentile(ms, 99):.2f} | {ms.max():.2f} | {found / n_frames:.0%} | {rms:.3f} | {roi_col} |",
+                          f"{np.percentile(ms, 99):.2f} | {ms.max():.2f} | {found / n_frames:.0%} | {rms:.3f} | "
+                          f"{roi_col} |",
                           flush=True)
     print()
 
@@ -190,12 +191,14 @@ def bench_homography(repeat: int = 300) -> None:
             A = cam.matrix
             H = np.linalg.solve(A, G @ A)
             xs, x = cam.to_normalized(p_star), cam.to_normalized(p)
-            rows.append(("decompose_homography (native), N=20", lambda: vsp.decompose_homography(H, xs, x)))
+            rows.append(("decompose_homography (native), N=20", lambda H=H, xs=xs, x=x: vsp.decompose_homography(H,
+                xs, x)))
             rows.append(("HomographyDecomposition.from_pixels (DLT + decomposition + Python), N=20",
                          lambda a=p_star, b=p: HomographyDecomposition.from_pixels(a, b, cam)))
     tiny = np.zeros((4, 4), np.uint8)
     det = vsp.AprilTagDetector()
-    rows.append(("Python -> native call floor (detect on a 4x4 frame: validation, no search)", lambda: det.detect(tiny)))
+    rows.append(("Python -> native call floor (detect on a 4x4 frame: validation, no search)",
+                 lambda: det.detect(tiny)))
     # A tracked 640x480 frame: native object vs the Python TagTracker wrapper, and the pose hypotheses.
     target = TargetModel("tag36h11", (TagSpec(0, 0.1, (0.0, 0.0, 0.0)),))
     vga = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5)

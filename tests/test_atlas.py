@@ -91,7 +91,9 @@ def test_180deg_optical_axis_ibvs_current_retreats_until_diverged(default_scenar
     assert end.iterations < 100
 
 
-def test_180deg_optical_axis_ibvs_desired_advances_until_the_target_leaves_the_image(default_scenario: Scenario) -> None:
+def test_180deg_optical_axis_ibvs_desired_advances_until_the_target_leaves_the_image(
+    default_scenario: Scenario,
+) -> None:
     # With L(s*) the camera moves forward: the target grows until a corner leaves the image (out_of_view = stop) or,
     # when the loop keeps servoing on out-of-view points, until a corner passes behind the camera.
     s = _from(_ideal(default_scenario, interaction="desired"), (0.0, 0.0, 180.0))

@@ -11,11 +11,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from test_laws import displaced
 
 from vsp.pipeline import ServoLoop
 from vsp.scenario import ErrorsSection, Scenario
-
-from test_laws import displaced
 
 
 @pytest.fixture

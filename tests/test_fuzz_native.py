@@ -592,7 +592,7 @@ def test_decompose_homography_of_real_motions_finds_the_motion_when_it_is_physic
         assert not physical or np.linalg.cond(H) > 1e6, "a physical motion was refused"
         return
     _, solutions, pure = result
-    for R, t, n_star, violations in solutions:
+    for R, _t, n_star, violations in solutions:
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-6)
         assert abs(np.linalg.norm(n_star) - 1.0) < 1e-6 and 0 <= violations <= len(xs)
     if not physical:

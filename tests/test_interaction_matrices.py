@@ -142,7 +142,7 @@ def test_extended_point_interaction_matrix_matches_finite_differences(pose):
         return np.column_stack([xy, np.log(Z)]).reshape(-1)
 
     xy, Z = project_points(cMo, TARGET.points)
-    L = np.vstack([extended_point_interaction_matrix(x, y, z) for (x, y), z in zip(xy, Z)])
+    L = np.vstack([extended_point_interaction_matrix(x, y, z) for (x, y), z in zip(xy, Z, strict=False)])
     assert relative_error(L, finite_differences(extended, cMo)) < TOL
 
 

@@ -26,7 +26,6 @@ import pytest
 
 from vsp.pipeline.loop import ServoLoop
 from vsp.recorder import Recorder
-from vsp.scenario import load_scenario
 from vsp.scenarios import resolve
 
 pytestmark = pytest.mark.long
@@ -64,7 +63,8 @@ def rss_mb() -> float:
 
 def test_a_long_real_time_run_keeps_memory_bounded_and_the_rate_steady():
     text = resolve("default").read_text()
-    text = text.replace("max_iterations = 600", "max_iterations = 100000000").replace("rate_hz = 30.0", "rate_hz = 60.0")
+    text = text.replace("max_iterations = 600", "max_iterations = 100000000").replace("rate_hz = 30.0",
+                                                                                      "rate_hz = 60.0")
     text = text.replace("tolerance_px = 0.02", "tolerance_px = 0.000001")
     from vsp.scenario import loads_scenario
 
@@ -115,7 +115,8 @@ def test_a_long_real_time_run_keeps_memory_bounded_and_the_rate_steady():
         "achieved_rate_hz": round(summary.achieved_rate_hz, 2),
         "window_rate_hz min/median/max": [round(float(x), 1) for x in (rates.min(), np.median(rates), rates.max())],
         "window_rate_hz median first/last third": [round(float(np.median(r)), 2) for r in
-                                                   (rates[: max(1, len(rates) // 3)], rates[-max(1, len(rates) // 3):])],
+                                                   (rates[: max(1, len(rates) // 3)], rates[-max(1,
+                                                                                                 len(rates) // 3):])],
         "windows below 95% of 60 Hz": int(np.sum(rates < 0.95 * RATE_HZ)),
         "windows": len(rates),
         "latency_ms": summary.latency_ms,

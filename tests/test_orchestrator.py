@@ -42,7 +42,7 @@ def _messages(data: bytes | str, topic: str | None = None) -> list[tuple[str, in
     stream = io.BytesIO(data) if isinstance(data, bytes) else open(data, "rb")
     with stream:
         out = []
-        for schema, channel, message in make_reader(stream).iter_messages(topics=[topic] if topic else None):
+        for _schema, channel, message in make_reader(stream).iter_messages(topics=[topic] if topic else None):
             body = json.loads(message.data) if channel.message_encoding == "json" else message.data
             out.append((channel.topic, message.log_time, body))
     return out
@@ -155,7 +155,7 @@ def test_on_the_wall_clock_an_overrunning_stage_shows_as_drops_in_the_summary_an
         loop.law.compute = lambda obs, t: (time.sleep(0.025), compute(obs, t))[1]  # type: ignore[method-assign]
         summary = loop.run()
     timing = [m for _, _, m in _messages(out.getvalue(), topics.TIMING)]
-    gaps = [b["frame"] - a["frame"] - 1 for a, b in zip(timing, timing[1:])]
+    gaps = [b["frame"] - a["frame"] - 1 for a, b in zip(timing, timing[1:], strict=False)]
     assert min(gaps) >= 1  # 25 ms of work at 10 ms per frame: frame k + 2 is the newest when k is done
     assert summary.dropped_frames == sum(gaps) == sum(m["dropped_before"] for m in timing)
     assert summary.frames_captured == summary.frames + summary.dropped_frames
@@ -332,7 +332,7 @@ def test_the_live_camera_path_reads_a_video_file_through_videocapture_newest_fra
     indices = [f.index for f in frames]
     assert len(frames) >= 1 and indices == sorted(set(indices)) and indices[-1] <= 39
     assert source.frames_read == 40
-    assert all(b.t >= a.t for a, b in zip(frames, frames[1:])) and frames[0].t == 0.0
+    assert all(b.t >= a.t for a, b in zip(frames, frames[1:], strict=False)) and frames[0].t == 0.0
     assert all(f.image is not None and f.image.shape == (480, 640) for f in frames)
 
 

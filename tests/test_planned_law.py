@@ -136,7 +136,8 @@ def _seed_experiment(default: Scenario, law: str, **kw) -> Scenario:
     cMo = inverse(cdMc) @ cdMo
 
     def spec(M):
-        return {"t": [float(v) for v in M[:3, 3]], "tu_deg": [float(v) for v in np.degrees(thetau_from_rotation(M[:3, :3]))]}
+        return {"t": [float(v) for v in M[:3, 3]], "tu_deg": [float(v) for v in np.degrees(thetau_from_rotation(M[:3,
+            :3]))]}
 
     return default.replace(
         law=law, features="ideal", out_of_view="continue", gain=0.5, max_iterations=1500, tolerance_px=0.05,

@@ -9,6 +9,7 @@ import pytest
 
 from vsp.camera import CameraIntrinsics
 from vsp.features.homography import HomographyDecomposition
+from vsp.features.thetau import thetau_interaction_matrix
 from vsp.geometry import exp_se3, inverse, pose_from_tu, rotation_from_thetau, thetau_from_rotation, transform_points
 from vsp.planning import (
     ImageBorderPotential,
@@ -20,7 +21,6 @@ from vsp.planning import (
     plan_path,
     resample_in_time,
 )
-from vsp.features.thetau import thetau_interaction_matrix
 from vsp.planning.planner import (
     configuration_from_pose,
     configuration_jacobian,
@@ -43,7 +43,9 @@ def _uv(cam: CameraIntrinsics, cMo: np.ndarray) -> np.ndarray:
     return cam.project(transform_points(cMo, TAG.points))
 
 
-def _planar_plan(cam: CameraIntrinsics, uv_star, uv0, d_star: float, settings=PlannerSettings(), duration=5.0):
+def _planar_plan(cam: CameraIntrinsics, uv_star, uv0, d_star: float, settings: PlannerSettings | None = None,
+                 duration=5.0):
+    settings = settings if settings is not None else PlannerSettings()
     dec = HomographyDecomposition.from_pixels(uv_star, uv0, cam)
     scene, Y_i = PlanarTargetScene.from_homography(dec.R, dec.t_over_d, dec.n_star, cam.to_normalized(uv_star), d_star)
     return plan_image_trajectories(scene, Y_i, cam, settings, duration, 1.0 / 30.0)
@@ -70,7 +72,8 @@ def test_thetau_jacobian_matches_finite_differences_of_theta_u_under_a_body_rota
     w = rng.normal(size=3)
     R = rotation_from_thetau(tu)
     h = 1e-6
-    fd = (thetau_from_rotation(R @ rotation_from_thetau(h * w)) - thetau_from_rotation(R @ rotation_from_thetau(-h * w)))
+    plus, minus = R @ rotation_from_thetau(h * w), R @ rotation_from_thetau(-h * w)
+    fd = thetau_from_rotation(plus) - thetau_from_rotation(minus)
     np.testing.assert_allclose(thetau_interaction_matrix(tu) @ w, fd / (2 * h), atol=1e-7)
 
 
@@ -109,7 +112,7 @@ def test_repulsive_potential_is_zero_far_inside_continuous_at_the_influence_edge
     assert pot.value([[50.0 - 1e-6, 240.0]]) < 1e-12
     assert abs(pot.gradient([[50.0 - 1e-6, 240.0]])[0, 0]) < 1e-9
     values = [pot.value([[10.0 + d, 240.0]]) for d in (20.0, 5.0, 1.0, 1e-3)]
-    assert all(a < b for a, b in zip(values, values[1:]))  # grows as the point nears the barrier ...
+    assert all(a < b for a, b in zip(values, values[1:], strict=False))  # grows as the point nears the barrier ...
     assert values[-1] > 3.0  # ... without bound (-log(delta / a))
     assert pot.value([[10.0, 240.0]]) == np.inf and pot.value([[-5.0, 240.0]]) == np.inf
     assert pot.gradient([[15.0, 240.0]])[0, 0] < 0.0  # dV/du < 0 near the left border: the force pushes right
@@ -154,7 +157,8 @@ def test_repulsive_force_is_minus_the_gradient_in_Y_of_the_border_potential(vga,
         d = np.zeros(6)
         d[i] = h
         grad[i] = (
-            potential.value(vga.to_pixels(scene.image(Y + d)[0])) - potential.value(vga.to_pixels(scene.image(Y - d)[0]))
+            potential.value(vga.to_pixels(scene.image(Y + d)[0]))
+            - potential.value(vga.to_pixels(scene.image(Y - d)[0]))
         ) / (2 * h)
     np.testing.assert_allclose(F_r, -grad, rtol=1e-5, atol=1e-6 * np.abs(grad).max())
 

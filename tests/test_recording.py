@@ -49,12 +49,12 @@ def test_images_are_mono8_and_messages_of_a_frame_share_its_timestamp(recording)
     by_time: dict[int, set[str]] = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages(topics=[topics.IMAGE]):
+        for _schema, _channel, _message, decoded in reader.iter_decoded_messages(topics=[topics.IMAGE]):
             assert decoded.encoding == "mono8"
             assert len(decoded.data) == decoded.width * decoded.height == 640 * 480
             break
     with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages():
+        for _schema, channel, message in make_reader(f).iter_messages():
             by_time.setdefault(message.log_time, set()).add(channel.topic)
     frame_topics = {topics.IMAGE, topics.ANNOTATIONS, topics.CALIBRATION, topics.TF_CAMERA, topics.TF_TARGET,
                     topics.FEATURES, topics.ERROR, topics.COMMAND, topics.TIMING}
@@ -67,7 +67,8 @@ def test_the_summary_and_the_scenario_are_in_the_file(recording):
     path, summary = recording
     with open(path, "rb") as f:
         reader = make_reader(f)
-        msgs = {c.topic: json.loads(m.data) for _, c, m in reader.iter_messages(topics=[topics.SUMMARY, topics.SCENARIO])}
+        msgs = {c.topic: json.loads(m.data) for _, c, m in reader.iter_messages(topics=[topics.SUMMARY,
+                                                                                        topics.SCENARIO])}
         meta = {r.name: r.metadata for r in reader.iter_metadata()}
     assert msgs[topics.SUMMARY]["status"] == summary.status == "converged"
     assert msgs[topics.SCENARIO]["scenario"]["name"] == "default"
@@ -78,7 +79,8 @@ def test_recorded_commands_match_the_velocity_screws_that_moved_the_camera(recor
     """The last command is zero (converged) and the recorded velocities are finite 6-vectors."""
     path, _ = recording
     with open(path, "rb") as f:
-        velocities = [json.loads(m.data)["velocity"] for _, _, m in make_reader(f).iter_messages(topics=[topics.COMMAND])]
+        velocities = [json.loads(m.data)["velocity"] for _, _,
+                      m in make_reader(f).iter_messages(topics=[topics.COMMAND])]
     v = np.asarray(velocities)
     assert v.shape[1] == 6 and np.all(np.isfinite(v))
     assert np.linalg.norm(v[-1]) == 0.0 and np.linalg.norm(v[0]) > 0.0

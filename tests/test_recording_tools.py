@@ -55,7 +55,7 @@ def test_info_lists_every_channel_with_its_count_rate_duration_and_the_scenario(
     out = capsys.readouterr().out
     assert "'default'" in out and "law ibvs" in out and "finished" in out
     for topic in (topics.IMAGE, topics.COMMAND, topics.TF_TARGET, topics.TIMING):
-        line = next(l for l in out.splitlines() if l.strip().startswith(topic + " "))
+        line = next(ln for ln in out.splitlines() if ln.strip().startswith(topic + " "))
         assert " 20 " in line and "30.00" in line  # 20 frames at 30 Hz of simulated time
     assert "duration 0.633 s" in out  # frames 0..19 at 1/30 s
     assert main(["info", str(good), "--json"]) == 0
@@ -73,7 +73,7 @@ def test_a_truncated_recording_fails_the_check_and_info_describes_what_is_readab
     assert main(["info", str(cut)]) == 0
     out = capsys.readouterr().out
     assert "TRUNCATED" in out and "summary     none" in out
-    images = int(next(l for l in out.splitlines() if l.strip().startswith(topics.IMAGE + " ")).split()[-2])
+    images = int(next(ln for ln in out.splitlines() if ln.strip().startswith(topics.IMAGE + " ")).split()[-2])
     assert 0 < images < 20
 
 
@@ -117,7 +117,7 @@ def test_a_missing_frame_message_breaks_the_per_frame_counts(good, tmp_path, cap
     with open(good, "rb") as f, Recorder(path) as rec:
         reader = make_reader(f)
         images = 0
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
             if channel.topic == topics.IMAGE:
                 images += 1
                 if images == 5:
@@ -141,7 +141,7 @@ def _layout_references(layout: dict) -> tuple[set[str], set[str], list[str]]:
     names: set[str] = set()
     frames: set[str] = set()
     paths: list[str] = []
-    for panel_id, config in layout["configById"].items():
+    for _panel_id, config in layout["configById"].items():
         mode = config.get("imageMode", {})
         names.update(t for t in (mode.get("imageTopic"), mode.get("calibrationTopic")) if t)
         names.update(mode.get("annotations", {}))

@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_laws import displaced
 
 from vsp.features.points import project_points
 from vsp.geometry import inverse, pose_error
 from vsp.pipeline import ServoLoop, run_scenario
 from vsp.scenario import CameraSection, ErrorsSection, PoseSection, PoseSpec, Scenario
-
-from test_laws import displaced
 
 
 @pytest.fixture

@@ -51,7 +51,8 @@ def test_tracking_gives_the_same_ids_and_corners_as_full_frame_detection_on_a_mo
     corners agree exactly on ~98% of the tags and differ by up to ~0.08 px on the others (measured; the quad fit of
     the AprilTag library is not invariant to the crop), hence a looser bound there."""
     target = TargetModel(
-        "tag36h11", (TagSpec(0, 0.05, (-0.04, -0.03, 0.0)), TagSpec(1, 0.05, (0.04, -0.03, 0.0)), TagSpec(2, 0.05, (0.0, 0.04, 0.0)))
+        "tag36h11", (TagSpec(0, 0.05, (-0.04, -0.03, 0.0)), TagSpec(1, 0.05, (0.04, -0.03, 0.0)), TagSpec(2, 0.05,
+            (0.0, 0.04, 0.0)))
     )
     camera = SyntheticCamera(vga, target, image_noise_std=1.0, seed=1)
     # Without vsp's refinement the ROI keeps the full-frame decimation (the default), so both see the same quads.
@@ -64,7 +65,7 @@ def test_tracking_gives_the_same_ids_and_corners_as_full_frame_detection_on_a_mo
         ids, corners = full.detect(frame)
         paths.append(d.path)
         assert sorted(d.ids.tolist()) == sorted(ids.tolist()) == [0, 1, 2]
-        for tag_id, c in zip(d.ids, d.corners):
+        for tag_id, c in zip(d.ids, d.corners, strict=False):
             diffs.append(np.abs(c - corners[ids.tolist().index(tag_id)]).max())
     assert max(diffs) < bound
     assert np.median(diffs) < 1e-3
@@ -359,7 +360,8 @@ def test_pose_hypotheses_reject_non_planar_and_degenerate_targets():
         vsp.estimate_pose_hypotheses(cube[:3], img[:3], 600, 600, 320, 240)
     with pytest.raises(ValueError, match="px"):
         vsp.estimate_pose_hypotheses(cube[:4], img[:4], 0, 600, 320, 240)
-    assert TagTracker().process(np.zeros((48, 64), np.uint8)).pose_hypotheses(SINGLE, CameraIntrinsics(64, 48, 50, 50, 32, 24)) == []
+    assert TagTracker().process(np.zeros((48, 64), np.uint8)).pose_hypotheses(SINGLE, CameraIntrinsics(64, 48, 50, 50,
+                                                                                                       32, 24)) == []
 
 
 # -- bad input ---------------------------------------------------------------------------------------------------

@@ -67,10 +67,10 @@ def test_csv_rows_are_the_detections_stored_in_the_recording(tmp_path):
     expected = [
         (f["t"], f["frame"], tag_ids[i // 4], i % 4, uv[0], uv[1], f["uv_star"][i][0], f["uv_star"][i][1])
         for f in features
-        for i, uv in zip(f["indices"], f["uv"])
+        for i, uv in zip(f["indices"], f["uv"], strict=False)
     ]
     assert len(table["u"]) == len(expected) == REFERENCE["ibvs"]["csv_rows"]
-    got = list(zip(*(table[c].tolist() for c in FEATURE_COLUMNS)))
+    got = list(zip(*(table[c].tolist() for c in FEATURE_COLUMNS), strict=False))
     assert got == expected  # exact: floats are written in shortest round-trip form
 
 
@@ -120,7 +120,8 @@ def test_extraction_of_the_shipped_recordings_matches_the_reference_values(name)
     assert rec.uv_star[0].tolist() == ref["uv_star"]
     assert rec.velocity[0].tolist() == ref["first_velocity"] and rec.velocity[-1].tolist() == ref["last_velocity"]
     assert np.allclose(np.abs(rec.velocity).sum(axis=0), ref["sum_abs_velocity"], rtol=1e-12, atol=0)
-    assert rec.cMo_true[0, :3, 3].tolist() == ref["first_cMo_t"] and rec.cMo_true[-1, :3, 3].tolist() == ref["last_cMo_t"]
+    assert rec.cMo_true[0, :3, 3].tolist() == ref["first_cMo_t"] and rec.cMo_true[-1, :3,
+                                                                                  3].tolist() == ref["last_cMo_t"]
     assert len(feature_table(rec)["u"]) == ref["csv_rows"]
     assert (rec.uv_plan is not None) == ref["has_plan"]
 

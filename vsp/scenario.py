@@ -266,7 +266,7 @@ class Scenario:
         """A copy with top-level keys changed (sections are replaced whole), validated again."""
         data = self.to_dict()
         for k, v in changes.items():
-            data[k] = _to_plain(dataclasses.asdict(v)) if dataclasses.is_dataclass(v) else v
+            data[k] = _to_plain(dataclasses.asdict(v)) if dataclasses.is_dataclass(v) and not isinstance(v, type) else v
         return scenario_from_dict(data)
 
 
@@ -337,7 +337,7 @@ def _convert(value: Any, tp: Any, key: str, meta: typing.Mapping[str, Any]) -> A
             return tuple(_convert(v, args[0], f"{key}[{i}]", meta) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ScenarioError(f"{key}: must have {len(args)} elements, got {len(value)}")
-        return tuple(_convert(v, a, f"{key}[{i}]", meta) for i, (v, a) in enumerate(zip(value, args)))
+        return tuple(_convert(v, a, f"{key}[{i}]", meta) for i, (v, a) in enumerate(zip(value, args, strict=False)))
     if tp is bool:
         if not isinstance(value, bool):
             raise ScenarioError(f"{key}: must be true or false, got {value!r}")

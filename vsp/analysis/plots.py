@@ -51,13 +51,13 @@ def _spread(values: list[float], min_gap: float) -> list[float]:
 
 def _label_starts(ax: Axes, x0: float, ys: list[float], labels: list[str], colors: list[Any]) -> None:
     """Write each curve's label left of its first point, spread so labels do not overlap."""
-    finite = [(y, lab, c) for y, lab, c in zip(ys, labels, colors) if np.isfinite(y)]
+    finite = [(y, lab, c) for y, lab, c in zip(ys, labels, colors, strict=False) if np.isfinite(y)]
     if not finite:
         return
     lo, hi = ax.get_ylim()
     gap = abs(hi - lo) * 0.065
     placed = _spread([y for y, _, _ in finite], gap)
-    for (y, lab, c), yp in zip(finite, placed):
+    for (y, lab, c), yp in zip(finite, placed, strict=False):
         ax.annotate(
             lab,
             xy=(x0, y),
@@ -121,7 +121,7 @@ def _image_plane(ax: Axes, rec: Recording) -> None:
     ax.set_xlabel("u (px)")
     ax.set_ylabel("v (px)")
     ax.set_title("image plane")
-    handles = [
+    handles: list[Any] = [
         Line2D([], [], ls="none", marker="o", mfc="none", mec="0.3", label="start"),
         Line2D([], [], ls="none", marker="s", color="0.3", label="end"),
         Line2D([], [], ls="none", marker="x", color="red", mew=2, label="desired"),
@@ -163,7 +163,7 @@ def _feature_error(ax: Axes, rec: Recording) -> None:
 def _velocity(ax: Axes, rec: Recording, j0: int, names: tuple[str, str, str], unit: str) -> None:
     it = rec.frame
     starts = []
-    for j, (name, color) in enumerate(zip(names, _VEL_COLORS)):
+    for j, (_name, color) in enumerate(zip(names, _VEL_COLORS, strict=False)):
         y = rec.velocity[:, j0 + j]
         ax.plot(it, y, color=color, lw=1.2)
         first = np.flatnonzero(np.isfinite(y))

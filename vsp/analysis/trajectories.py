@@ -131,7 +131,7 @@ def write_csv(table: Table, path: str | Path) -> int:
     n = len(columns[0]) if columns else 0
     with open(path, "w", encoding="utf-8", newline="") as f:
         f.write(",".join(names) + "\n")
-        for row in zip(*columns):
+        for row in zip(*columns, strict=False):
             f.write(",".join(_cell(x) for x in row) + "\n")
     return n
 
@@ -154,7 +154,7 @@ def read_csv(path: str | Path) -> Table:
 def to_dataframe(table: Table) -> Any:
     """The table as a pandas DataFrame (pandas is optional: ImportError with a hint when it is missing)."""
     try:
-        import pandas as pd  # type: ignore[import-not-found]
+        import pandas as pd
     except ImportError as e:  # pragma: no cover - depends on the environment
         raise ImportError("to_dataframe needs pandas (pip install pandas); the tables are plain numpy otherwise") from e
     return pd.DataFrame(table)

@@ -11,7 +11,8 @@ Every run ends in exactly one class, decided at the first iteration where one of
    start of those iterations (``|v|`` the norm of the velocity screw asked for, ``|e|`` the norm of the image error in
    normalized coordinates). Near a regular convergence ``e ~ L dx`` lies in the range of ``L``, so with
    ``v = -gain L^+ e`` and ``|L^+ e| >= |e| / |L|`` the ratio stays of the order of the depth, while at a local
-   minimum ``e`` lies in the kernel of the law and the ratio goes to zero. A camera that is slow but speeding up (the start of a planned trajectory, which leaves
+   minimum ``e`` lies in the kernel of the law and the ratio goes to zero. A camera that is slow but speeding up (the
+   start of a planned trajectory, which leaves
    with zero velocity) is not in a local minimum;
 5. ``diverged``: after the motion, the target origin is farther than ``safety.max_target_distance_m`` (or the pose is
    no longer finite);

@@ -90,7 +90,8 @@ def outcome_bars(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path)
     labels, fractions = [], []
     for err in sweep.errors:
         for law in sweep.laws:
-            g = [r for r in rows if r["law"] == law.label and r["errors"] == err.label and r["outcome"] != INVALID_START]
+            g = [r for r in rows if r["law"] == law.label and r["errors"] == err.label
+                 and r["outcome"] != INVALID_START]
             n = max(len(g), 1)
             labels.append(f"{law.label}\n{err.label}" if len(sweep.errors) > 1 else law.label)
             fractions.append([sum(r["outcome"] == o for r in g) / n for o in OUTCOMES])
@@ -102,7 +103,8 @@ def outcome_bars(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path)
         ax.bar(x, f[:, j], bottom=bottom, color=_OUTCOME_COLOURS[o], label=o.replace("_", " "), width=0.75)
         bottom += f[:, j]
     ax.set_xticks(x)
-    ax.set_xticklabels(labels, fontsize=7, rotation=45 if len(labels) > 6 else 0, ha="right" if len(labels) > 6 else "center")
+    ax.set_xticklabels(labels, fontsize=7, rotation=45 if len(labels) > 6 else 0,
+                       ha="right" if len(labels) > 6 else "center")
     ax.set_ylabel("fraction of runs")
     ax.set_ylim(0, 1)
     ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.25 if len(labels) > 6 else -0.12))

@@ -118,7 +118,8 @@ class ResultStore:
         data = self.csv_path.read_bytes()
         if data and not data.endswith(b"\n"):
             keep = data.rfind(b"\n") + 1
-            log.warning("%s: dropping a torn last line (%d bytes); its run will be redone", self.csv_path, len(data) - keep)
+            log.warning("%s: dropping a torn last line (%d bytes); its run will be redone", self.csv_path,
+                        len(data) - keep)
             with open(self.csv_path, "r+b") as f:
                 f.truncate(keep)
             data = data[:keep]
@@ -127,7 +128,10 @@ class ResultStore:
             return
         reader = csv.DictReader(io.StringIO(text))
         if tuple(reader.fieldnames or ()) != COLUMNS:
-            raise SweepError(f"{self.csv_path}: unexpected columns (made by another vsp version?); choose another --out")
+            raise SweepError(
+                f"{self.csv_path}: unexpected columns (made by another vsp version?); "
+                "choose another --out"
+            )
         for line, raw in enumerate(reader, start=2):
             try:
                 row = _parse(raw)
@@ -195,7 +199,7 @@ def summarize(sweep: Sweep, rows: Sequence[dict[str, Any]], session: dict[str, A
             counts = Counter(r["outcome"] for r in valid)
             conv = [r for r in valid if r["outcome"] == CONVERGED]
             by_rotation = []
-            for lo, hi in zip(ROTATION_BINS[:-1], ROTATION_BINS[1:]):
+            for lo, hi in zip(ROTATION_BINS[:-1], ROTATION_BINS[1:], strict=False):
                 last = hi == ROTATION_BINS[-1]
                 b = [r for r in valid if lo <= r["rotation_deg"] < hi or (last and r["rotation_deg"] == hi)]
                 by_rotation.append(

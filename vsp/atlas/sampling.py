@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from vsp.atlas.sweep import PosesSection
 from vsp.camera import CameraIntrinsics
 from vsp.geometry import inverse, rotation_from_thetau, thetau_from_rotation
 from vsp.scenario import PoseSpec
-from vsp.atlas.sweep import PosesSection
 
 Array = NDArray[np.float64]
 

@@ -267,7 +267,9 @@ def _sweep_from_dict(data: dict[str, Any], source: str, base_dir: Path | None) -
         raise SweepError(f"{unknown[0]}: unknown key (known keys here: {', '.join(known)})")
     keys: _SweepKeys = _build(_SweepKeys, data, "")
     if keys.schema_version != SWEEP_SCHEMA_VERSION:
-        raise SweepError(f"schema_version: this vsp reads sweep version {SWEEP_SCHEMA_VERSION}, got {keys.schema_version}")
+        raise SweepError(
+            f"schema_version: this vsp reads sweep version {SWEEP_SCHEMA_VERSION}, got {keys.schema_version}"
+        )
     p = keys.poses
     for name in ("distance_m", "rotation_deg", "axis_tilt_deg", "lateral_m"):
         lo, hi = getattr(p, name)
@@ -291,7 +293,7 @@ def _sweep_from_dict(data: dict[str, Any], source: str, base_dir: Path | None) -
 
     laws = _variants(raw_laws, "laws", None)
     errors = _variants(raw_errors, "errors", [{}])
-    for i, (label, entry) in enumerate(errors):
+    for i, (_label, entry) in enumerate(errors):
         if "seed" in entry:
             raise SweepError(
                 f"errors[{i}].seed: noise seeds are derived per run from the sweep's top-level seed; set that instead"
@@ -347,7 +349,9 @@ def _validated(data: dict[str, Any], where: str) -> Scenario:
 
 def _check_ideal(data: dict[str, Any], key: str) -> None:
     if data.get("features", "ideal") != "ideal":
-        raise SweepError(f"{key}: the atlas runs ideal-feature runs only (features = \"ideal\"), got {data['features']!r}")
+        raise SweepError(
+            f"{key}: the atlas runs ideal-feature runs only (features = \"ideal\"), got {data['features']!r}"
+        )
 
 
 def _load_base(name: str, base_dir: Path | None) -> dict[str, Any]:
@@ -410,7 +414,8 @@ def sweep_from_plain(plain: dict[str, Any]) -> Sweep:
 
 
 def with_initial_pose(scenario: Scenario, initial: PoseSpec, seed: int) -> Scenario:
-    """``scenario`` starting from ``initial`` with noise seed ``seed`` (no re-validation: the atlas checked the start)."""
+    """``scenario`` starting from ``initial`` with noise seed ``seed`` (no re-validation: the atlas checked the "
+    "start)."""
     return dataclasses.replace(
         scenario,
         pose=PoseSection(initial=initial, desired=scenario.pose.desired),

@@ -158,7 +158,7 @@ def run_one(
     """
     realtime = rate_hz is not None
     idle = None
-    if realtime and probe:
+    if rate_hz is not None and probe:
         with _scheduler(fifo):
             idle = probe_pacing(rate_hz, seconds)
     s = bench_scenario(base, width, height, rate_hz if realtime else BATCH_FRAME_RATE_HZ, decimate)

@@ -91,7 +91,8 @@ def format_result(r: ReplayResult) -> str:
         lines.append("  commands              identical to the recorded ones, bit for bit")
     else:
         lines.append(f"  commands              differ; first at frame {r.first_differing_frame}")
-    lines.append("  max |replayed - rec.| " + "  ".join(f"{n} {d:.3g}" for n, d in zip(names, r.max_abs_diff)))
+    lines.append("  max |replayed - rec.| " + "  ".join(f"{n} {d:.3g}" for n, d in zip(names, r.max_abs_diff,
+                                                                                       strict=False)))
     lines.append("  features              " + ("identical" if r.features_identical
                                                 else f"differ; first at frame {r.first_features_differing_frame}"))
     if r.first_stop is not None:

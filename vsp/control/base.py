@@ -120,7 +120,7 @@ class ControlLaw(abc.ABC):
     def compute(self, obs: Observation, t: float) -> Command:
         """The velocity to send for the features observed at time ``t`` (s since the start)."""
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 (a no-op by default: laws without state need not override it)
         """Forget state kept between frames."""
 
 

@@ -15,7 +15,8 @@ tracking lag of about s*'' dt / lambda. As the whole plan is known in advance, `
 the coming period, L(s*_{k+1/2}, Z*_{k+1/2})^+ (s*_{k+1} - s*_k) / dt, with L taken at the middle of the period so
 that the chord s*_{k+1} - s*_k matches the camera's constant-velocity motion to second order (L(s*_k)^+ leaves a
 first-order error that the feedback turns into a lag of a few pixels at lambda = 0.5). The feedback term always
-uses L(s*_k, Z*_k) as in the seed. ``docs/planning.md`` gives the measured tracking errors of both. Features are normalized coordinates (the controller's intrinsics). Once the plan
+uses L(s*_k, Z*_k) as in the seed. ``docs/planning.md`` gives the measured tracking errors of both. Features are
+normalized coordinates (the controller's intrinsics). Once the plan
 has ended the law servoes on the desired features s* with the small gain ``planning.final_gain`` and
 L = L(s*, Z*_end) ("servoing is prolonged with a small gain and a constant reference", seed Section 5).
 

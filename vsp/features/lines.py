@@ -16,7 +16,8 @@ Interaction matrix (seed 001, ref. [6], Espiau, Chaumette & Rives 1992): for a 3
 
 The issue writes ``l_rho = -(A rho cos + B rho sin + C) / D``; the finite-difference test
 (tests/test_interaction_matrices.py) against the simulator's projection says the sign is + (as in ViSP's
-vpFeatureLine), for any scaling of (A, B, C, D) since l_theta, which uses the same plane, matches as written. vsp writes the target plane as
+vpFeatureLine), for any scaling of (A, B, C, D) since l_theta, which uses the same plane, matches as written. vsp
+writes the target plane as
 ``n . X = d`` with n the unit normal pointing away from the camera and d > 0 the distance, i.e. (A, B, C, D) =
 (n, -d).
 

@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import gc
 import json
-from array import array
 import logging
 import math
 import platform
 import sys
 import time
+from array import array
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -30,11 +30,12 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from vsp import __version__
+from vsp._core import estimate_pose
 from vsp.camera import CameraIntrinsics
 from vsp.control.base import Command, ControlLaw, Goal, desired_depth_estimates, make_law
 from vsp.features.observation import Observation
 from vsp.features.points import project_points
-from vsp.geometry import inverse, pose_error
+from vsp.geometry import pose_error
 from vsp.recorder import Recorder, topics
 from vsp.recorder.writer import BackgroundWriter, RecorderError, WriterStats
 from vsp.robot.base import Robot
@@ -43,12 +44,11 @@ from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.frame import Frame
-from vsp.source.simulated import IdealSource, RenderedSource
 from vsp.source.occlusion import Occlusion
+from vsp.source.simulated import IdealSource, RenderedSource
 from vsp.source.synthetic import SyntheticCamera
 from vsp.tracker.apriltag import Detections, TagTracker
 from vsp.tracker.ideal import IdealTracker
-from vsp._core import estimate_pose
 
 log = logging.getLogger(__name__)
 
@@ -588,7 +588,8 @@ class ServoLoop:
             run.t_cmd_last = t_cmd
             if writer is not None:
                 t_ns = run.time_base_ns + int(round(frame.t * 1e9))
-                stages["record"] = self._submit_frame(writer, t_ns, step, wMc, dropped_before, run.dropped, latency_ms, stages)
+                stages["record"] = self._submit_frame(writer, t_ns, step, wMc, dropped_before, run.dropped,
+                                                      latency_ms, stages)
             else:
                 stages["record"] = 0.0
             run.latency_ms.append(latency_ms)

@@ -3,9 +3,9 @@ trajectories of the target's points, tracked by the ``planned`` law (:mod:`vsp.c
 
 from vsp.planning.planner import (
     KnownTargetScene,
+    PlanarTargetScene,
     PlannedPath,
     PlannerSettings,
-    PlanarTargetScene,
     PlanningError,
     TimedPlan,
     plan_image_trajectories,

@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vsp.camera import CameraIntrinsics
 from vsp.features.points import point_interaction_matrix
-from vsp.features.thetau import sinc, thetau_interaction_matrix
+from vsp.features.thetau import sinc
 from vsp.geometry import homogeneous, inverse, rotation_from_thetau, skew, thetau_from_rotation, transform_points
 from vsp.planning.potential import ImageBorderPotential, attractive_force, repulsive_force
 
@@ -388,7 +388,10 @@ def plan_path(
             final = sample(np.zeros(6))
             assert final is not None  # the goal was checked admissible above
             Y = np.zeros(6)
-            Ys.append(Y.copy()), xys.append(final[0]), Zs.append(final[1]), uvs.append(final[2])
+            Ys.append(Y.copy())
+            xys.append(final[0])
+            Zs.append(final[1])
+            uvs.append(final[2])
             reached = True
             break
         norm = math.sqrt(float(F @ F))
@@ -414,7 +417,10 @@ def plan_path(
                 )
             length *= 0.5
         Y, F, repulsive = candidate, F_next, rep_next
-        Ys.append(Y.copy()), xys.append(nxt[0]), Zs.append(nxt[1]), uvs.append(nxt[2])
+        Ys.append(Y.copy())
+        xys.append(nxt[0])
+        Zs.append(nxt[1])
+        uvs.append(nxt[2])
     if not reached:
         raise PlanningError(
             f"the planner did not reach the goal in planning.max_steps = {settings.max_steps} steps "
@@ -438,8 +444,8 @@ def plan_path(
 
 def min_jerk(tau: ArrayLike) -> Array:
     """The time scaling 10 tau^3 - 15 tau^4 + 6 tau^5 on [0, 1]: zero velocity and acceleration at both ends."""
-    tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
-    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+    x = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
+    return x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
 
 
 @dataclass
@@ -527,7 +533,7 @@ def planned_camera_velocities(plan: TimedPlan, scene: PlanningScene) -> Array:
     dt = float(plan.t[1] - plan.t[0])
     dY = np.diff(plan.Y, axis=0) / dt
     Y_mid = 0.5 * (plan.Y[1:] + plan.Y[:-1])
-    return np.array([configuration_jacobian(y, scene.translation_scale) @ d for y, d in zip(Y_mid, dY)])
+    return np.array([configuration_jacobian(y, scene.translation_scale) @ d for y, d in zip(Y_mid, dY, strict=False)])
 
 
 def plan_image_trajectories(

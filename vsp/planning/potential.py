@@ -63,7 +63,7 @@ class ImageBorderPotential:
         if a.ndim not in (0, 2) or (a.ndim == 2 and a.shape[1] != 4):
             raise ValueError(f"influence_px must be a number or an (n, 4) array, got shape {a.shape}")
         if not np.all(np.isfinite(a) & (a > 0.0)):
-            raise ValueError(f"influence_px must be > 0, got {influence_px}")
+            raise ValueError(f"influence_px must be > 0, got {influence_px!r}")
         if 2.0 * margin_px >= min(width, height) - 1:
             raise ValueError(f"margin_px = {margin_px} px leaves no free region in a {width} x {height} image")
         self.width = int(width)

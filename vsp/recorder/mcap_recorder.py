@@ -78,7 +78,7 @@ def encode_mono8(t_ns: int, frame: np.ndarray) -> bytes:
     head = RawImage(frame_id=topics.FRAME_CAMERA, width=frame.shape[1], height=frame.shape[0], encoding="mono8")
     head.timestamp.FromNanoseconds(t_ns)
     head.step = frame.shape[1]
-    return b"".join((head.SerializeToString(), b"\x32", _varint(frame.nbytes), memoryview(frame).cast("B")))
+    return b"".join((head.SerializeToString(), b"\x32", _varint(frame.nbytes), memoryview(frame.data).cast("B")))
 
 
 def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
@@ -130,7 +130,7 @@ class Recorder:
         if compression not in kinds:
             raise ValueError(f"compression must be one of {sorted(kinds)}, got {compression!r}")
         self.path = Path(output) if isinstance(output, (str, Path)) else None
-        self._stream: IO[bytes] = open(output, "wb") if self.path is not None else output  # type: ignore[assignment]
+        self._stream: IO[bytes] = open(self.path, "wb") if self.path is not None else output  # type: ignore[assignment]
         try:
             self._writer = Writer(
                 self._stream, chunk_size=chunk_size, compression=kinds[compression], enable_data_crcs=True
@@ -232,7 +232,11 @@ class Recorder:
         self.write_proto(topic, t_ns, msg)
 
     def annotations(
-        self, t_ns: int, measured: np.ndarray | None, desired: np.ndarray | None, planned: list[np.ndarray] | None = None
+        self,
+        t_ns: int,
+        measured: np.ndarray | None,
+        desired: np.ndarray | None,
+        planned: list[np.ndarray] | None = None,
     ) -> None:
         """Detected corners (green points), desired features (red points) and planned paths (blue lines)."""
         msg = ImageAnnotations()

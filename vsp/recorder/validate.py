@@ -513,7 +513,8 @@ class _Walker:
             chunk = self.chunk_offsets.get(index.chunk_start_offset)
             if chunk is None:
                 r.problem("index", f"a chunk index points to byte {index.chunk_start_offset}, where no chunk starts")
-            elif (index.message_start_time, index.message_end_time) != (chunk.message_start_time, chunk.message_end_time):
+            elif (index.message_start_time, index.message_end_time) != (chunk.message_start_time,
+                                                                        chunk.message_end_time):
                 r.problem("index", f"the chunk index of byte {index.chunk_start_offset} has another time range")
         if self.summary_chunk_indexes and len(self.summary_chunk_indexes) != r.chunks:
             r.problem("index", f"{len(self.summary_chunk_indexes)} chunk indexes for {r.chunks} chunks")

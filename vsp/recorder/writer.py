@@ -18,8 +18,8 @@ import collections
 import logging
 import threading
 import time
-from dataclasses import asdict, dataclass
 from collections.abc import Iterator
+from dataclasses import asdict, dataclass
 from typing import Any, Callable, Protocol
 
 log = logging.getLogger(__name__)

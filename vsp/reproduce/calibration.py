@@ -134,7 +134,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     fast = record_run(exact.scenario.replace(
         camera={**exact.scenario.to_dict()["camera"], "rate_hz": 4 * exact.scenario.camera.rate_hz},
         max_iterations=4 * exact.scenario.max_iterations), label="exact, 4x rate")
-    res.add("exact_reference_deviation_4x", "exact, at 4x the camera rate: the same distance", reference_path_deviation(fast),
+    res.add("exact_reference_deviation_4x", "exact, at 4x the camera rate: the same distance",
+            reference_path_deviation(fast),
             "px")
     res.add("reference_travel", "exact: distance the reference point travels in the image",
             float(np.linalg.norm(reference_path_px(exact)[-1] - reference_path_px(exact)[0])), "px")
@@ -148,7 +149,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     limit = (0.01 if mode == "ideal" else 0.02) * float(res.value("reference_travel"))  # of the distance travelled
     res.check("exact calibration: converges, the reference point on a straight image line",
               runs["exact"].summary.status == "converged" and exact_dev < limit,
-              f"{exact_dev:.3g} px off the segment over {float(res.value('reference_travel')):.3g} px (limit {limit:.2g})")
+              f"{exact_dev:.3g} px off the segment over {float(res.value('reference_travel')):.3g} px (limit "
+              f"{limit:.2g})")
     dev4 = float(res.value("exact_reference_deviation_4x"))
     res.check("exact calibration: the deviation left is the sampling's (it shrinks at 4x the camera rate)",
               dev4 < 0.5 * exact_dev, f"{exact_dev:.3g} px -> {dev4:.3g} px")
@@ -179,14 +181,16 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             "recommends a reference point near the centre of gravity for that reason.")
     if mode == "ideal":
         res.notes.append(
-            f"Coarse calibration already bends the reference point's path ({float(res.value('coarse_reference_deviation')):.3g}"
-            " px off the segment): the estimated rotation is off (see the rotation error of the initial estimate), so the "
-            "rotation loop's coupling into the translation is not compensated exactly. A rough d^* bends it more "
-            f"({float(res.value('rough-depth_reference_deviation')):.3g} px at d^* = 2 d*): the translation is then scaled "
-            "by d^*/d* while the compensation of the rotational motion (the L_vw term) is not, the (1 - nu) L_vw L_w^-1 "
-            "coupling of claim 5.")
+            "Coarse calibration already bends the reference point's path "
+            f"({float(res.value('coarse_reference_deviation')):.3g} px off the segment): the estimated rotation is "
+            "off (see the rotation error of the initial estimate), so the rotation loop's coupling into the "
+            "translation is not compensated exactly. A rough d^* bends it more "
+            f"({float(res.value('rough-depth_reference_deviation')):.3g} px at d^* = 2 d*): the translation is then "
+            "scaled by d^*/d* while the compensation of the rotational motion (the L_vw term) is not, the (1 - nu) "
+            "L_vw L_w^-1 coupling of claim 5.")
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.calibration({**runs, **reruns}, reference_path_px, figures / f"claim4-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+        res.figures.append(plots.calibration({**runs, **reruns}, reference_path_px,
+                                             figures / f"claim4-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
     return res

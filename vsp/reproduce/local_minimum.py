@@ -326,7 +326,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         res.add("start_search_both", "start search: ... and L(s*) converged from the same start", search.both)
         shipped = current.pose.initial
         matches = search.start is not None and _near(search.start.cMo, shipped.cMo, 1e-6, 1e-4)
-        res.add("start_matches_shipped", "the search's start is the shipped scenarios' start", "yes" if matches else "no")
+        res.add("start_matches_shipped", "the search's start is the shipped scenarios' start",
+                "yes" if matches else "no")
         res.check("the shipped start is the one the seeded search finds", matches)
     res.check("a stable equilibrium with s != s* exists far from the desired pose", chosen is not None,
               f"{len(eqs)} equilibria, {len(stable)} stable")
@@ -367,13 +368,13 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     del px
     if chosen is not None and mode == "ideal":
         res.notes.append(
-            f"The equilibrium search (Levenberg-Marquardt on L^+ (s - s*) = 0 from {12 if quick else 40} seeded views, "
-            f"`find_equilibria`) found {len(eqs)} equilibrium(s) with every point in view; the stable one "
+            f"The equilibrium search (Levenberg-Marquardt on L^+ (s - s*) = 0 from {12 if quick else 40} seeded "
+            f"views, `find_equilibria`) found {len(eqs)} equilibrium(s) with every point in view; the stable one "
             f"(smallest Re(eigenvalue) of J {chosen.eigenvalues.real.min():.3g}, J = I + O(|e|) as expected for a "
-            f"small residual) is the desired camera's mirror image through the target's normal: "
+            "small residual) is the desired camera's mirror image through the target's normal: "
             f"{chosen.rotation_error_deg:.3g} deg and {chosen.translation_error_m:.3g} m away, with a residual of "
-            f"{chosen.residual_px:.2g} px at most ({chosen.residual_rms_px:.2g} px RMS) - seed 001's 'approximately one "
-            f"pixel on each X and Y coordinate'.")
+            f"{chosen.residual_px:.2g} px at most ({chosen.residual_rms_px:.2g} px RMS) - seed 001's 'approximately "
+            "one pixel on each X and Y coordinate'.")
         s = res.data.get("search")
         if s is not None:
             res.notes.append(
@@ -385,5 +386,6 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.local_minimum(runs, chosen, figures / f"claim2-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+        res.figures.append(plots.local_minimum(runs, chosen,
+                                               figures / f"claim2-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
     return res

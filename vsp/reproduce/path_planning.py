@@ -129,23 +129,25 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
               f"(< {NEARLY_IDENTICAL_PX:g} px apart)", dmax < NEARLY_IDENTICAL_PX, f"{dmax:.3g} px apart")
     if mode == "ideal":
         res.notes.append(
-            f"The d* error alone leaves the plan unchanged ({float(res.value('plan_difference_d_only')):.2g} px: seed 002 "
-            "proves the planned image paths independent of d*). The intrinsic errors do not: the plans differ by up to "
-            f"{dmax:.3g} px ({float(res.value('plan_difference_relative')):.2g}% of the longest planned path). Seed 002's "
-            "argument rests on its hypothesis H1 (the initial error of the estimated homography propagates unchanged "
-            "along the path); the planner steps the estimated rotation theta-u and t/d* toward zero, and the rotations "
-            "along that path are not the calibration-error conjugates of the true ones (a conjugate of a rotation by a "
-            "non-orthogonal matrix is no rotation), so H1 holds at the start and at the end only - "
-            "tests/test_planning.py bounds the gap at 10% of the path on a 150 deg displacement; here it is more.")
+            f"The d* error alone leaves the plan unchanged ({float(res.value('plan_difference_d_only')):.2g} px: "
+            "seed 002 proves the planned image paths independent of d*). The intrinsic errors do not: the plans "
+            f"differ by up to {dmax:.3g} px ({float(res.value('plan_difference_relative')):.2g}% of the longest "
+            "planned path). Seed 002's argument rests on its hypothesis H1 (the initial error of the estimated "
+            "homography propagates unchanged along the path); the planner steps the estimated rotation theta-u and "
+            "t/d* toward zero, and the rotations along that path are not the calibration-error conjugates of the "
+            "true ones (a conjugate of a rotation by a non-orthogonal matrix is no rotation), so H1 holds at the "
+            "start and at the end only - tests/test_planning.py bounds the gap at 10% of the path on a 150 deg "
+            "displacement; here it is more.")
         res.notes.append(
-            f"With the errors, the planned pixels stay {10:g} px inside the image in the controller's (wrong) pixels; the "
-            "feed-forward term, computed with the wrong intrinsics and d^*, does not produce the planned motion, the "
-            f"tracking error reaches {float(res.value('planned-errors_tracking')):.3g} px and a corner leaves the image. "
-            "With the planned law's gain raised to 2 (as tests/test_planned_law.py does under calibration errors), "
-            f"not the shipped scenario: {res.value('planned-errors_gain2')} (how the run ends, smallest border "
-            "distance).")
+            f"With the errors, the planned pixels stay {10:g} px inside the image in the controller's (wrong) "
+            "pixels; the feed-forward term, computed with the wrong intrinsics and d^*, does not produce the "
+            f"planned motion, the tracking error reaches {float(res.value('planned-errors_tracking')):.3g} px and a "
+            "corner leaves the image. With the planned law's gain raised to 2 (as tests/test_planned_law.py does "
+            f"under calibration errors), not the shipped scenario: {res.value('planned-errors_gain2')} (how the run "
+            "ends, smallest border distance).")
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.path_planning(runs, reruns, figures / f"claim6-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+        res.figures.append(plots.path_planning(runs, reruns,
+                                               figures / f"claim6-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
     return res

@@ -179,7 +179,7 @@ def calibration(runs: Mapping[str, RecordedRun], reference_path: Any, path: Path
 def stability(res: Any, path: Path) -> Path:
     """Claim 5: the d^*/d* bounds against tau (as seed 003's Fig. 2), with the paper's example; the sweep's
     convergence rate against nu with the intervals shaded."""
-    from vsp.reproduce.stability import PAPER_INTERVAL_CM, PAPER_D_CM, PAPER_TAU, d_star_ratio_interval
+    from vsp.reproduce.stability import PAPER_D_CM, PAPER_INTERVAL_CM, PAPER_TAU, d_star_ratio_interval
 
     fig = F.new_figure(15.0, 5.8)
     ax = fig.add_subplot(1, 2, 1)

@@ -102,13 +102,15 @@ def render(records: list[dict[str, Any]]) -> str:
         "# Reproductions of the seed papers' claims",
         "",
         "Each claim of the four seed papers (`/work/shared/papers/`, listed in issue 7) is reproduced on vsp's own",
-        "pipeline: built-in scenarios (`vsp scenarios` lists them, `vsp run paper:NAME` runs one), the numbers measured",
+        "pipeline: built-in scenarios (`vsp scenarios` lists them, `vsp run paper:NAME` runs one), the numbers "
+        "measured",
         "on their runs, the claim's statements checked against them, and a figure. Regenerate everything with",
         "`make figures` (= `vsp reproduce --rendered`); `vsp reproduce --claims 2,5` redoes some claims only.",
         "",
         "Two feature modes, side by side in every table:",
         "",
-        "- **ideal**: the target's corners projected exactly with the true intrinsics (plus the scenario's pixel noise);",
+        "- **ideal**: the target's corners projected exactly with the true intrinsics (plus the scenario's pixel "
+        "noise);",
         "  every law study and every test uses it;",
         "- **rendered**: the full pipeline: synthetic 640 x 480 frames, the AprilTag detector and tracker (native, on",
         "  ViSP), the same law. Sweeps (claims 3, 5, 7) are not repeated in full in rendered mode (see each claim).",
@@ -138,7 +140,8 @@ def _section(r: dict[str, Any]) -> list[str]:
     out = [f'<a id="claim-{n}"></a>', f"## {n}. {md(r['title'])} {r['seeds']}", "", f"> {md(r['claim'])}", ""]
     out.append("Scenarios: " + ", ".join(f"`{s}`" for s in r["scenarios"]) + ".")
     times = ", ".join(f"{m} {v['elapsed_s']:g} s" for m, v in modes.items())
-    out += ["", f"*Computed {r['date']} with vsp {r['vsp_version']} ({times}).*", "", "### Method", "", md(r["method"]), ""]
+    out += ["", f"*Computed {r['date']} with vsp {r['vsp_version']} ({times}).*", "", "### Method", "",
+            md(r["method"]), ""]
     out += ["### Numbers", "", "| quantity | ideal | rendered | seed paper |", "|---|---|---|---|"]
     keys: list[str] = []
     labels: dict[str, str] = {}

@@ -85,7 +85,8 @@ def _notes(res: ClaimResult, runs: dict[str, RecordedRun], unbounded: RecordedRu
         "seed 001: 'the collision is avoided thanks to the getting out of the visual features from the image'.")
     res.notes.append(
         f"Lines and 2 1/2 D both turn the camera about its optical axis only, theta-u (and every theta error) "
-        f"decreasing as exp(-lambda t): {res.value('lines_iterations')} iterations to the {cur.scenario.tolerance_px:g} px "
+        f"decreasing as exp(-lambda t): {res.value('lines_iterations')} iterations to the "
+        f"{cur.scenario.tolerance_px:g} px "
         "tolerance for both, the camera centre not moving.")
 
 
@@ -102,7 +103,8 @@ def _ibvs_current(res: ClaimResult, run: RecordedRun, unbounded: RecordedRun) ->
     s = run.summary
     d0 = float(run.target_distance_after[0])
     dmax = float(run.target_distance_after.max())
-    res.add("ibvs_current_status", "IBVS L(s(t)): how the run ends", f"{s.status} ({s.reason})" if s.reason else s.status)
+    res.add("ibvs_current_status", "IBVS L(s(t)): how the run ends",
+            f"{s.status} ({s.reason})" if s.reason else s.status)
     res.add("ibvs_current_iterations", "IBVS L(s(t)): iterations", s.iterations)
     res.add("ibvs_current_max_distance", "IBVS L(s(t)): largest target distance reached", dmax, "m",
             "camera moved to infinity")
@@ -180,7 +182,8 @@ def _lines(res: ClaimResult, run: RecordedRun) -> None:
     res.check("lines: the run converges", s.status == "converged", s.status)
     res.check("lines: the rho errors stay at zero", float(np.nanmax(np.abs(rho))) < rho_limit,
               f"{np.nanmax(np.abs(rho)):.3g} px (limit {rho_limit:g})")
-    res.check("lines: theta converges from 180 deg to 0 by a pure rotation about the optical axis (camera moves < 1 mm)",
+    res.check("lines: theta converges from 180 deg to 0 by a pure rotation about the optical axis "
+              "(camera moves < 1 mm)",
               float(np.nanmin(np.abs(theta[0]))) > 179.0 and s.camera_path_length_m < 1e-3,
               f"theta {np.nanmin(np.abs(theta[0])):.4g} -> {np.nanmax(np.abs(theta[-1])):.3g} deg, path "
               f"{1e3 * s.camera_path_length_m:.3g} mm")

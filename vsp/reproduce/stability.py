@@ -1,7 +1,8 @@
 """Claim 5 (seed 003 Section 5, eq. (37)-(38)): the d^* interval that keeps 2 1/2 D globally asymptotically stable.
 
 With exact intrinsics and only d^* wrong (nu = d^*/d*), the 2 1/2 D task e = (x - x*, y - y*, log Z/Z*, theta u)
-evolves as de/dt = -lambda Q e with Q = L L_hat^-1, L the true interaction matrix (depth Z = rho d*) and L_hat the one the
+evolves as de/dt = -lambda Q e with Q = L L_hat^-1, L the true interaction matrix (depth Z = rho d*) and L_hat the one
+the
 law inverts (Z = rho d^*). Both are upper block-triangular (seed 000 eq. (7)), and
 
     Q = [[nu I,  (1 - nu) M],        M = L_vw L_w^-1
@@ -256,12 +257,12 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         res.add("sweep_smallest_failing_high", "smallest nu > 1 where a run fails", first_failure_high
                 if first_failure_high is not None else "none", "")
         res.notes.append(
-            f"Seed 003's eq. (37)-(38) are garbled in the extracted text; the bound implemented here is derived in the "
-            f"method above and checked by brute force (the smallest eigenvalue of sym(Q) over reference points on the "
-            f"cone's edge and random rotations changes sign at the bounds). It is wider than the paper's example: "
-            f"{lo_cm:.1f}-{hi_cm:.1f} cm against 12-211 cm at d* = 50 cm, tau = 0.364; the paper's interval matches the "
-            f"same form with K' of about 1.63 instead of {coupling_bound_squared(PAPER_TAU):.3f}, i.e. a looser bound "
-            "on the rotation-translation coupling. Both are sufficient only.")
+            "Seed 003's eq. (37)-(38) are garbled in the extracted text; the bound implemented here is derived in "
+            "the method above and checked by brute force (the smallest eigenvalue of sym(Q) over reference points "
+            "on the cone's edge and random rotations changes sign at the bounds). It is wider than the paper's "
+            f"example: {lo_cm:.1f}-{hi_cm:.1f} cm against 12-211 cm at d* = 50 cm, tau = 0.364; the paper's interval "
+            f"matches the same form with K' of about 1.63 instead of {coupling_bound_squared(PAPER_TAU):.3f}, i.e. a "
+            "looser bound on the rotation-translation coupling. Both are sufficient only.")
         low = first_failure_low if first_failure_low is not None else "none"
         high = first_failure_high if first_failure_high is not None else "none"
         res.notes.append(

@@ -15,7 +15,6 @@ import time
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
 
 from vsp.source.base import IdleWindow
 from vsp.source.frame import Frame
@@ -82,7 +81,7 @@ class CameraSource:
         self.rate_hz = fps if math.isfinite(fps) and fps > 0 else (float(rate_hz) if rate_hz else math.nan)
         self.size = size
         self._cond = threading.Condition()
-        self._latest: tuple[int, NDArray[np.uint8], float] | None = None
+        self._latest: tuple[int, np.ndarray, float] | None = None
         self._sequence = 0
         self._ended = False
         self._error: BaseException | None = None

@@ -164,7 +164,8 @@ class StallWatch:
     def __enter__(self) -> "StallWatch":
         self._proc = subprocess.Popen(
             [sys.executable, "-c", _WATCHER, repr(self.period_s), repr(self.threshold_s), str(self.fifo_priority)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"},
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env={**os.environ,
+                                                                           "PYTHONDONTWRITEBYTECODE": "1"},
         )
         assert self._proc.stdout is not None
         line = self._proc.stdout.readline().strip()

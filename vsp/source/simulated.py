@@ -9,7 +9,6 @@ the run is deterministic; in real time it is deterministic too as long as no fra
 
 from __future__ import annotations
 
-
 from vsp.robot.simulated import SimulatedRobot
 from vsp.source.base import FrameClock
 from vsp.source.frame import Frame

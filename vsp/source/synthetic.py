@@ -41,7 +41,7 @@ def tag_bits(family: str, tag_id: int) -> NDArray[np.uint8]:
     bits = cv2.aruco.generateImageMarker(dictionary, int(tag_id), cells, borderBits=1)
     # OpenCV stores the AprilTag codes rotated by 180 deg with respect to the AprilTag library's tag frame (x right,
     # y down, z into the tag; corner p[0] at (-s/2, +s/2)), which ViSP's detector and vsp's target model use.
-    bits = np.ascontiguousarray(np.rot90(bits, 2))
+    bits = np.ascontiguousarray(np.rot90(bits, 2), dtype=np.uint8)
     bits.setflags(write=False)
     return bits
 
@@ -152,7 +152,7 @@ class SyntheticCamera:
 
     def _finish(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
         if self.blur_sigma > 0:
-            frame = cv2.GaussianBlur(frame, (0, 0), self.blur_sigma)
+            frame = np.asarray(cv2.GaussianBlur(frame, (0, 0), self.blur_sigma), dtype=np.uint8)
         if self.image_noise_std > 0:
             noisy = frame + self._rng.normal(0.0, self.image_noise_std, frame.shape)
             frame = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)

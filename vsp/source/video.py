@@ -23,16 +23,16 @@ log = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".png", ".pgm", ".ppm", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
-def to_gray(image: NDArray[np.uint8], where: str) -> NDArray[np.uint8]:
+def to_gray(image: np.ndarray, where: str) -> NDArray[np.uint8]:
     """A 2-D uint8 frame from what OpenCV decoded (BGR, BGRA or already grey)."""
     if image.dtype != np.uint8:
         raise ValueError(f"{where}: frames must be 8-bit, got {image.dtype}")
     if image.ndim == 2:
         return image
     if image.ndim == 3 and image.shape[2] == 3:
-        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
     if image.ndim == 3 and image.shape[2] == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY)
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGRA2GRAY), dtype=np.uint8)
     if image.ndim == 3 and image.shape[2] == 1:
         return np.ascontiguousarray(image[:, :, 0])
     raise ValueError(f"{where}: cannot make a grey frame of shape {image.shape}")

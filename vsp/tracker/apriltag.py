@@ -66,7 +66,7 @@ class Detections:
         idx: list[int] = []
         uv: list[NDArray[np.float64]] = []
         seen: set[int] = set()
-        for tag_id, c in zip(self.ids, self.corners):
+        for tag_id, c in zip(self.ids, self.corners, strict=False):
             i = target.tag_index(int(tag_id))
             if i is None or i in seen:
                 continue
