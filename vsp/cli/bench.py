@@ -161,7 +161,7 @@ def run_one(
     if rate_hz is not None and probe:
         with _scheduler(fifo):
             idle = probe_pacing(rate_hz, seconds)
-    s = bench_scenario(base, width, height, rate_hz if realtime else BATCH_FRAME_RATE_HZ, decimate)
+    s = bench_scenario(base, width, height, rate_hz if rate_hz is not None else BATCH_FRAME_RATE_HZ, decimate)
     if not realtime:
         s = s.replace(max_iterations=max(200, int(round(seconds * 500))))
     path = out_dir / f"bench_{width}x{height}_{'batch' if not realtime else f'{rate_hz:g}hz'}.mcap"
@@ -180,7 +180,7 @@ def run_one(
         recorder.close()
     in_stalls, p99_clear, hit = None, None, None
     index, captured, commanded = times.arrays()
-    if watch is not None and len(index):
+    if watch is not None and rate_hz is not None and len(index):
         in_stalls = drops_in_stalls(index, captured, 1.0 / rate_hz, watch.gaps)
         clear = frames_clear_of_stalls(captured, commanded, watch.gaps)
         ok = np.isfinite(commanded)

@@ -514,7 +514,7 @@ def resample_in_time(
     seg = np.linalg.norm(np.diff(path.Y, axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(seg)])
     n_samples = int(math.ceil(duration_s / dt - 1e-9)) + 1
-    t = np.arange(n_samples) * dt
+    t = np.arange(n_samples, dtype=np.float64) * dt
     s = arc[-1] * min_jerk(t / duration_s)
     Y = np.stack([np.interp(s, arc, path.Y[:, i]) for i in range(6)], axis=1)
     Y[-1] = path.Y[-1]

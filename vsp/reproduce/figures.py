@@ -16,6 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
+from mpl_toolkits.mplot3d.axes3d import Axes3D  # type: ignore[import-untyped]
 from numpy.typing import NDArray
 
 from vsp.geometry import inverse
@@ -117,7 +118,7 @@ def image_plane(
 
 def series(
     ax: Axes,
-    x: Array,
+    x: NDArray[np.floating] | NDArray[np.integer],
     ys: Array,
     labels: Sequence[str] | None = None,
     title: str = "",
@@ -159,7 +160,7 @@ def camera_in_target(cMo: Array) -> Array:
 
 
 def camera_paths_3d(
-    ax: Axes,
+    ax: Axes3D,
     paths: Iterable[tuple[str, Array]],
     target_points: Array,
     desired_cMo: Array,

@@ -80,7 +80,7 @@ class Equilibrium:
     residual_rms_px: float
     translation_error_m: float
     rotation_error_deg: float
-    eigenvalues: Array
+    eigenvalues: NDArray[np.complexfloating] | NDArray[np.floating]
     law_residual: float
 
     @property
@@ -168,7 +168,7 @@ def _solve(geo: _Geometry, cMo: Array, iterations: int = 80) -> tuple[Array, flo
         if cost < 1e-26 or damping > 1e8:
             break
         J = geo.jacobian(cMo)
-        step = -np.linalg.solve(J.T @ J + damping * np.eye(6), J.T @ r)
+        step = np.asarray(-np.linalg.solve(J.T @ J + damping * np.eye(6), J.T @ r), dtype=np.float64)
         trial = displace(cMo, step)
         if not geo.visible(trial):
             damping *= 10.0

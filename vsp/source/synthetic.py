@@ -41,9 +41,9 @@ def tag_bits(family: str, tag_id: int) -> NDArray[np.uint8]:
     bits = cv2.aruco.generateImageMarker(dictionary, int(tag_id), cells, borderBits=1)
     # OpenCV stores the AprilTag codes rotated by 180 deg with respect to the AprilTag library's tag frame (x right,
     # y down, z into the tag; corner p[0] at (-s/2, +s/2)), which ViSP's detector and vsp's target model use.
-    bits = np.ascontiguousarray(np.rot90(bits, 2), dtype=np.uint8)
-    bits.setflags(write=False)
-    return bits
+    texture = np.ascontiguousarray(np.rot90(bits, 2)).astype(np.uint8, copy=False)
+    texture.setflags(write=False)
+    return texture
 
 
 class SyntheticCamera:
