@@ -19,7 +19,7 @@ from mcap.writer import Writer
 
 from vsp.cli import main
 from vsp.pipeline import run_scenario
-from vsp.scenario import ScenarioError, load_scenario
+from vsp.scenario import load_scenario
 from vsp.scenarios import resolve
 
 BASE = resolve("default").read_text()

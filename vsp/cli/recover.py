@@ -9,8 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Channel, Message, Schema
-
+from vsp.analysis.recording import RawMessage
 from vsp.recorder.mcap_recorder import Recorder
 from vsp.recorder.output import check_output
 from vsp.recorder.reader import McapReader
@@ -44,9 +43,10 @@ def recover(src: Path, out: Path, force: bool = False) -> dict[str, Any]:
         reader.index()  # the summary at the end of the file (if valid): its counts say what is lost
         recorder = Recorder(out, force=force)
         try:
-            ids: dict[int, int] = {}
+            channels: set[int] = set()
             for schema, channel, message in reader.messages():
-                _copy(recorder, ids, schema, channel, message)
+                channels.add(channel.id)
+                recorder.copy(RawMessage(channel, schema, message))
             for name, values in reader.metadata.items():
                 recorder.metadata(name, values)
             if reader.damages:  # what ``vsp check`` reads to expect the gaps the damage left
@@ -71,7 +71,7 @@ def recover(src: Path, out: Path, force: bool = False) -> dict[str, Any]:
             "out": str(out),
             "messages": reader.messages_read,
             "chunks": len(reader.chunks),
-            "channels": len(ids),
+            "channels": len(channels),
             "metadata": len(reader.metadata),
             "damaged_regions": damages,
             "bytes_lost": skipped,
@@ -100,13 +100,6 @@ def format_result(r: dict[str, Any]) -> str:
     for d in r["damaged_regions"]:
         lines.append(f"  - {d['kind']}: {d['reason']}")
     return "\n".join(lines)
-
-
-def _copy(recorder: Recorder, ids: dict[int, int], schema: Schema | None, channel: Channel, message: Message) -> None:
-    cid = ids.get(channel.id)
-    if cid is None:
-        cid = ids[channel.id] = recorder.copy_channel(channel, schema)
-    recorder.copy_message(cid, message)
 
 
 def _main(args: argparse.Namespace) -> int:

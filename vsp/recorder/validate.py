@@ -26,7 +26,7 @@ import jsonschema
 from mcap.records import Message, Schema, Statistics
 from mcap_protobuf.decoder import DecoderFactory
 
-from vsp.recorder import topics
+from vsp.layout import foxglove, topics
 from vsp.recorder.reader import MAGIC, McapReader
 
 log = logging.getLogger(__name__)
@@ -342,10 +342,8 @@ def _check_summary(reader: McapReader, r: McapReport) -> None:
 
 def vsp_schemas() -> dict[str, tuple[str, str, str]]:
     """Topic -> (schema name, schema encoding, message encoding) of what vsp's recorder writes."""
-    from vsp.recorder.mcap_recorder import _JSON_TOPICS, _PROTO_TOPICS
-
-    out = {t: (name, "jsonschema", "json") for t, name in _JSON_TOPICS.items()}
-    out.update({t: (cls.DESCRIPTOR.full_name, "protobuf", "protobuf") for t, cls in _PROTO_TOPICS.items()})
+    out = {t: (name, "jsonschema", "json") for t, name in topics.JSON_SCHEMA_OF.items()}
+    out.update({t: (cls.DESCRIPTOR.full_name, "protobuf", "protobuf") for t, cls in foxglove.PROTO_CLASSES.items()})
     return out
 
 
