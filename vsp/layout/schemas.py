@@ -214,12 +214,18 @@ SUMMARY = _obj(
 
 _VEC6_OR_EMPTY = {"type": "array", "items": _NUM, "maxItems": 6}
 _INT_OR_NULL = {"type": ["integer", "null"]}
+#: One damaged region of a recording (:class:`vsp.recorder.reader.Damage`).
+_DAMAGE = _obj(
+    {"kind": {"enum": ["truncated", "corrupted"]}, "offset": _NAT, "resumed_at": _INT_OR_NULL, "reason": _STR},
+    ["kind", "offset", "resumed_at", "reason"],
+)
 #: What one pass over a recording could read (:class:`vsp.analysis.recording.ReadReport`, ``to_json``).
 READ_REPORT = _obj(
     {
         "path": _STR, "file_size": _NAT, "complete": _BOOL, "bytes_read": _NAT, "stopped_at": _INT_OR_NULL,
         "error": _STR, "chunks": _NAT, "messages": {"type": "object", "additionalProperties": _NAT}, "frames": _NAT,
         "last_frame": _INT_OR_NULL, "last_t": _NUM_OR_NULL, "incomplete_frames": _INTS, "warning": _STR,
+        "damages": {"type": "array", "items": _DAMAGE}, "messages_lost": _INT_OR_NULL, "frames_lost": _INT_OR_NULL,
     },
     [],
 )
