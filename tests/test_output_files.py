@@ -220,3 +220,32 @@ def test_recover_and_replay_out_keep_the_same_rules(rendered_recording, tmp_path
     assert (_digest(existing), _listing(tmp_path)) == before
     assert main(argv + ["--json", "--force"]) == 0
     assert scan(existing).ok and _listing(tmp_path) == before[1]
+
+
+def test_a_second_sweep_on_the_same_results_folder_refuses(tmp_path):
+    """The documented exception: a sweep resumes into its own folder, under a lock that a second sweep meets."""
+    import subprocess
+    import sys
+
+    from vsp.atlas.results import ResultStore
+    from vsp.atlas.sweep import SweepError, load_sweep
+
+    sweep = load_sweep("smoke")
+    folder = tmp_path / "atlas"
+    folder.mkdir()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from vsp.recorder.output import FolderLock; "
+         f"FolderLock({str(folder)!r}, 'sweep'); print('held', flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        with pytest.raises(SweepError, match="another vsp sweep is writing in this folder"):
+            ResultStore(folder, sweep)
+    finally:
+        holder.kill()
+        holder.wait()
+    store = ResultStore(folder, sweep)  # free again: the same sweep resumes there
+    again = ResultStore(folder, sweep)  # and one process may open its own folder twice
+    again.close()
+    store.close()

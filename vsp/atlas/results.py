@@ -32,6 +32,7 @@ from vsp import __version__
 from vsp.atlas.outcome import CONVERGED, INVALID_START, OUTCOMES
 from vsp.atlas.runner import COLUMNS
 from vsp.atlas.sweep import Sweep, SweepError
+from vsp.recorder.output import FolderLock, OutputError
 
 log = logging.getLogger(__name__)
 
@@ -81,6 +82,10 @@ class ResultStore:
         self.csv_path = self.dir / "results.csv"
         self.manifest_path = self.dir / "sweep.json"
         self.dir.mkdir(parents=True, exist_ok=True)
+        try:  # resuming appends to this folder: one sweep at a time (the documented exception to the output rules)
+            self._lock: FolderLock | None = FolderLock(self.dir, "sweep")
+        except OutputError as e:
+            raise SweepError(str(e)) from None
         self._check_manifest()
         self._rows: dict[int, dict[str, Any]] = {}
         self._load()
@@ -166,6 +171,9 @@ class ResultStore:
         if self._file is not None:
             self._file.close()
             self._file = None
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def rows(self) -> list[dict[str, Any]]:
         """Every finished run, sorted by run index."""

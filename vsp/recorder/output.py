@@ -30,7 +30,7 @@ from typing import IO
 
 log = logging.getLogger(__name__)
 
-__all__ = ["OutputError", "OutputFile", "check_output", "default_output"]
+__all__ = ["FolderLock", "OutputError", "OutputFile", "check_output", "default_output"]
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9._+-]+")
 
@@ -230,3 +230,44 @@ class OutputFile:
             except OSError:  # something else was put there meanwhile: keep it
                 break
         self._created = []
+
+
+class FolderLock:
+    """An exclusive lock on a results folder that a command appends to (a sweep resuming into its own folder): a
+    second process locking the same folder refuses (:class:`OutputError`); within one process the lock is shared.
+    The lock is ``flock`` on ``FOLDER/.vsp-lock`` (released when the process ends, however it ends).
+
+    Parameters
+    ----------
+    folder:
+        The folder (it must exist).
+    what:
+        What writes there, for the message (e.g. ``"sweep"``).
+    """
+
+    _held: dict[str, list[int]] = {}  # folder -> [descriptor, holders] in this process
+
+    def __init__(self, folder: str | Path, what: str) -> None:
+        self.key = os.path.realpath(folder)
+        self.released = False
+        held = FolderLock._held.get(self.key)
+        if held is not None:
+            held[1] += 1
+            return
+        fd = os.open(os.path.join(self.key, ".vsp-lock"), os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise OutputError(f"{folder}: another vsp {what} is writing in this folder") from None
+        FolderLock._held[self.key] = [fd, 1]
+
+    def release(self) -> None:
+        if self.released:
+            return
+        self.released = True
+        held = FolderLock._held[self.key]
+        held[1] -= 1
+        if held[1] == 0:
+            del FolderLock._held[self.key]
+            os.close(held[0])
