@@ -56,7 +56,7 @@ test-debian13:
 
 # docs/reproductions.md and docs/figures/: the seed papers' claims, ideal and rendered features (a few minutes)
 figures: install
-	$(PYTHON) -m vsp reproduce --rendered
+	$(PYTHON) -m vsp reproduce --rendered --force
 
 clean:
 	rm -rf build out .pytest_cache

@@ -249,3 +249,13 @@ def test_a_second_sweep_on_the_same_results_folder_refuses(tmp_path):
     again = ResultStore(folder, sweep)  # and one process may open its own folder twice
     again.close()
     store.close()
+
+
+def test_reproduce_regenerates_the_docs_it_owns_only_with_force(tmp_path, capsys):
+    doc = tmp_path / "reproductions.md"
+    doc.write_text("# the document as it was\n")
+    before = _digest(doc), _listing(tmp_path)
+    assert main(["reproduce", "--claims", "1", "--out", str(tmp_path), "--quick"]) == 2
+    line = capsys.readouterr().err.strip().splitlines()
+    assert len(line) == 1 and str(doc) in line[0] and "--force" in line[0]
+    assert (_digest(doc), _listing(tmp_path)) == before

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from vsp.reproduce import CLAIM_MODULES, reproduce_claim
-from vsp.reproduce.report import FIGURES, claim_record, save_record, write_report
+from vsp.reproduce.report import DOC_NAME, FIGURES, claim_record, save_record, write_report
 
 
 def parse_claims(text: str | None) -> list[int]:
@@ -51,6 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rendered", action="store_true", help="also run each claim once with rendered features")
     p.add_argument("--quick", action="store_true", help="fewer seeds, starts and sweep points (as the tests)")
     p.add_argument("--workers", type=int, default=None, help="processes for the sweeps (default: every core)")
+    p.add_argument("--force", action="store_true",
+                   help="regenerate OUT/reproductions.md and the claims' figures and numbers where they exist "
+                   "(make figures passes it)")
     p.set_defaults(func=_main)
 
 
@@ -60,6 +63,9 @@ def _main(args: argparse.Namespace) -> int:
         raise ValueError(f"--workers: must be >= 1, got {args.workers}")
     out: Path = args.out
     figures = out / FIGURES
+    report = out / DOC_NAME
+    if report.exists() and not args.force:  # the docs it owns: regenerated on purpose only
+        raise ValueError(f"--out {out}: {report} exists (pass --force to regenerate it and the claims' figures)")
     figures.mkdir(parents=True, exist_ok=True)
     modes = ["ideal", "rendered"] if args.rendered else ["ideal"]
     for n in claims:
