@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import io
+import os
 import subprocess
 import sys
 import tempfile
@@ -26,6 +27,8 @@ from vsp.recorder.validate import scan
 from vsp.scenarios import resolve
 
 DEFAULT = resolve("default").read_text()
+#: More examples for a longer search: ``VSP_PROPERTY_SCALE=20`` (docs/reliability.md gives the figures).
+SCALE = max(1, int(os.environ.get("VSP_PROPERTY_SCALE", "1")))
 
 _NUMBERS = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
@@ -136,7 +139,7 @@ _EXTRA_ARGS = st.lists(st.sampled_from([["--json"], ["--max-duration", "0.5"], [
                        max_size=2).map(lambda xs: [a for x in xs for a in x])
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=60 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenario=scenario_texts(), out_kind=_OUTS, extra=_EXTRA_ARGS)
 def test_every_run_ends_in_a_valid_recording_or_one_line_and_no_change(scenario, out_kind, extra):
     with tempfile.TemporaryDirectory(prefix="vsp-prop-") as d:
@@ -149,7 +152,7 @@ def test_every_run_ends_in_a_valid_recording_or_one_line_and_no_change(scenario,
         _check(folder, code, out, stderr.getvalue(), before)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenario=plausible_texts(), out_kind=st.sampled_from(["new", "new-folder", "existing-force", "default"]))
 def test_plausible_scenarios_record_or_refuse_cleanly(scenario, out_kind):
     with tempfile.TemporaryDirectory(prefix="vsp-prop-") as d:
@@ -162,7 +165,7 @@ def test_plausible_scenarios_record_or_refuse_cleanly(scenario, out_kind):
         _check(folder, code, out, stderr.getvalue(), before)
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=4 * SCALE, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenario=scenario_texts(), out_kind=_OUTS)
 def test_in_a_real_process_no_case_ends_by_a_signal(scenario, out_kind):
     with tempfile.TemporaryDirectory(prefix="vsp-prop-") as d:
