@@ -80,7 +80,7 @@ def methods() -> list[Method]:
             tracker = TagTracker(**kwargs)
 
             def run(frame):
-                d = tracker.process(frame)
+                d = tracker.detect(frame)
                 return d.ids, d.corners
             return run, tracker
         return make
@@ -206,8 +206,8 @@ def bench_homography(repeat: int = 300) -> None:
     core = _core.TagTrackerCore(refine_corners=True, roi_quad_decimate=-48.0)
     wrapper = TagTracker()
     rows.append(("TagTrackerCore.process, 640x480 tracked frame (native)", lambda: core.process(frame)))
-    rows.append(("TagTracker.process, same frame (Python wrapper + Detections)", lambda: wrapper.process(frame)))
-    d = wrapper.process(frame)
+    rows.append(("TagTracker.detect, same frame (Python wrapper + Detections)", lambda: wrapper.detect(frame)))
+    d = wrapper.detect(frame)
     rows.append(("Detections.pose_hypotheses (IPPE x2 + VVS), 1 tag", lambda: d.pose_hypotheses(target, vga)))
     rows.append(("estimate_pose (Dementhon/Lagrange + VVS), 1 tag",
                  lambda: vsp.estimate_pose(target.points, d.corners[0], vga.px, vga.py, vga.u0, vga.v0)))

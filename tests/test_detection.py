@@ -43,7 +43,7 @@ def test_every_tag_of_a_multi_tag_target_is_found_and_mapped_to_its_model_corner
     )
     cMo = pose_from_tu((0.01, 0.0, 0.5), (0.2, -0.25, 0.3))
     frame = SyntheticCamera(vga, target).render(cMo)
-    detections = TagTracker().process(frame)
+    detections = TagTracker().detect(frame)
     assert sorted(detections.ids.tolist()) == [0, 1, 5]
     indices, uv = detections.model_points(target)
     assert indices.tolist() == list(range(12))

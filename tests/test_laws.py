@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from vsp.control.base import Goal, ServoSettings, make_law
+from vsp.control.base import Goal, ServoSettings
 from vsp.control.gain import Gain, saturate_velocity
 from vsp.control.ibvs import IBVSPoints
+from vsp.control.registry import make_law
 from vsp.features.observation import Observation
 from vsp.geometry import inverse, pose_error, pose_from_tu, thetau_from_rotation
 from vsp.pipeline import ServoLoop, run_scenario

@@ -4,7 +4,6 @@ declares every key, the layout version is in the file, and readers take newer mi
 from __future__ import annotations
 
 import json
-import typing
 from pathlib import Path
 from typing import Any
 
@@ -14,15 +13,13 @@ import pytest
 from mcap.reader import make_reader
 
 from vsp.analysis.recording import RecordingError, load_recording
+from vsp.control.registry import LAW_NAMES
 from vsp.layout import schemas, topics, version
 from vsp.pipeline import run_scenario
 from vsp.recorder import Recorder
 from vsp.replay import replay
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
-
-
-LAW_NAMES = typing.get_args(typing.get_type_hints(Scenario)["law"])
 
 
 def _scenario(law: str, features: str = "ideal", frames: int = 12) -> Scenario:

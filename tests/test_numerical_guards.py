@@ -30,7 +30,7 @@ from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.frame import Frame
 from vsp.source.synthetic import SyntheticCamera
-from vsp.tracker.apriltag import Detections
+from vsp.tracker.detections import Detections
 from vsp.tracker.ideal import IdealTracker
 
 AXES = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (-1, 0, 0), (0, -1, 0), (1, 1, 0), (1, -1, 1), (0.3, -0.2, 0.9),

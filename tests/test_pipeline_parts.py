@@ -4,14 +4,19 @@ from __future__ import annotations
 
 import gc
 import io
+import json
 import sys
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
+from vsp.features.degenerate import DegenerateGeometry
+from vsp.layout import topics
 from vsp.pipeline import ServoLoop
 from vsp.pipeline.compose import build_step
 from vsp.pipeline.driver import LOOP_SWITCH_INTERVAL_S
+from vsp.pipeline.goal import GoalImageRefused
 from vsp.recorder import Recorder
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario, load_scenario
@@ -128,3 +133,83 @@ def test_a_given_robot_that_is_not_simulated_is_refused_with_the_simulated_camer
     with pytest.raises(ValueError, match="needs the simulated robot"):
         ServoLoop(_ideal(), robot=Arm())
     ServoLoop(_ideal(), robot=SimulatedRobot(_ideal().pose.initial.cMo))  # the simulated one is fine
+
+
+# -- what the step makes of a law's exceptions ---------------------------------------------------------------------
+
+
+def test_a_degenerate_geometry_in_a_law_is_a_singular_stop():
+    loop = ServoLoop(_ideal())
+    frame = Frame(0, 0.0, None, loop.scenario.pose.initial.cMo)
+
+    def degenerate(obs, t):
+        raise DegenerateGeometry("homography: no physical solution")
+
+    loop.law.compute = degenerate  # type: ignore[method-assign]
+    step = loop.process(frame)
+    assert step.outcome == "singular" and np.array_equal(step.velocity, np.zeros(6))
+    assert "DegenerateGeometry: homography: no physical solution" in step.reason
+
+
+def test_a_programming_error_in_a_law_is_an_error_not_a_singular_stop(tmp_path):
+    """A shape bug raises ValueError like numpy does: the step does not call it a singularity, the run ends with
+    status "error" (recorded), and the exception reaches the caller."""
+    from vsp.pipeline import run_scenario
+
+    loop = ServoLoop(_ideal())
+    frame = Frame(0, 0.0, None, loop.scenario.pose.initial.cMo)
+
+    def buggy(obs, t):
+        return np.ones(3) + np.ones(4)  # ValueError: operands could not be broadcast together
+
+    loop.law.compute = buggy  # type: ignore[method-assign]
+    with pytest.raises(ValueError, match="could not be broadcast"):
+        loop.process(frame)
+
+    import vsp.control.ibvs as ibvs
+
+    path = tmp_path / "bug.mcap"
+    original = ibvs.IBVSPoints.compute
+    try:
+        ibvs.IBVSPoints.compute = lambda self, obs, t: buggy(obs, t)  # type: ignore[method-assign]
+        with pytest.raises(ValueError, match="could not be broadcast"):
+            run_scenario(_ideal(), path)
+    finally:
+        ibvs.IBVSPoints.compute = original  # type: ignore[method-assign]
+    with open(path, "rb") as f:
+        (summary,) = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=[topics.SUMMARY])]
+    assert summary["status"] == "error" and "broadcast" in summary["reason"]
+
+
+def test_a_law_refusing_its_input_stays_a_clear_error():
+    """depth = "true" on a frame without the true pose (a camera): the law's own message, not a "singular" stop."""
+    s = load_scenario(resolve("default")).replace(name="refusal", depth="true", max_iterations=3)
+    loop = ServoLoop(s, supersample=1)
+    assert loop._camera is not None
+    image = loop._camera.render(s.pose.initial.cMo)
+    with pytest.raises(ValueError, match="depth = 'true' needs a simulated source"):
+        loop.process(Frame(0, 0.0, image, None))
+
+
+# -- a goal image where the features are ideal -----------------------------------------------------------------------
+
+
+def test_a_goal_image_with_ideal_features_is_refused_naming_the_problem():
+    with pytest.raises(GoalImageRefused, match='a goal image was given, but features = "ideal" reads no image'):
+        ServoLoop(_ideal(), goal_image=np.zeros((480, 640), np.uint8))
+
+
+def test_vsp_replay_of_an_ideal_recording_with_a_goal_image_exits_2_with_one_line(tmp_path, capsys):
+    import cv2
+
+    from vsp.cli import main
+    from vsp.pipeline import run_scenario
+
+    path = tmp_path / "ideal.mcap"
+    run_scenario(_ideal(max_iterations=3), path)
+    goal = tmp_path / "goal.png"
+    cv2.imwrite(str(goal), np.full((480, 640), 255, np.uint8))
+    capsys.readouterr()
+    assert main(["replay", str(path), "--goal-image", str(goal)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'features = "ideal" reads no image' in err[0], err

@@ -61,7 +61,7 @@ def test_tracking_gives_the_same_ids_and_corners_as_full_frame_detection_on_a_mo
     paths, diffs = [], []
     for cMo in moving_poses(40):
         frame = camera.render(cMo)
-        d = tracker.process(frame)
+        d = tracker.detect(frame)
         ids, corners = full.detect(frame)
         paths.append(d.path)
         assert sorted(d.ids.tolist()) == sorted(ids.tolist()) == [0, 1, 2]
@@ -82,7 +82,7 @@ def test_tracking_recovers_after_the_tag_leaves_and_reenters_the_image(vga):
     results = []
     for x in xs:
         cMo = pose_from_tu((x, 0.0, 0.6), (0.1, -0.2, 0.3))
-        d = tracker.process(camera.render(cMo))
+        d = tracker.detect(camera.render(cMo))
         visible = vga.border_margin(true_corners(vga, SINGLE, cMo)[0]) > 3.0
         results.append((visible, d))
         if d.ids.size:
@@ -101,10 +101,10 @@ def test_tracking_recovers_after_the_tag_leaves_and_reenters_the_image(vga):
 def test_a_jump_outside_the_roi_falls_back_to_the_full_frame_in_the_same_frame(vga):
     camera = SyntheticCamera(vga, SINGLE)
     tracker = TagTracker()
-    tracker.process(camera.render(pose_from_tu((-0.12, -0.08, 0.6), (0, 0, 0))))
-    assert tracker.process(camera.render(pose_from_tu((-0.12, -0.08, 0.6), (0, 0, 0.05)))).path == "roi"
+    tracker.detect(camera.render(pose_from_tu((-0.12, -0.08, 0.6), (0, 0, 0))))
+    assert tracker.detect(camera.render(pose_from_tu((-0.12, -0.08, 0.6), (0, 0, 0.05)))).path == "roi"
     cMo = pose_from_tu((0.12, 0.08, 0.6), (0, 0, 0))
-    d = tracker.process(camera.render(cMo))
+    d = tracker.detect(camera.render(cMo))
     assert d.path == "full" and d.ids.tolist() == [3]
     assert np.abs(d.corners[0] - true_corners(vga, SINGLE, cMo)[0]).max() < 0.1
     assert tracker.stats["fallbacks"] == 1
@@ -117,7 +117,7 @@ def test_motion_prediction_keeps_a_fast_constant_motion_inside_a_tight_roi(vga):
     for predict in (True, False):
         tracker = TagTracker(predict_motion=predict, roi_margin=0.0, roi_min_margin_px=6.0)
         for f in frames:
-            assert tracker.process(f).ids.tolist() == [3]
+            assert tracker.detect(f).ids.tolist() == [3]
         counts[predict] = tracker.stats["fallbacks"]
     assert counts[True] <= 1  # the first ROI frame has no motion measured yet
     assert counts[False] > 5  # without the prediction the tight ROI misses the moving tag
@@ -129,7 +129,7 @@ def test_tags_outside_the_model_are_reported_but_not_used(vga):
     frame = SyntheticCamera(vga, scene).render(pose_from_tu((0.0, 0.0, 0.5), (0.2, 0.1, 0.0)))
     tracker = TagTracker()
     for _ in range(3):
-        d = tracker.process(frame)
+        d = tracker.detect(frame)
         assert sorted(d.ids.tolist()) == [4, 9]
         indices, uv = d.model_points(model)
         assert indices.tolist() == [0, 1, 2, 3]
@@ -145,8 +145,8 @@ def test_redetect_interval_picks_up_a_tag_that_appears_outside_the_roi(vga):
     seen = {False: [], True: []}
     for i in range(12):
         frame = one if i < 2 else two
-        seen[False].append(sorted(plain.process(frame).ids.tolist()))
-        seen[True].append(sorted(periodic.process(frame).ids.tolist()))
+        seen[False].append(sorted(plain.detect(frame).ids.tolist()))
+        seen[True].append(sorted(periodic.detect(frame).ids.tolist()))
     assert all(s == [0] for s in seen[False])  # ROI tracking alone never looks where tag 1 appeared
     assert seen[True][-1] == [0, 1] and [0, 1] in seen[True][:6]
 
@@ -155,8 +155,8 @@ def test_a_new_frame_size_resets_the_tracker(vga):
     small = CameraIntrinsics(320, 240, 300.0, 300.0, 160.0, 120.0)
     tracker = TagTracker()
     cMo = pose_from_tu((0.0, 0.0, 0.5), (0.1, 0.0, 0.0))
-    assert tracker.process(SyntheticCamera(vga, SINGLE).render(cMo)).path == "full"
-    d = tracker.process(SyntheticCamera(small, SINGLE).render(cMo))
+    assert tracker.detect(SyntheticCamera(vga, SINGLE).render(cMo)).path == "full"
+    d = tracker.detect(SyntheticCamera(small, SINGLE).render(cMo))
     assert d.path == "full" and d.ids.tolist() == [3]
     assert np.abs(d.corners[0] - true_corners(small, SINGLE, cMo)[0]).max() < 0.1
 
@@ -202,7 +202,7 @@ def test_each_rendered_family_is_detected_and_tracked_with_refined_corners(vga, 
     camera = SyntheticCamera(vga, target)
     tracker = TagTracker(family=family)
     for cMo in moving_poses(4):
-        d = tracker.process(camera.render(cMo))
+        d = tracker.detect(camera.render(cMo))
         assert d.ids.tolist() == [2]
         assert np.abs(d.corners[0] - true_corners(vga, target, cMo)[0]).max() < 0.1
 
@@ -342,7 +342,7 @@ def test_pose_hypotheses_of_a_close_tilted_tag_put_the_true_pose_first(vga):
     assert rotation_angle_deg(M1[:3, :3].T @ cMo[:3, :3]) < 1e-4 and np.abs(M1[:3, 3] - cMo[:3, 3]).max() < 1e-6
     assert r1 < 1e-6 and r2 > 100 * max(r1, 1e-4)
     # the same through the tracker's detections on a rendered frame
-    d = TagTracker().process(SyntheticCamera(vga, SINGLE).render(cMo))
+    d = TagTracker().detect(SyntheticCamera(vga, SINGLE).render(cMo))
     hyps = d.pose_hypotheses(SINGLE, vga)
     assert rotation_angle_deg(hyps[0].cMo[:3, :3].T @ cMo[:3, :3]) < 0.5
     assert hyps[0].residual_px < 0.1 < hyps[1].residual_px
@@ -360,7 +360,7 @@ def test_pose_hypotheses_reject_non_planar_and_degenerate_targets():
         vsp.estimate_pose_hypotheses(cube[:3], img[:3], 600, 600, 320, 240)
     with pytest.raises(ValueError, match="px"):
         vsp.estimate_pose_hypotheses(cube[:4], img[:4], 0, 600, 320, 240)
-    assert TagTracker().process(np.zeros((48, 64), np.uint8)).pose_hypotheses(SINGLE, CameraIntrinsics(64, 48, 50, 50,
+    assert TagTracker().detect(np.zeros((48, 64), np.uint8)).pose_hypotheses(SINGLE, CameraIntrinsics(64, 48, 50, 50,
                                                                                                        32, 24)) == []
 
 
@@ -384,7 +384,7 @@ BAD_IMAGES = [
 @pytest.mark.parametrize("image, exc, words", BAD_IMAGES)
 def test_tracker_and_refinement_reject_images_they_cannot_read(image, exc, words):
     with pytest.raises(exc, match=words):
-        TagTracker().process(image)
+        TagTracker().detect(image)
     with pytest.raises(exc, match=words):
         vsp.AprilTagDetector().detect_roi(image, (0, 0, 8, 8))
     with pytest.raises(exc, match=words):
@@ -395,7 +395,7 @@ def test_tiny_and_odd_sized_frames_are_searched_without_crashing():
     tracker = TagTracker()
     for shape in [(1, 1), (1, 500), (500, 1), (3, 7), (17, 9), (64, 64)]:
         for fill in (0, 255):
-            d = tracker.process(np.full(shape, fill, np.uint8))
+            d = tracker.detect(np.full(shape, fill, np.uint8))
             assert d.ids.shape == (0,) and d.corners.shape == (0, 4, 2)
     noise = np.random.default_rng(0).integers(0, 256, (97, 131), dtype=np.uint8)
     assert vsp.refine_tag_corners(noise, [[10, 10], [60, 12], [58, 70], [12, 68]])[0].shape == (4, 2)

@@ -19,6 +19,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 import numpy as np
 
 from vsp.camera import CameraIntrinsics
+from vsp.control.registry import DEPTHS, INTERACTIONS, LAW_NAMES
 from vsp.geometry import pose_from_tu
 from vsp.target import TagSpec, TargetModel
 
@@ -231,14 +232,12 @@ class Scenario:
     """A whole run. See ``docs/scenario.md`` for every key."""
 
     name: str = field(default="unnamed", metadata=REQUIRED)
-    law: Literal["ibvs", "ibvs-lines", "pbvs", "hybrid", "hybrid-t", "planned"] = field(
-        default="ibvs", metadata=REQUIRED
-    )
+    law: str = field(default="ibvs", metadata={**REQUIRED, "choices": LAW_NAMES})
     gain: float = field(default=0.5, metadata=positive(required=True))
     max_iterations: int = field(default=1000, metadata=positive(required=True))
     tolerance_px: float = field(default=0.1, metadata=positive(required=True))
-    interaction: Literal["current", "desired", "mean"] = "current"
-    depth: Literal["true", "pose", "homography", "desired"] = "pose"
+    interaction: str = field(default="current", metadata={"choices": INTERACTIONS})
+    depth: str = field(default="pose", metadata={"choices": DEPTHS})
     reference_point: Union[Literal["centroid", "nearest_border"], int] = "centroid"
     features: Literal["rendered", "ideal"] = "rendered"
     out_of_view: Literal["stop", "continue"] = "stop"
@@ -356,6 +355,11 @@ def _convert(value: Any, tp: Any, key: str, meta: typing.Mapping[str, Any]) -> A
         _check_range(value, meta, key)
         return value
     if tp is str:
+        choices = meta.get("choices")
+        if choices is not None:  # a name from a registry (e.g. the laws of vsp.control.registry)
+            if not isinstance(value, str) or value not in choices:
+                raise ScenarioError(f"{key}: must be one of {' | '.join(map(repr, choices))}, got {value!r}")
+            return value
         if not isinstance(value, str) or not value:
             raise ScenarioError(f"{key}: must be a non-empty string, got {value!r}")
         return value

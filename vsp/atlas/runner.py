@@ -3,7 +3,7 @@
 It does what :class:`vsp.pipeline.loop.ServoLoop` does in ideal-feature mode (``features = "ideal"``), step for step:
 project the target with the true intrinsics from the true pose, add the seeded pixel noise, build an
 :class:`~vsp.features.observation.Observation` with the controller's intrinsics, call the law built by
-:func:`vsp.control.base.make_law`, and move the simulated camera by ``exp(v dt)``; but without frames, trackers,
+:func:`vsp.control.registry.make_law`, and move the simulated camera by ``exp(v dt)``; but without frames, trackers,
 recorders or wall-clock reads, and with the geometry inlined. Laws are never re-implemented here: every law in the
 registry runs as it is. ``tests/test_atlas.py`` checks that both give the same run.
 
@@ -24,7 +24,8 @@ from vsp.atlas.outcome import DIVERGED, INVALID_START, ITERATION_LIMIT, LOCAL_MI
 from vsp.atlas.sampling import SampledPose, sample_pose
 from vsp.atlas.sweep import Sweep, with_initial_pose
 from vsp.camera import CameraIntrinsics
-from vsp.control.base import Goal, make_law
+from vsp.control.base import Goal
+from vsp.control.registry import make_law
 from vsp.features.observation import Observation
 from vsp.geometry import pose_error
 from vsp.scenario import Scenario

@@ -208,11 +208,10 @@ def _merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
 
 
 def available_laws() -> list[str]:
-    """Names of the laws registered with :func:`vsp.control.base.register_law`."""
-    import vsp.control.base as base
-    import vsp.control.laws  # noqa: F401  (registers every law)
+    """Names of the laws of the registry (:mod:`vsp.control.registry`)."""
+    from vsp.control.registry import LAW_NAMES
 
-    return sorted(base._LAWS)
+    return sorted(LAW_NAMES)
 
 
 def _variants(

@@ -10,6 +10,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from vsp.control.registry import INTERACTIONS
 from vsp.replay.replay import ReplayResult, replay
 
 
@@ -47,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="desired image to teach the goal from (recordings of a camera or video source; default: "
                    "the rendered desired view, as simulated runs do)")
     p.add_argument("--law", default=None, help="what-if: another control law (e.g. ibvs, pbvs, hybrid)")
-    p.add_argument("--interaction", default=None, choices=("current", "desired", "mean"),
+    p.add_argument("--interaction", default=None, choices=INTERACTIONS,
                    help="what-if: the interaction matrix the law inverts")
     p.add_argument("--depth", default=None, help="what-if: depth source (true, pose, homography, desired)")
     p.add_argument("--gain", type=float, default=None, help="what-if: the law's gain lambda")

@@ -1,10 +1,11 @@
-"""The interface between the loop and the control laws."""
+"""The interface between the loop and the control laws: the goal, the command, the law protocols, and the
+servo step every law shares."""
 
 from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -111,42 +112,40 @@ class Command:
         return Command(np.zeros(6), np.asarray(error, dtype=float), condition_number, status, dict(extras))
 
 
-class ControlLaw(abc.ABC):
-    """A visual-servoing control law, called once per frame by the loop."""
+@runtime_checkable
+class ControlLaw(Protocol):
+    """The control-law stage: called once per frame by the per-frame step (``compute(Observation, t) -> Command``).
+
+    Laws built by the registry (:mod:`vsp.control.registry`) subclass it for its defaults (``name``, a no-op
+    ``reset``); any object with these members is a law.
+    """
 
     name: str = "law"
 
     @abc.abstractmethod
     def compute(self, obs: Observation, t: float) -> Command:
-        """The velocity to send for the features observed at time ``t`` (s since the start)."""
+        """The velocity to send for the features observed at time ``t`` (s since the start).
 
-    def reset(self) -> None:  # noqa: B027 (a no-op by default: laws without state need not override it)
-        """Forget state kept between frames."""
+        A geometry that admits no command raises :class:`~vsp.features.degenerate.DegenerateGeometry` (or returns a
+        ``"singular"`` :meth:`Command.stop`); other exceptions are errors.
+        """
 
-
-LawFactory = Callable[[Any, Goal], ControlLaw]
-_LAWS: dict[str, LawFactory] = {}
-
-
-def register_law(name: str) -> Callable[[LawFactory], LawFactory]:
-    """Decorator: register ``factory(scenario, goal) -> ControlLaw`` under the scenario's ``law`` name."""
-
-    def deco(factory: LawFactory) -> LawFactory:
-        _LAWS[name] = factory
-        return factory
-
-    return deco
+    def reset(self) -> None:
+        """Forget state kept between frames (nothing by default)."""
+        return None
 
 
-def make_law(scenario: Any, goal: Goal) -> ControlLaw:
-    """Build the law ``scenario.law`` names."""
-    import vsp.control.laws  # noqa: F401  (registers every law)
+@runtime_checkable
+class PlanningLaw(Protocol):
+    """A law that carries a plan (law ``planned``): what the recording shows of it."""
 
-    try:
-        factory = _LAWS[scenario.law]
-    except KeyError:
-        raise ValueError(f"law {scenario.law!r} is not implemented (available: {sorted(_LAWS)})") from None
-    return factory(scenario, goal)
+    def plan_record(self) -> dict[str, Any] | None:
+        """The plan as plain data (``vsp.Plan``), or None before planning."""
+        ...
+
+    def planned_image_paths(self) -> list[Array] | None:
+        """One pixel polyline per feature point (drawn on ``/camera/annotations``), or None before planning."""
+        ...
 
 
 def servo_command(

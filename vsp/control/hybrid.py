@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, servo_command
+from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, servo_command
 from vsp.control.pbvs import check_partial_pose_source, metric_scale
 from vsp.features.extended_point import extended_point_interaction_matrix
 from vsp.features.observation import Observation
@@ -98,6 +98,5 @@ class Hybrid(ControlLaw):
         return servo_command(self.interaction_matrix(ref, pp, Z), error, self.settings, **extras)
 
 
-@register_law("hybrid")
-def _make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> ControlLaw:
     return Hybrid(goal, ServoSettings.from_scenario(scenario), scenario.depth, scenario.reference_point)

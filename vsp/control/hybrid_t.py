@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import ControlLaw, Goal, ServoSettings, register_law
+from vsp.control.base import ControlLaw, Goal, ServoSettings
 from vsp.control.hybrid import Hybrid
 from vsp.control.pbvs import metric_scale
 from vsp.features.extended_point import rotation_block, translation_block
@@ -56,6 +56,5 @@ class HybridT(Hybrid):
         return np.vstack([translation_interaction_matrix(pp.cdRc), np.hstack([J_v / Z, J_w])])
 
 
-@register_law("hybrid-t")
-def _make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> ControlLaw:
     return HybridT(goal, ServoSettings.from_scenario(scenario), scenario.depth, scenario.reference_point)

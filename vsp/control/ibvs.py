@@ -18,21 +18,19 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, servo_command
+from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, servo_command
+from vsp.control.registry import DEPTHS, INTERACTIONS
 from vsp.features.observation import Observation
 from vsp.features.partial_pose import DegenerateGeometry, PartialPoseEstimator
 from vsp.features.points import point_interaction_matrix
 
-DEPTH_SOURCES = ("true", "pose", "homography", "desired")
-INTERACTION_CHOICES = ("current", "desired", "mean")
-
 
 def check_interaction_and_depth(interaction: str, depth: str) -> None:
     """Raise ValueError naming the option when ``interaction`` or ``depth`` is not one the IBVS laws know."""
-    if interaction not in INTERACTION_CHOICES:
+    if interaction not in INTERACTIONS:
         raise ValueError(f"interaction must be current, desired or mean, got {interaction!r}")
-    if depth not in DEPTH_SOURCES:
-        raise ValueError(f"depth must be one of {', '.join(DEPTH_SOURCES)}, got {depth!r}")
+    if depth not in DEPTHS:
+        raise ValueError(f"depth must be one of {', '.join(DEPTHS)}, got {depth!r}")
 
 
 class IBVSPoints(ControlLaw):
@@ -120,8 +118,7 @@ class _NonPositiveDepth(Exception):
         self.depths = depths
 
 
-@register_law("ibvs")
-def _make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> ControlLaw:
     return IBVSPoints(
         goal,
         interaction=scenario.interaction,

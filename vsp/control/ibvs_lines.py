@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, servo_command
+from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, servo_command
 from vsp.control.ibvs import check_interaction_and_depth
 from vsp.features.lines import line_error, line_interaction_matrix, line_parameters, plane_in_camera, target_edges
 from vsp.features.observation import Observation
@@ -112,6 +112,5 @@ class IBVSLines(ControlLaw):
         return servo_command(L, error, self.settings, lines=len(keep))
 
 
-@register_law("ibvs-lines")
-def _make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> ControlLaw:
     return IBVSLines(goal, ServoSettings.from_scenario(scenario), scenario.interaction, scenario.depth)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, servo_command
+from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, servo_command
 from vsp.features.observation import Observation
 from vsp.features.partial_pose import PARTIAL_POSE_SOURCES, DegenerateGeometry, PartialPose, PartialPoseEstimator
 from vsp.features.thetau import thetau_interaction_matrix
@@ -88,6 +88,5 @@ class PBVS(ControlLaw):
         return servo_command(self.interaction_matrix(pp), error, self.settings)
 
 
-@register_law("pbvs")
-def _make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> ControlLaw:
     return PBVS(goal, ServoSettings.from_scenario(scenario), scenario.depth)

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp.control.base import Command, ControlLaw, Goal, damped_pinv, register_law
+from vsp.control.base import Command, ControlLaw, Goal, damped_pinv
 from vsp.control.gain import saturate_velocity
 from vsp.features.observation import Observation
 from vsp.features.points import point_interaction_matrix
@@ -286,8 +286,7 @@ def _d_star(goal: Goal) -> float:
     return abs(float(goal.cdMo[:3, 2] @ goal.cdMo[:3, 3]))
 
 
-@register_law("planned")
-def _make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> ControlLaw:
     p = scenario.planning
     return PlannedIBVS(
         goal,

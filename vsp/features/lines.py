@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vsp.features.degenerate import DegenerateGeometry
 from vsp.target import TargetModel
 
 Array = NDArray[np.float64]
@@ -49,7 +50,7 @@ def line_parameters(p1: ArrayLike, p2: ArrayLike) -> Array:
     d = p2 - p1
     length = np.linalg.norm(d, axis=1)
     if np.any(length <= 0.0) or not np.all(np.isfinite(length)):
-        raise ValueError("a line needs two distinct, finite points")
+        raise DegenerateGeometry("a line needs two distinct, finite points")
     theta = np.arctan2(-d[:, 0], d[:, 1])
     rho = p1[:, 0] * np.cos(theta) + p1[:, 1] * np.sin(theta)
     return np.column_stack([rho, theta])
@@ -78,7 +79,7 @@ def line_interaction_matrix(lines: ArrayLike, plane: ArrayLike) -> Array:
     P = np.broadcast_to(np.asarray(plane, dtype=float), (len(s), 4))
     A, B, C, D = P.T
     if np.any(np.abs(D) < 1e-12):
-        raise ValueError("the lines' plane passes through the optical centre (D = 0)")
+        raise DegenerateGeometry("the lines' plane passes through the optical centre (D = 0)")
     rho, theta = s[:, 0], s[:, 1]
     co, si = np.cos(theta), np.sin(theta)
     l_rho = (A * rho * co + B * rho * si + C) / D

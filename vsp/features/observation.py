@@ -14,14 +14,11 @@ from numpy.typing import NDArray
 
 from vsp._core import estimate_pose
 from vsp.camera import CameraIntrinsics
+from vsp.features.degenerate import DegenerateGeometry
 from vsp.features.points import project_points
 from vsp.target import TargetModel
 
 Array = NDArray[np.float64]
-
-
-class DegenerateGeometry(ValueError):
-    """The measured points do not determine the 3-D data a law asked for (pose, homography, partial pose)."""
 
 
 @dataclass

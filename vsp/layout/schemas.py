@@ -48,8 +48,12 @@ def dataclass_schema(cls: Any, required: bool = True) -> dict[str, Any]:
     """The JSON schema of ``dataclasses.asdict`` of ``cls`` (tuples as arrays): every field, typed, and nothing
     else; ``required=False``: any subset of the fields (a partial table, as in replay overrides)."""
     hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    return _obj({n: _type_schema(hints[n], required) for n in names}, names if required else [])
+    fields = dataclasses.fields(cls)
+    properties = {}
+    for f in fields:
+        choices = f.metadata.get("choices")  # a name from a registry: one of these
+        properties[f.name] = {"enum": list(choices)} if choices is not None else _type_schema(hints[f.name], required)
+    return _obj(properties, [f.name for f in fields] if required else [])
 
 
 def _type_schema(tp: Any, required: bool) -> dict[str, Any]:

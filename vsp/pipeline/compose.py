@@ -19,11 +19,12 @@ from vsp.robot.base import Robot
 from vsp.robot.null import NullRobot
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario
-from vsp.source.base import FrameClock, FrameSource
+from vsp.source.base import FrameClock, FrameSource, source_clock
 from vsp.source.simulated import IdealSource, RenderedSource
 from vsp.source.synthetic import SyntheticCamera
 from vsp.target import TargetModel
 from vsp.tracker.apriltag import TagTracker
+from vsp.tracker.base import Tracker
 from vsp.tracker.ideal import IdealTracker
 
 
@@ -38,7 +39,7 @@ def build_camera(scenario: Scenario, target: TargetModel, supersample: int = 4) 
     )
 
 
-def build_tracker(scenario: Scenario, target: TargetModel) -> TagTracker | IdealTracker:
+def build_tracker(scenario: Scenario, target: TargetModel) -> Tracker:
     """The AprilTag tracker (rendered features) or the ideal projection (ideal features) of ``scenario``."""
     if scenario.features == "rendered":
         tr = scenario.tracker
@@ -53,7 +54,7 @@ def build_step(
     goal_image: np.ndarray | None = None,
     supersample: int = 4,
     *,
-    tracker: TagTracker | IdealTracker | None = None,
+    tracker: Tracker | None = None,
     camera: SyntheticCamera | None = None,
 ) -> ServoStep:
     """The per-frame step of ``scenario``: its tracker, the goal taught from the desired view (``goal_image``, or
@@ -138,7 +139,7 @@ def build_stages(
         robot = sim
     else:
         robot = robot if robot is not None else NullRobot()
-        clock = clock if clock is not None else getattr(source, "clock", None)
-    paced = realtime or bool(getattr(source, "live", False)) or (clock is not None and clock.realtime)
+        clock = clock if clock is not None else source_clock(source)
+    paced = realtime or source.live or (clock is not None and clock.realtime)
     now = clock.clock if clock is not None else time.perf_counter
     return Stages(camera=camera, robot=robot, source=source, owns_source=owns_source, paced=paced, now=now)

@@ -32,9 +32,9 @@ from vsp.pipeline.step import StepResult
 from vsp.pipeline.summary import RunStats, RunSummary, nan_to_none, percentiles, run_metadata
 from vsp.pipeline.tap import RecordingTap
 from vsp.recorder.writer import BackgroundWriter, RecorderError, WriterStats
-from vsp.robot.base import Robot
+from vsp.robot.base import Robot, TrackedRobot, robot_wMc
 from vsp.scenario import Scenario
-from vsp.source.base import FrameSource
+from vsp.source.base import FrameSource, idle_window
 from vsp.source.frame import Frame
 from vsp.target import TargetModel
 
@@ -169,11 +169,11 @@ class Driver:
     def run(self) -> RunSummary:
         """Drive the loop until the run ends. The robot is stopped and everything recorded so far is written,
         whatever ends the run (an exception included, re-raised after the recording is finished)."""
-        run = RunState(time_base_ns=time.time_ns() if getattr(self.source, "live", False) else 0)
+        run = RunState(time_base_ns=time.time_ns() if self.source.live else 0)
         writer = None
         if self.tap is not None:
-            self.tap.recorder.prepare(self.tap.topics(bool(getattr(self.source, "simulated", False))))
-            idle = getattr(self.source, "idle", None) or getattr(getattr(self.source, "clock", None), "idle", None)
+            self.tap.recorder.prepare(self.tap.topics(self.source.simulated))
+            idle = idle_window(self.source)
             writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle if self.paced else None)
             self.tap.submit_header(writer, run.time_base_ns, self._metadata())
         with interpreter_settings(fast_switch=writer is not None or self.paced, freeze=self.paced):
@@ -190,15 +190,14 @@ class Driver:
         return self._finish(run, writer, failing=False)
 
     def _rate_hz(self) -> float:
-        return float(getattr(self.source, "rate_hz", self.scenario.camera.rate_hz))
+        return float(self.source.rate_hz)
 
     def _metadata(self) -> dict[str, str]:
-        live = bool(getattr(self.source, "live", False))
-        return run_metadata(type(self.source).__name__, self.paced, live, self._rate_hz())
+        return run_metadata(type(self.source).__name__, self.paced, self.source.live, self._rate_hz())
 
     def _loop(self, run: RunState, writer: BackgroundWriter | None) -> None:
         s = self.scenario
-        source_rate = float(getattr(self.source, "rate_hz", math.nan))
+        source_rate = float(self.source.rate_hz)
         dt = 1.0 / source_rate if math.isfinite(source_rate) and source_rate > 0 else s.dt  # the frame period
         perf = self.now
         true_intrinsics = s.camera.intrinsics
@@ -229,7 +228,7 @@ class Driver:
                 run.first_index = frame.index
             last_index = frame.index
             run.last_frame = frame
-            wMc = getattr(self.robot, "wMc", None)  # camera pose at capture, before the command moves it
+            wMc = robot_wMc(self.robot)  # camera pose at capture, before the command moves it
             step = self.process(frame)
             run.stats.observe_step(step)
             run.iterations += 1
@@ -320,7 +319,7 @@ class Driver:
             final_translation_error_m=t_err,
             final_rotation_error_deg=r_err,
             min_border_margin_px=stats.min_margin,
-            camera_path_length_m=float(getattr(self.robot, "path_length_m", math.nan)),
+            camera_path_length_m=self.robot.path_length_m if isinstance(self.robot, TrackedRobot) else math.nan,
             max_target_distance_m=stats.max_dist,
             min_target_distance_m=stats.min_dist,
             loop_rate_hz=run.iterations / wall if wall > 0 else math.nan,

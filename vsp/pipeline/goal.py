@@ -11,17 +11,20 @@ from vsp.scenario import Scenario
 from vsp.source.frame import Frame
 from vsp.source.synthetic import SyntheticCamera
 from vsp.target import TargetModel
-from vsp.tracker.apriltag import TagTracker
-from vsp.tracker.ideal import IdealTracker
+from vsp.tracker.base import Tracker
 
 
 class TargetLost(ValueError):
     """The desired image shows no usable target (a scenario problem: the message says what the view shows)."""
 
 
+class GoalImageRefused(ValueError):
+    """A goal image given where the features are not measured in images (ideal features)."""
+
+
 def teach_goal(
     scenario: Scenario,
-    tracker: TagTracker | IdealTracker,
+    tracker: Tracker,
     camera: SyntheticCamera | None,
     goal_image: np.ndarray | None = None,
     *,
@@ -38,18 +41,24 @@ def teach_goal(
     ------
     TargetLost
         The desired view does not show every tag of the target.
+    GoalImageRefused
+        ``goal_image`` with ideal features (the ideal tracker reads no image).
     """
     target = target if target is not None else scenario.target.model
     cdMo = scenario.pose.desired.cMo
     if goal_image is not None:
-        detections = tracker.process(np.ascontiguousarray(goal_image))  # type: ignore[arg-type]
+        if scenario.features != "rendered":
+            raise GoalImageRefused(
+                'a goal image was given, but features = "ideal" reads no image: the goal is the exact projection '
+                "of pose.desired (give no goal image, or use a rendered scenario or recording)"
+            )
+        detections = tracker.process(Frame(-1, 0.0, np.ascontiguousarray(goal_image), None))
         tracker.reset()
     elif camera is not None:
-        frame = Frame(-1, 0.0, camera.render(cdMo), cdMo)
-        detections = tracker.process(frame.image)  # type: ignore[arg-type]
+        detections = tracker.process(Frame(-1, 0.0, camera.render(cdMo), cdMo))
         tracker.reset()
     else:
-        detections = tracker.process(Frame(-1, 0.0, None, cdMo))  # type: ignore[arg-type]
+        detections = tracker.process(Frame(-1, 0.0, None, cdMo))
     indices, uv = detections.model_points(target)
     if len(indices) != len(target.points):
         seen = sorted({int(i) for i in detections.ids} & set(target.ids))

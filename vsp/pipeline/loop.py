@@ -28,8 +28,7 @@ from vsp.robot.base import Robot
 from vsp.scenario import Scenario
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.frame import Frame
-from vsp.tracker.apriltag import TagTracker
-from vsp.tracker.ideal import IdealTracker
+from vsp.tracker.base import Tracker
 
 __all__ = [
     "STAGES", "RunSummary", "ServoLoop", "StepResult", "StopRequest", "TargetLost", "percentiles", "run_scenario",
@@ -124,11 +123,11 @@ class ServoLoop:
         return self.step.law
 
     @property
-    def tracker(self) -> TagTracker | IdealTracker:
+    def tracker(self) -> Tracker:
         return self.step.tracker
 
     @tracker.setter
-    def tracker(self, tracker: TagTracker | IdealTracker) -> None:
+    def tracker(self, tracker: Tracker) -> None:
         self.step.tracker = tracker
 
     def process(self, frame: Frame) -> StepResult:

@@ -15,13 +15,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, make_law
+from vsp.control.base import Command, ControlLaw, Goal
+from vsp.control.registry import make_law
+from vsp.features.degenerate import DegenerateGeometry
 from vsp.features.observation import Observation
 from vsp.scenario import Scenario
 from vsp.source.frame import Frame
 from vsp.source.occlusion import Occlusion
-from vsp.tracker.apriltag import Detections, TagTracker
-from vsp.tracker.ideal import IdealTracker
+from vsp.tracker.base import Tracker
+from vsp.tracker.detections import Detections
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +91,7 @@ class ServoStep:
     """
 
     def __init__(
-        self, scenario: Scenario, tracker: TagTracker | IdealTracker, goal: Goal, law: ControlLaw | None = None
+        self, scenario: Scenario, tracker: Tracker, goal: Goal, law: ControlLaw | None = None
     ) -> None:
         self.scenario = scenario
         self.tracker = tracker
@@ -122,12 +124,10 @@ class ServoStep:
         t1 = time.perf_counter()
         occlusion = self._occlusion
         left_view = False
-        if frame.image is not None:
-            if occlusion is not None:
-                frame = occlusion.apply(frame)  # the tracker (and the recording) see the occluded frame
-            detections = self.tracker.process(frame.image)  # type: ignore[arg-type]
-        else:
-            detections = self.tracker.process(frame)  # type: ignore[arg-type]
+        if frame.image is not None and occlusion is not None:
+            frame = occlusion.apply(frame)  # the tracker (and the recording) see the occluded frame
+        detections = self.tracker.process(frame)
+        if frame.image is None:
             # out_of_view = "stop": a tag that left the image (not one hidden by an occluder) stops the servo.
             if s.out_of_view == "stop":
                 left_view = len(detections.model_points(self.target)[0]) < len(self.target.points)
@@ -185,14 +185,15 @@ class ServoStep:
         )
 
     def compute(self, obs: Observation, t: float) -> Command:
-        """The law's command, or a ``"singular"`` stop (zero velocity) when the law refuses this geometry with a
-        ValueError (degenerate points, numpy's LinAlgError) or returns a non-finite velocity or error: whatever the
-        numbers, the robot never receives nan or inf. Other exceptions (bugs) end the run with status "error".
+        """The law's command, or a ``"singular"`` stop (zero velocity) when the law finds this geometry degenerate
+        (:class:`~vsp.features.degenerate.DegenerateGeometry`, or numpy's ``LinAlgError``) or returns a non-finite
+        velocity or error: whatever the numbers, the robot never receives nan or inf. Any other exception (a law
+        refusing its input, or a bug) propagates: the run ends with status "error" and the exception's message.
         """
         try:
             cmd = self.law.compute(obs, t)
-        except ValueError as e:  # numpy's LinAlgError and DegenerateGeometry are ValueErrors
-            log.debug("law %s failed at t = %.3f s: %s", self.law.name, t, e)
+        except (DegenerateGeometry, np.linalg.LinAlgError) as e:
+            log.debug("law %s found the geometry degenerate at t = %.3f s: %s", self.law.name, t, e)
             return Command.stop(np.zeros(0), "singular", reason=f"{self.law.name}: {type(e).__name__}: {e}")
         if cmd.status == "ok" and not (np.all(np.isfinite(cmd.velocity)) and np.all(np.isfinite(cmd.error))):
             return Command.stop(np.zeros(0), "singular", cmd.condition_number, reason="non-finite velocity or error")

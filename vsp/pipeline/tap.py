@@ -14,7 +14,7 @@ from typing import Iterator
 import numpy as np
 
 from vsp import __version__
-from vsp.control.base import ControlLaw, Goal
+from vsp.control.base import ControlLaw, Goal, PlanningLaw
 from vsp.layout import payloads, topics
 from vsp.pipeline.step import StepResult
 from vsp.pipeline.summary import RunSummary
@@ -61,7 +61,7 @@ class RecordingTap:
             names.append(topics.IMAGE)
         if simulated_source:
             names += [topics.TF_CAMERA, topics.TF_TARGET]
-        if callable(getattr(self.law, "plan_record", None)):
+        if isinstance(self.law, PlanningLaw):
             names += [topics.PLAN, topics.TRACKING]
         return names
 
@@ -100,11 +100,11 @@ class RecordingTap:
         frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
         cam, goal, law_name = self.calibration, self.goal, self.law.name
         velocity, error_px, outcome = step.velocity, step.error_px, step.outcome
-        planned_fn = getattr(self.law, "planned_image_paths", None)
-        planned = planned_fn() if callable(planned_fn) else None
-        plan_fn = getattr(self.law, "plan_record", None)
-        plan_msg = plan_fn() if callable(plan_fn) and not self._plan_recorded else None
-        self._plan_recorded = self._plan_recorded or plan_msg is not None
+        planned, plan_msg = None, None
+        if isinstance(self.law, PlanningLaw):
+            planned = self.law.planned_image_paths()
+            plan_msg = self.law.plan_record() if not self._plan_recorded else None
+            self._plan_recorded = self._plan_recorded or plan_msg is not None
         tracking = cmd.extras.get("tracking")
         queue_frames = writer.queued_frames()
 

@@ -149,5 +149,6 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         from vsp.reproduce import plots
 
         res.figures.append(plots.path_planning(runs, reruns,
-                                               figures / f"claim6-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+                                               figures / f"claim6-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png",
+                                               plan_pixels=plan_pixels))
     return res

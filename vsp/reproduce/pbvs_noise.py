@@ -84,7 +84,7 @@ def static_scatter(scenario: Scenario, level: float, draws: int, seed: int = 0) 
             camera = SyntheticCamera(cam, scenario.target.model, image_noise_std=level, seed=seed * 1000 + k)
             tracker = TagTracker(scenario.target.family, tr.quad_decimate, tr.quad_sigma, tr.threads,
                                  tr.refine_edges, tr.decode_sharpening)
-            idx, uv = tracker.process(camera.render(cMo)).model_points(scenario.target.model)
+            idx, uv = tracker.detect(camera.render(cMo)).model_points(scenario.target.model)
             if len(idx) < 4:
                 continue
             M, _ = estimate_pose(P[idx], uv, cam.px, cam.py, cam.u0, cam.v0)
@@ -207,5 +207,6 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         from vsp.reproduce import plots
 
         res.figures.append(plots.pbvs_noise(base, paths, statics, levels, unit,
-                                            figures / f"claim3-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+                                            figures / f"claim3-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png",
+                                            scatter_from=scatter_from))
     return res

@@ -6,7 +6,7 @@ Built from the panels of :mod:`vsp.reproduce.figures`; nothing here measures or 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -14,9 +14,15 @@ from vsp.reproduce import figures as F
 from vsp.reproduce.runs import RecordedRun
 
 
-def rotation180(runs: Mapping[str, RecordedRun], unbounded: RecordedRun, path: Path) -> Path:
-    """Claim 1: image planes of the four laws (top) and what each does over time (bottom)."""
-    from vsp.reproduce.rotation180 import line_errors
+def rotation180(
+    runs: Mapping[str, RecordedRun],
+    unbounded: RecordedRun,
+    path: Path,
+    *,
+    line_errors: Callable[[RecordedRun], tuple[np.ndarray, np.ndarray]],
+) -> Path:
+    """Claim 1: image planes of the four laws (top) and what each does over time (bottom); ``line_errors``: the
+    claim's (rho, theta) errors of a run."""
 
     fig = F.new_figure(18.0, 8.5)
     names = list(runs)
@@ -106,10 +112,10 @@ def local_minimum(runs: Mapping[str, RecordedRun], equilibrium: Any, path: Path)
 
 
 def pbvs_noise(scenario: Any, paths: Mapping[str, Mapping[float, np.ndarray]], statics: Mapping[float, Any],
-               levels: Sequence[float], unit: str, path: Path) -> Path:
+               levels: Sequence[float], unit: str, path: Path, *,
+               scatter_from: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> Path:
     """Claim 3: camera paths (target frame, side views) of every seeded PBVS run per noise level, and the scatter
-    of paths and of the static pose estimate against the noise level."""
-    from vsp.reproduce.pbvs_noise import scatter_from
+    of paths and of the static pose estimate against the noise level (``scatter_from``: the claim's measure)."""
 
     n = len(levels)
     fig = F.new_figure(4.2 * n + 5.0, 8.0)
@@ -176,10 +182,17 @@ def calibration(runs: Mapping[str, RecordedRun], reference_path: Any, path: Path
     return F.save(fig, path)
 
 
-def stability(res: Any, path: Path) -> Path:
+def stability(
+    res: Any,
+    path: Path,
+    *,
+    d_star_ratio_interval: Callable[[float], tuple[float, float]],
+    paper: tuple[float, float, tuple[float, float]],
+) -> Path:
     """Claim 5: the d^*/d* bounds against tau (as seed 003's Fig. 2), with the paper's example; the sweep's
-    convergence rate against nu with the intervals shaded."""
-    from vsp.reproduce.stability import PAPER_D_CM, PAPER_INTERVAL_CM, PAPER_TAU, d_star_ratio_interval
+    convergence rate against nu with the intervals shaded. ``d_star_ratio_interval``: the claim's bounds at a tau;
+    ``paper``: the paper's example (tau, d in cm, the interval in cm)."""
+    PAPER_TAU, PAPER_D_CM, PAPER_INTERVAL_CM = paper
 
     fig = F.new_figure(15.0, 5.8)
     ax = fig.add_subplot(1, 2, 1)
@@ -221,10 +234,10 @@ def stability(res: Any, path: Path) -> Path:
     return F.save(fig, path)
 
 
-def path_planning(runs: Mapping[str, RecordedRun], reruns: Mapping[str, RecordedRun], path: Path) -> Path:
+def path_planning(runs: Mapping[str, RecordedRun], reruns: Mapping[str, RecordedRun], path: Path, *,
+                  plan_pixels: Callable[[RecordedRun], np.ndarray]) -> Path:
     """Claim 6: image planes of IBVS, PBVS (out-of-view continued when available) and the planned laws (plans
-    dashed), the planned law's velocities, the camera paths in 3-D."""
-    from vsp.reproduce.path_planning import plan_pixels
+    dashed, ``plan_pixels`` of a run), the planned law's velocities, the camera paths in 3-D."""
 
     fig = F.new_figure(20.0, 10.0)
     gs = fig.add_gridspec(2, 4, width_ratios=(1.0, 1.0, 1.0, 1.25))
@@ -251,9 +264,11 @@ def path_planning(runs: Mapping[str, RecordedRun], reruns: Mapping[str, Recorded
     return F.save(fig, path)
 
 
-def straight_path(runs: Mapping[str, RecordedRun], path: Path) -> Path:
+def straight_path(runs: Mapping[str, RecordedRun], path: Path, *,
+                  nearest_border_corners: Callable[[RecordedRun], np.ndarray]) -> Path:
     """Claim 7: image planes of hybrid-t (nearest border, centroid) and PBVS from the same start, their camera
-    paths in 3-D, and the nearest-border run's velocity (jumps where the reference point changes)."""
+    paths in 3-D, and the nearest-border run's velocity (jumps where the reference point changes, the corner
+    ``nearest_border_corners`` of the run)."""
     fig = F.new_figure(19.0, 9.5)
     gs = fig.add_gridspec(2, 4, width_ratios=(1.0, 1.0, 1.0, 1.2))
     titles = {"nearest-border": "hybrid-t, point nearest the border", "centroid": "hybrid-t, centroid",
@@ -263,8 +278,6 @@ def straight_path(runs: Mapping[str, RecordedRun], path: Path) -> Path:
                       legend=(j == 0))
     nb = runs["nearest-border"]
     F.velocity_panel(fig.add_subplot(gs[1, 0:2]), nb, "hybrid-t, nearest border: velocity (m/s, rad/s)")
-    from vsp.reproduce.straight_path import nearest_border_corners
-
     ax = fig.add_subplot(gs[1, 2])
     ax.step(nb.rec.frame, nearest_border_corners(nb), where="post", lw=0.8)
     ax.set_yticks(range(nb.rec.n_points))

@@ -54,7 +54,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.rotation180(runs, unbounded, figures / f"claim1-{SLUG}{_suffix(mode)}.png"))
+        res.figures.append(plots.rotation180(runs, unbounded, figures / f"claim1-{SLUG}{_suffix(mode)}.png",
+                                             line_errors=line_errors))
     return res
 
 

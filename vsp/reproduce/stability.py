@@ -286,5 +286,7 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     if figures is not None and mode == "ideal":
         from vsp.reproduce import plots
 
-        res.figures.append(plots.stability(res, figures / f"claim5-{SLUG}.png"))
+        res.figures.append(plots.stability(res, figures / f"claim5-{SLUG}.png",
+                                           d_star_ratio_interval=d_star_ratio_interval,
+                                           paper=(PAPER_TAU, PAPER_D_CM, PAPER_INTERVAL_CM)))
     return res

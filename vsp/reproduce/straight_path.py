@@ -155,5 +155,6 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         from vsp.reproduce import plots
 
         res.figures.append(plots.straight_path(runs,
-                                               figures / f"claim7-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+                                               figures / f"claim7-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png",
+                                               nearest_border_corners=nearest_border_corners))
     return res

@@ -39,3 +39,18 @@ class Robot(Protocol):
     def target_pose(self) -> NDArray[np.float64] | None: ...
 
     def stop(self) -> None: ...
+
+
+@runtime_checkable
+class TrackedRobot(Robot, Protocol):
+    """A robot that knows where its camera went (the simulated one): ``wMc``, the camera pose in a fixed world
+    frame before the next command moves it (None when unknown); ``path_length_m``, the distance the camera has
+    travelled (nan when unknown)."""
+
+    wMc: NDArray[np.float64] | None
+    path_length_m: float
+
+
+def robot_wMc(robot: Robot) -> NDArray[np.float64] | None:
+    """The camera pose of ``robot`` in its world frame when it knows it (a :class:`TrackedRobot`), else None."""
+    return robot.wMc if isinstance(robot, TrackedRobot) else None

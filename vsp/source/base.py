@@ -43,6 +43,33 @@ class FrameSource(Protocol):
         ...
 
 
+@runtime_checkable
+class ClockedSource(FrameSource, Protocol):
+    """A source whose frames a :class:`FrameClock` paces (the simulated camera, a video file, an image folder)."""
+
+    clock: FrameClock
+
+
+@runtime_checkable
+class IdleSource(FrameSource, Protocol):
+    """A source that says when the loop waits for its next frame (a live camera)."""
+
+    idle: IdleWindow
+
+
+def source_clock(source: FrameSource) -> FrameClock | None:
+    """The clock pacing ``source``, when it has one."""
+    return source.clock if isinstance(source, ClockedSource) else None
+
+
+def idle_window(source: FrameSource) -> IdleWindow | None:
+    """The window in which the loop waits for the next frame of ``source`` (None: the source does not say)."""
+    if isinstance(source, IdleSource):
+        return source.idle
+    clock = source_clock(source)
+    return clock.idle if clock is not None else None
+
+
 class IdleWindow:
     """When the loop is idle, waiting for its next frame, and until when.
 

@@ -8,7 +8,7 @@ from vsp.camera import CameraIntrinsics
 from vsp.features.points import project_points
 from vsp.source.frame import Frame
 from vsp.target import TargetModel
-from vsp.tracker.apriltag import Detections
+from vsp.tracker.detections import Detections
 
 
 class IdealTracker:
