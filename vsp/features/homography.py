@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vsp._core import decompose_homography, estimate_homography
 from vsp.camera import CameraIntrinsics
 
 Array = NDArray[np.float64]
@@ -139,6 +138,8 @@ class HomographyDecomposition:
         reference_normal:
             (3,) expected ``n_star``; the physical solution closest to it is selected.
         """
+        from vsp._core import decompose_homography  # native, loaded at first use
+
         Hn, sols, pure = decompose_homography(
             np.asarray(H, dtype=float), x_star, x, None if reference_normal is None else np.asarray(reference_normal)
         )
@@ -172,6 +173,8 @@ class HomographyDecomposition:
         seed:
             Seed of RANSAC's sampling (results are deterministic for a given seed).
         """
+        from vsp._core import estimate_homography  # native, loaded at first use
+
         G, inliers = estimate_homography(
             p_star, p, method="ransac" if robust else "dlt", threshold=threshold_px, seed=seed
         )

@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp._core import estimate_pose
 from vsp.camera import CameraIntrinsics
 from vsp.features.degenerate import DegenerateGeometry
 from vsp.features.points import project_points
@@ -69,6 +68,8 @@ class Observation:
         Raises :class:`DegenerateGeometry` when the estimation fails.
         """
         if "cMo" not in self._cache:
+            from vsp._core import estimate_pose  # native (vpPose), loaded at first use
+
             cam = self.intrinsics
             try:
                 cMo, residual = estimate_pose(self.points_o, self.uv, cam.px, cam.py, cam.u0, cam.v0)

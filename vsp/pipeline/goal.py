@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsp._core import estimate_pose
 from vsp.control.base import Goal, desired_depth_estimates
 from vsp.features.points import project_points
 from vsp.scenario import Scenario
@@ -67,6 +66,8 @@ def teach_goal(
             f"(seen: {seen or 'none'}){_desired_view_hint(scenario, goal_image is not None)}"
         )
     cam = scenario.camera.intrinsics.scaled(scenario.errors.intrinsics_factor)
+    from vsp._core import estimate_pose  # native (vpPose), loaded at first use
+
     cdMo_est, _ = estimate_pose(target.points, uv, cam.px, cam.py, cam.u0, cam.v0)
     Z_star, d_star = desired_depth_estimates(cdMo, target, scenario.errors.depth_factor)
     return Goal(

@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp._core import estimate_pose
 from vsp.features.points import project_points
 from vsp.geometry import inverse, pose_error
 from vsp.reproduce.result import ClaimResult
@@ -64,6 +63,8 @@ class StaticScatter:
 def static_scatter(scenario: Scenario, level: float, draws: int, seed: int = 0) -> StaticScatter:
     """Scatter of the pose estimated at the initial view: ``level`` px of Gaussian noise on the corners (ideal mode)
     or grey levels on the rendered image (rendered mode), ``draws`` repetitions."""
+    from vsp._core import estimate_pose  # native (vpPose), loaded at first use
+
     cMo = scenario.pose.initial.cMo
     cam = scenario.camera.intrinsics
     P = scenario.target.model.points

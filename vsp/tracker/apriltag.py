@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp._core import TagTrackerCore
 from vsp.source.frame import Frame
 from vsp.tracker.detections import Detections
 
@@ -78,6 +77,8 @@ class TagTracker:
             if not roi_decimate_code >= 1.0:
                 raise ValueError(f"roi_quad_decimate must be 'auto', None or a number >= 1, got {roi_quad_decimate}")
         self.family = family
+        from vsp._core import TagTrackerCore  # native (ViSP's AprilTag detector), loaded at first use
+
         self._core = TagTrackerCore(
             family=family,
             quad_decimate=quad_decimate,
