@@ -30,8 +30,8 @@ from vsp.geometry import pose_error
 from vsp.layout.schemas import STAGES
 from vsp.pipeline.step import StepResult
 from vsp.pipeline.summary import RunStats, RunSummary, nan_to_none, percentiles, run_metadata
-from vsp.pipeline.tap import RecordingTap
-from vsp.recorder.writer import BackgroundWriter, RecorderError, WriterStats
+from vsp.recorder.base import RecordingTap
+from vsp.recorder.writer import RecorderError, WriterStats
 from vsp.robot.base import Robot, TrackedRobot, robot_wMc
 from vsp.scenario import Scenario
 from vsp.source.base import FrameSource, idle_window
@@ -130,8 +130,8 @@ class Driver:
     owns_source:
         Close the source when the run ends.
     tap:
-        Where the frames' messages go (None: not recorded).
-    max_duration_s, stop_request, queue_frames, queue_bytes:
+        Where the run's records go (:class:`~vsp.recorder.base.RecordingTap`; None: not recorded).
+    max_duration_s, stop_request:
         As :class:`~vsp.pipeline.loop.ServoLoop` takes them.
     """
 
@@ -149,8 +149,6 @@ class Driver:
         tap: RecordingTap | None = None,
         max_duration_s: float | None = None,
         stop_request: StopRequest | None = None,
-        queue_frames: int = 256,
-        queue_bytes: int = 256 << 20,
     ) -> None:
         self.scenario = scenario
         self.process = process
@@ -163,31 +161,26 @@ class Driver:
         self.tap = tap
         self.max_duration_s = max_duration_s
         self.stop_request = stop_request
-        self.queue_frames = queue_frames
-        self.queue_bytes = queue_bytes
 
     def run(self) -> RunSummary:
         """Drive the loop until the run ends. The robot is stopped and everything recorded so far is written,
         whatever ends the run (an exception included, re-raised after the recording is finished)."""
         run = RunState(time_base_ns=time.time_ns() if self.source.live else 0)
-        writer = None
         if self.tap is not None:
-            self.tap.recorder.prepare(self.tap.topics(self.source.simulated))
-            idle = idle_window(self.source)
-            writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle if self.paced else None)
-            self.tap.submit_header(writer, run.time_base_ns, self._metadata())
-        with interpreter_settings(fast_switch=writer is not None or self.paced, freeze=self.paced):
+            idle = idle_window(self.source) if self.paced else None
+            self.tap.start(self.source.simulated, run.time_base_ns, self._metadata(), idle)
+        with interpreter_settings(fast_switch=self.tap is not None or self.paced, freeze=self.paced):
             try:
-                self._loop(run, writer)
+                self._loop(run)
             except BaseException as e:
                 run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
                 run.reason = f"{type(e).__name__}: {e}"
                 try:
-                    self._finish(run, writer, failing=True)
+                    self._finish(run, failing=True)
                 except BaseException as e2:  # the original error matters more
                     log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
                 raise
-        return self._finish(run, writer, failing=False)
+        return self._finish(run, failing=False)
 
     def _rate_hz(self) -> float:
         return float(self.source.rate_hz)
@@ -195,7 +188,7 @@ class Driver:
     def _metadata(self) -> dict[str, str]:
         return run_metadata(type(self.source).__name__, self.paced, self.source.live, self._rate_hz())
 
-    def _loop(self, run: RunState, writer: BackgroundWriter | None) -> None:
+    def _loop(self, run: RunState) -> None:
         s = self.scenario
         source_rate = float(self.source.rate_hz)
         dt = 1.0 / source_rate if math.isfinite(source_rate) and source_rate > 0 else s.dt  # the frame period
@@ -244,11 +237,9 @@ class Driver:
             if run.t_cmd_first is None:
                 run.t_cmd_first = t_cmd
             run.t_cmd_last = t_cmd
-            if writer is not None and self.tap is not None:
+            if self.tap is not None:
                 t_ns = run.time_base_ns + int(round(frame.t * 1e9))
-                stages["record"] = self.tap.submit_frame(
-                    writer, t_ns, step, wMc, dropped_before, run.dropped, latency_ms, stages
-                )
+                stages["record"] = self.tap.frame(t_ns, step, wMc, dropped_before, run.dropped, latency_ms, stages)
             else:
                 stages["record"] = 0.0
             run.latency_ms.append(latency_ms)
@@ -266,7 +257,7 @@ class Driver:
                     return
         run.status, run.reason = "max_iterations", ""
 
-    def _finish(self, run: RunState, writer: BackgroundWriter | None, failing: bool) -> RunSummary:
+    def _finish(self, run: RunState, failing: bool) -> RunSummary:
         """Stop the robot, drain the writer, write the summary; raise what went wrong unless already failing."""
         errors: list[BaseException] = []
         try:
@@ -280,17 +271,14 @@ class Driver:
                 self.source.close()
             except Exception as e:
                 log.error("closing the frame source failed: %s", e)
-        writer_stats = None
-        if writer is not None:
-            writer.close(raise_errors=False)
-            writer_stats = writer.stats
-            if writer.error is not None:
-                errors.append(RecorderError(f"recording failed: {writer.error}"))
+        writer_stats, failed = self.tap.drain() if self.tap is not None else (None, None)
+        if failed is not None:
+            errors.append(RecorderError(f"recording failed: {failed}"))
         summary = self._summary(run, writer_stats)
-        if self.tap is not None and (writer is None or writer.error is None):
+        if self.tap is not None and failed is None:
             try:
                 t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
-                self.tap.write_summary(t_ns, summary, writer_stats)
+                self.tap.finish(t_ns, summary, writer_stats)
             except Exception as e:
                 log.error("writing the summary failed: %s", e)
                 errors.append(e)
@@ -311,7 +299,7 @@ class Driver:
         captured = run.last_frame.index - run.first_index + 1 if run.last_frame is not None else 0
         latency = percentiles(run.latency_ms)
         latency.pop("mean")
-        path = self.tap.recorder.path if self.tap is not None else None
+        path = self.tap.path if self.tap is not None else None
         return RunSummary(
             status=run.status,
             iterations=run.iterations,

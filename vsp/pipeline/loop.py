@@ -141,11 +141,16 @@ class ServoLoop:
         """Drive the loop until the run ends (see :mod:`vsp.pipeline.driver`): acquire (paced in real time),
         :meth:`process`, send to the robot, record. The robot is stopped and everything recorded so far is written,
         whatever ends the run (an exception included, re-raised after the recording is finished)."""
-        tap = RecordingTap(self.recorder, self.scenario, self.goal, self.law) if self.recorder is not None else None
+        tap = None
+        if self.recorder is not None:
+            tap = RecordingTap(
+                self.recorder, self.scenario, self.goal, self.law, queue_frames=self.queue_frames,
+                queue_bytes=self.queue_bytes,
+            )
         driver = Driver(
             self.scenario, self.process, self.source, self.robot, target=self.target, now=self._now,
             paced=self.paced, owns_source=self._owns_source, tap=tap, max_duration_s=self.max_duration_s,
-            stop_request=self.stop_request, queue_frames=self.queue_frames, queue_bytes=self.queue_bytes,
+            stop_request=self.stop_request,
         )
         return driver.run()
 

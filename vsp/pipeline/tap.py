@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+from pathlib import Path
 from typing import Iterator
 
 import numpy as np
@@ -21,6 +22,7 @@ from vsp.pipeline.summary import RunSummary
 from vsp.recorder import Recorder
 from vsp.recorder.writer import BackgroundWriter, WriterStats
 from vsp.scenario import Scenario
+from vsp.source.base import IdleWindow
 
 log = logging.getLogger(__name__)
 
@@ -45,13 +47,62 @@ class RecordingTap:
         What the run servoes to and with (the goal's desired pixels and the law's plan are recorded).
     """
 
-    def __init__(self, recorder: Recorder, scenario: Scenario, goal: Goal, law: ControlLaw) -> None:
+    def __init__(
+        self,
+        recorder: Recorder,
+        scenario: Scenario,
+        goal: Goal,
+        law: ControlLaw,
+        *,
+        queue_frames: int = 256,
+        queue_bytes: int = 256 << 20,
+    ) -> None:
         self.recorder = recorder
         self.scenario = scenario
         self.goal = goal
         self.law = law
         self.calibration = scenario.camera.intrinsics  # the true intrinsics
+        self.queue_frames = queue_frames
+        self.queue_bytes = queue_bytes
+        self.writer: BackgroundWriter | None = None
         self._plan_recorded = False  # law "planned": its plan goes into the recording once
+
+    # -- the RecordingTap protocol (vsp.recorder.base) ---------------------------------------------------------------
+    @property
+    def path(self) -> Path | None:
+        return self.recorder.path
+
+    def start(self, simulated_source: bool, t0_ns: int, metadata: dict[str, str], idle: IdleWindow | None) -> None:
+        """Register the run's topics, start the writer thread and queue the header."""
+        self.recorder.prepare(self.topics(simulated_source))
+        self.writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle)
+        self.submit_header(self.writer, t0_ns, metadata)
+
+    def frame(
+        self,
+        t_ns: int,
+        step: StepResult,
+        wMc: np.ndarray | None,
+        dropped_before: int,
+        dropped_total: int,
+        latency_ms: float,
+        stages: dict[str, float],
+    ) -> float:
+        """Queue one frame's messages (see :meth:`submit_frame`)."""
+        assert self.writer is not None, "start() first"
+        return self.submit_frame(self.writer, t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages)
+
+    def drain(self) -> tuple[WriterStats | None, BaseException | None]:
+        """Wait for the writer thread to write everything queued; its statistics and its error."""
+        if self.writer is None:
+            return None, None
+        self.writer.close(raise_errors=False)
+        return self.writer.stats, self.writer.error
+
+    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
+        self.write_summary(t_ns, summary, writer_stats)
+
+    # -- the MCAP messages -------------------------------------------------------------------------------------------
 
     def topics(self, simulated_source: bool) -> list[str]:
         """The topics this run writes (registered before the first frame)."""
