@@ -170,8 +170,15 @@ def test_a_programming_error_in_a_law_is_an_error_not_a_singular_stop(tmp_path):
 
     path = tmp_path / "bug.mcap"
     original = ibvs.IBVSPoints.compute
+    calls = {"n": 0}
+
+    def buggy_from_the_third_frame(self, obs, t):  # type: ignore[no-untyped-def]
+        # frames 0 and 1 are recorded first: a run failing before its first frame leaves no file (issue 16)
+        calls["n"] += 1
+        return original(self, obs, t) if calls["n"] <= 2 else buggy(obs, t)
+
     try:
-        ibvs.IBVSPoints.compute = lambda self, obs, t: buggy(obs, t)  # type: ignore[method-assign]
+        ibvs.IBVSPoints.compute = buggy_from_the_third_frame  # type: ignore[method-assign]
         with pytest.raises(ValueError, match="could not be broadcast"):
             run_scenario(_ideal(), path)
     finally:
