@@ -21,15 +21,14 @@ from vsp.planning import (
     plan_path,
     resample_in_time,
 )
-from vsp.planning.planner import (
+from vsp.planning.planner import min_jerk, planning_force
+from vsp.planning.potential import attractive_force
+from vsp.planning.scene import (
     configuration_from_pose,
     configuration_jacobian,
-    min_jerk,
-    planning_force,
     pose_from_configuration,
     thetau_jacobian_inverse,
 )
-from vsp.planning.potential import attractive_force
 from vsp.target import TagSpec, TargetModel
 
 TAG = TargetModel("tag36h11", (TagSpec(0, 0.16, (0.0, 0.0, 0.0)),))

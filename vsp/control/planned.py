@@ -44,16 +44,14 @@ from vsp.control.gain import saturate_velocity
 from vsp.features.observation import Observation
 from vsp.features.points import point_interaction_matrix
 from vsp.planning.planner import (
-    KnownTargetScene,
-    PlanarTargetScene,
     PlannerSettings,
     PlanningError,
-    PlanningScene,
     TimedPlan,
     plan_image_trajectories,
     planned_camera_velocities,
     resample_in_time,
 )
+from vsp.planning.scene import KnownTargetScene, PlanarTargetScene, PlanningScene
 
 log = logging.getLogger(__name__)
 

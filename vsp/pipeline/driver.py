@@ -59,10 +59,6 @@ class StopRequest:
         if self.reason is None:
             self.reason = reason
 
-    @property
-    def requested(self) -> bool:
-        return self.reason is not None
-
 
 @contextmanager
 def interpreter_settings(fast_switch: bool, freeze: bool) -> Iterator[None]:

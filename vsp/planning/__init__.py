@@ -2,8 +2,6 @@
 trajectories of the target's points, tracked by the ``planned`` law (:mod:`vsp.control.planned`)."""
 
 from vsp.planning.planner import (
-    KnownTargetScene,
-    PlanarTargetScene,
     PlannedPath,
     PlannerSettings,
     PlanningError,
@@ -13,6 +11,7 @@ from vsp.planning.planner import (
     resample_in_time,
 )
 from vsp.planning.potential import ImageBorderPotential
+from vsp.planning.scene import KnownTargetScene, PlanarTargetScene
 
 __all__ = [
     "ImageBorderPotential",

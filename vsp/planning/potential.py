@@ -29,12 +29,6 @@ Array = NDArray[np.float64]
 _SIDES = np.array([[1.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0]])
 
 
-def attractive_potential(Y: ArrayLike, alpha: float) -> float:
-    """V_a = 1/2 alpha ||Y||^2 (seed 002, eq. (2))."""
-    Y = np.asarray(Y, dtype=float)
-    return 0.5 * float(alpha) * float(Y @ Y)
-
-
 def attractive_force(Y: ArrayLike, alpha: float) -> Array:
     """F_a = -grad V_a = -alpha Y (seed 002, eq. (2))."""
     return -float(alpha) * np.asarray(Y, dtype=float)

@@ -99,18 +99,6 @@ class RecordedRun:
         assert self.wMc is not None
         return _target_distances(self.wMc, self.scenario)
 
-    @property
-    def camera_positions(self) -> Array:
-        """(n, 3) camera centre in the world frame (= the initial camera frame) at every frame, m."""
-        return self.rec.wMc[:, :3, 3]
-
-    @property
-    def target_distance(self) -> Array:
-        """(n,) distance from the camera centre to the target centroid at every frame, m."""
-        centroid = self.scenario.target.model.centroid
-        cMo = self.rec.cMo_true
-        return np.linalg.norm(cMo[:, :3, :3] @ centroid + cMo[:, :3, 3], axis=1)
-
 
 def record_run(scenario: Scenario, label: str = "", keep: str | Path | None = None) -> RecordedRun:
     """Run ``scenario`` recording to MCAP and read the recording back.
@@ -194,15 +182,6 @@ class TracedRun:
     loop: ServoLoop = field(repr=False)
 
     @property
-    def camera_positions(self) -> Array:
-        return self.wMc[:, :3, 3]
-
-    @property
-    def target_distance(self) -> Array:
-        """(n + 1,) distance from the camera to the target centroid, start to after the last command, m."""
-        return _target_distances(self.wMc, self.scenario)
-
-    @property
     def cMo(self) -> Array:
         """(n + 1, 4, 4) true target poses, start to after the last command."""
         return np.linalg.inv(self.wMc) @ self.scenario.pose.initial.cMo
@@ -256,6 +235,3 @@ def deviation_from_line_through(points: Array, a: Array, b: Array) -> float:
     return float(np.abs((p - a) @ n).max()) if len(p) else math.nan
 
 
-def finite_or_nan(x: float | None) -> float:
-    """``x`` as a float, NaN for None."""
-    return math.nan if x is None else float(x)
