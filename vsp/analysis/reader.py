@@ -1,0 +1,231 @@
+"""Reading the messages of a vsp recording (MCAP): one linear pass over the file, tolerant of truncated and
+corrupted files.
+
+The file is read record by record (:mod:`vsp.analysis.mcap_scan`: chunks decompressed and CRC-checked one at a
+time), so a file cut short by a killed run, or damaged in the middle, yields every message of the chunks before the
+damage; :class:`ReadReport` says what was read and where reading stopped. The same pass serves complete files (a
+seeking reader would decompress every chunk anyway: every chunk holds features).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.records import Channel, Message, Schema
+
+from vsp.analysis.mcap_scan import MAGIC as MCAP_MAGIC
+from vsp.analysis.mcap_scan import ScanState, scan
+
+log = logging.getLogger(__name__)
+
+
+class RecordingError(ValueError):
+    """A file that cannot be used as a vsp recording; the message names the file and the problem."""
+
+
+class MissingChannels(RecordingError):
+    """The recording lacks channels a task needs."""
+
+    def __init__(self, path: str | Path, missing: Iterable[str], present: Iterable[str], task: str) -> None:
+        self.missing = sorted(missing)
+        self.present = sorted(present)
+        super().__init__(
+            f"{path}: {task} needs channel(s) {', '.join(self.missing)}, which the recording does not have "
+            f"(present: {', '.join(self.present) or 'none'})"
+        )
+
+
+@dataclass
+class ReadReport:
+    """What one pass over a recording could read.
+
+    Attributes
+    ----------
+    path:
+        The file.
+    file_size:
+        Its size in bytes.
+    complete:
+        True when the whole data section was read intact, up to the footer: nothing was lost.
+    bytes_read:
+        Offset up to which the records were read intact.
+    stopped_at:
+        Offset of the record where reading stopped (None when complete).
+    error:
+        Why reading stopped ("" when complete), e.g. ``"truncated: the file ends inside a Chunk record"``.
+    chunks:
+        Chunks read intact.
+    messages:
+        Messages read intact, per topic.
+    frames:
+        Frames read (filled by the frame-level readers); ``last_frame`` / ``last_t`` the last one's index and time.
+    incomplete_frames:
+        Frame indices that lack some of their messages (a frame cut by the end of the readable data).
+    warning:
+        Damage that lost no message (e.g. a truncated summary section, which is only an index).
+    """
+
+    path: str
+    file_size: int
+    complete: bool = False
+    bytes_read: int = 0
+    stopped_at: int | None = None
+    error: str = ""
+    chunks: int = 0
+    messages: dict[str, int] = field(default_factory=dict)
+    frames: int = 0
+    last_frame: int | None = None
+    last_t: float | None = None
+    incomplete_frames: list[int] = field(default_factory=list)
+    warning: str = ""
+
+    @property
+    def lost(self) -> bool:
+        """True when part of the file could not be read."""
+        return not self.complete
+
+    def describe(self) -> str:
+        """One or two lines for people."""
+        what = f"{self.frames} frame(s)"
+        if self.last_frame is not None:
+            what += f" (last: frame {self.last_frame}, t = {self.last_t:.3f} s)"
+        if self.complete:
+            line = f"{self.path}: read {what}, {sum(self.messages.values())} messages; the data is complete"
+            return line + (f" ({self.warning})" if self.warning else "")
+        unread = self.file_size - self.bytes_read
+        line = (
+            f"{self.path}: read {what}, {sum(self.messages.values())} messages in {self.chunks} chunk(s); "
+            f"stopped at byte {self.stopped_at} of {self.file_size} ({unread} bytes not read): {self.error}"
+        )
+        if self.incomplete_frames:
+            line += f"; frame(s) {', '.join(map(str, self.incomplete_frames))} incomplete"
+        return line
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "path": self.path,
+            "file_size": self.file_size,
+            "complete": self.complete,
+            "bytes_read": self.bytes_read,
+            "stopped_at": self.stopped_at,
+            "error": self.error,
+            "chunks": self.chunks,
+            "messages": dict(self.messages),
+            "frames": self.frames,
+            "last_frame": self.last_frame,
+            "last_t": self.last_t,
+            "incomplete_frames": list(self.incomplete_frames),
+            "warning": self.warning,
+        }
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    """One message as stored: its channel, schema (None if schemaless) and mcap record."""
+
+    channel: Channel
+    schema: Schema | None
+    message: Message
+
+    @property
+    def topic(self) -> str:
+        return self.channel.topic
+
+    @property
+    def log_time(self) -> int:
+        return self.message.log_time
+
+    @property
+    def data(self) -> bytes:
+        return self.message.data
+
+
+def _open_checked(path: str | Path) -> tuple[Path, int]:
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such recording")
+    if p.is_dir():
+        raise RecordingError(f"{p}: is a directory, not a recording")
+    size = p.stat().st_size
+    with open(p, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if len(head) < len(MCAP_MAGIC):
+        raise RecordingError(f"{p}: not an MCAP file ({size} bytes, shorter than the MCAP magic)")
+    if head != MCAP_MAGIC:
+        raise RecordingError(f"{p}: not an MCAP file (it does not start with the MCAP magic)")
+    return p, size
+
+
+def iter_messages(
+    path: str | Path,
+    report: ReadReport | None = None,
+    topics_wanted: Iterable[str] | None = None,
+    metadata: dict[str, dict[str, str]] | None = None,
+    topics_skipped: Iterable[str] | None = None,
+) -> Iterator[RawMessage]:
+    """Every intact message of the recording, in file order.
+
+    Parameters
+    ----------
+    path:
+        The MCAP file.
+    report:
+        Filled while reading (see :class:`ReadReport`); when the file is truncated or corrupted, iteration ends at
+        the damage and ``report.error`` says why.
+    topics_wanted, topics_skipped:
+        Only these topics (None: all) / all but these. Chunks are decompressed anyway; unwanted messages are not
+        even copied out (they are counted in ``report.messages``).
+    metadata:
+        Filled with the file's metadata records (name -> key/value map).
+
+    Raises
+    ------
+    RecordingError
+        When the file is not MCAP at all.
+    """
+    p, size = _open_checked(path)
+    if report is None:
+        report = ReadReport(str(p), size)
+    report.path, report.file_size = str(p), size
+    wanted = None if topics_wanted is None else frozenset(topics_wanted)
+    skipped = frozenset(topics_skipped or ())
+    state = ScanState()
+
+    def accept(channel: Channel) -> bool:
+        return (wanted is None or channel.topic in wanted) and channel.topic not in skipped
+
+    try:
+        for schema, channel, message in scan(str(p), state, report.messages, accept, metadata):
+            yield RawMessage(channel, schema, message)
+    finally:
+        report.bytes_read = state.bytes_read
+        report.chunks = state.chunks
+        report.complete = state.data_end
+        report.warning = state.warning
+        if state.damage is not None:
+            report.stopped_at = state.damage.offset
+            report.error = str(state.damage)
+        elif not state.data_end:
+            report.stopped_at = state.bytes_read
+        if report.warning:
+            log.info("%s: %s", p, report.warning)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Message decoding
+
+
+def decode_json(raw: RawMessage, path: str) -> dict[str, Any]:
+    """The JSON payload of a vsp message, with a clear error when it is not JSON."""
+    try:
+        obj = json.loads(raw.data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise RecordingError(f"{path}: message on {raw.topic} at t = {raw.log_time} ns is not valid JSON ({e})") from e
+    if not isinstance(obj, dict):
+        raise RecordingError(f"{path}: message on {raw.topic} at t = {raw.log_time} ns is not a JSON object")
+    return obj
