@@ -15,7 +15,6 @@ native detector both release the GIL).
 
 from __future__ import annotations
 
-import copy
 import json
 import logging
 import math
@@ -43,29 +42,12 @@ from vsp.layout.payloads import CommandRecord, FeaturesRecord
 from vsp.pipeline.compose import build_step
 from vsp.pipeline.step import ServoStep, StepResult
 from vsp.recorder import Recorder
+from vsp.replay.whatif import replay_scenario
 from vsp.robot.simulated import SimulatedRobot
-from vsp.scenario import Scenario, ScenarioError, scenario_from_dict
+from vsp.scenario import Scenario
 from vsp.source.frame import Frame
 
 log = logging.getLogger(__name__)
-
-#: Scenario keys a what-if may change: they act on what the controller makes of the frames, not on the frames.
-OVERRIDABLE = {
-    "law", "gain", "interaction", "depth", "reference_point", "out_of_view", "tolerance_px", "tracker", "errors",
-    "safety", "adaptive_gain", "planning",
-}
-#: Keys that shape the recorded frames themselves: changing them in an open-loop replay would be meaningless.
-FIXED = {
-    "camera": "the frames were taken with the recorded camera",
-    "target": "the frames show the recorded target",
-    "pose": "the frames were taken along the recorded camera path (the goal is taught from pose.desired)",
-    "features": "rendered or ideal is how the frames were made",
-    "name": "it names the recording",
-    "schema_version": "it is the file format",
-    "max_iterations": "replay goes through every recorded frame",
-    "errors.image_noise_std": "image noise is in the recorded frames already",
-    "errors.blur_sigma": "blur is in the recorded frames already",
-}
 
 
 @dataclass
@@ -127,51 +109,6 @@ class ReplayResult:
             v = d[k]
             d[k] = v if math.isfinite(v) else None
         return d
-
-
-# ----------------------------------------------------------------------------------------------------------------
-# Scenario of the replay
-
-
-def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
-def replay_scenario(recorded: dict[str, Any], overrides: dict[str, Any] | None) -> Scenario:
-    """The scenario to replay: the recorded one with ``overrides`` (nested dict, e.g. ``{"law": "pbvs",
-    "tracker": {"quad_decimate": 2.0}}``) applied and validated.
-
-    Raises
-    ------
-    ScenarioError
-        An override of a key that shapes the recorded frames (see :data:`FIXED`), or an invalid value.
-    """
-    data = copy.deepcopy(recorded)
-    for key, value in _flatten(overrides or {}).items():
-        top = key.split(".")[0]
-        if key in FIXED or top in FIXED:
-            reason = FIXED.get(key, FIXED.get(top, ""))
-            raise ScenarioError(f"replay: {key} cannot be changed in a replay: {reason}")
-        if top not in OVERRIDABLE:
-            raise ScenarioError(f"replay: unknown or unsupported override {key!r} (allowed: {sorted(OVERRIDABLE)})")
-        node = data
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ScenarioError(f"replay: {key}: {p} is not a table")
-        node[parts[-1]] = value
-    try:
-        return scenario_from_dict(data)
-    except ScenarioError as e:
-        raise ScenarioError(f"replay: {e}") from e
 
 
 # ----------------------------------------------------------------------------------------------------------------
