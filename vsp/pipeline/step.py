@@ -18,6 +18,7 @@ import numpy as np
 from vsp.control.base import Command, ControlLaw, Goal
 from vsp.control.registry import make_law
 from vsp.features.degenerate import DegenerateGeometry
+from vsp.features.measure import Features, PointFeatures
 from vsp.features.observation import Observation
 from vsp.scenario import Scenario
 from vsp.source.frame import Frame
@@ -76,7 +77,8 @@ class StepResult:
 
 
 class ServoStep:
-    """Tracker -> features -> law on one frame at a time, for one scenario and goal.
+    """Tracker -> features -> law on one frame at a time, for one scenario and goal (the features stage is
+    :class:`~vsp.features.measure.PointFeatures`: the target's points, with the scenario's pixel noise).
 
     Parameters
     ----------
@@ -99,7 +101,9 @@ class ServoStep:
         self.target = goal.target
         self.intrinsics = goal.intrinsics
         self.law: ControlLaw = law if law is not None else make_law(scenario, goal)
-        self._noise_rng = np.random.default_rng(scenario.errors.seed)
+        self.features: Features = PointFeatures(
+            goal.target, goal.intrinsics, scenario.errors.pixel_noise_std, scenario.errors.seed
+        )
         occlusion = Occlusion(scenario.occlusion)
         self._occlusion: Occlusion | None = None if occlusion.empty else occlusion
         self._lost_since: float | None = None  # frame time of the first frame of the current loss of the target
@@ -135,13 +139,7 @@ class ServoStep:
                 keep = occlusion.visible(detections.corners, frame.t)
                 detections = Detections(detections.ids[keep], detections.corners[keep], detections.path)
         t2 = time.perf_counter()
-        indices, uv = detections.model_points(self.target)
-        if s.errors.pixel_noise_std > 0 and len(uv):
-            uv = uv + self._noise_rng.normal(0.0, s.errors.pixel_noise_std, uv.shape)
-        finite = np.all(np.isfinite(uv), axis=1)
-        if not np.all(finite):  # a point measured at nan/inf (a foreign tracker) is not measured
-            indices, uv = indices[finite], uv[finite]
-        obs = Observation(indices, uv, self.intrinsics, self.target, cMo_true=frame.cMo_true)
+        obs = self.features.observe(detections, frame)
         t3 = time.perf_counter()
         lost = len(obs.indices) < 4 or left_view
         if lost:
