@@ -9,8 +9,9 @@ versioned have no ``layout`` record: they are version 1.0.
 from __future__ import annotations
 
 #: What this vsp writes. 1.1: every JSON schema declares every key (``additionalProperties: false``); commands
-#: say the step's outcome; the replay summary has a schema of its own (``vsp.ReplaySummary``).
-LAYOUT_VERSION = "1.1"
+#: say the step's outcome; the replay summary has a schema of its own (``vsp.ReplaySummary``). 1.2: the replay
+#: summary's read report says what damage lost (``damages``, ``messages_lost``, ``frames_lost``).
+LAYOUT_VERSION = "1.2"
 #: The metadata record that holds it (``{"version": LAYOUT_VERSION}``).
 METADATA_NAME = "layout"
 #: The version of a recording without the record.
