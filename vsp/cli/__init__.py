@@ -14,18 +14,19 @@ import sys
 from collections.abc import Sequence
 
 from vsp import __version__
-from vsp.cli import run as _run
-from vsp.cli import sweep as _sweep
-from vsp.cli import replay as _replay
-from vsp.cli import trajectories as _trajectories
 from vsp.cli import bench as _bench
 from vsp.cli import check as _check
+from vsp.cli import export as _export
 from vsp.cli import info as _info
-from vsp.cli import scenarios as _scenarios
+from vsp.cli import replay as _replay
 from vsp.cli import reproduce as _reproduce
+from vsp.cli import run as _run
+from vsp.cli import scenarios as _scenarios
+from vsp.cli import sweep as _sweep
+from vsp.cli import trajectories as _trajectories
 
 # Subcommand modules, in the order ``vsp --help`` lists them.
-SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check, _scenarios, _reproduce]
+SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check, _scenarios, _reproduce, _export]
 
 log = logging.getLogger("vsp")
 
