@@ -57,6 +57,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="what-if: an [errors] setting of the controller, e.g. pixel_noise_std=0.5 (repeatable)")
     p.add_argument("--set", type=_assignment, action="append", default=[], metavar="KEY=VALUE", dest="settings",
                    help="what-if: any other replayable scenario key, dotted, e.g. safety.max_condition_number=1e4")
+    p.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
+                   help="instead of replaying: stream the recording to Foxglove at its own rate (a Foxglove "
+                   "WebSocket server, default 127.0.0.1:8765); a what-if written with --out streams the same way")
+    p.add_argument("--rate", type=float, default=1.0, metavar="R",
+                   help="with --live: R times the recording's own speed (default 1)")
     p.set_defaults(func=_main)
 
 
@@ -120,6 +125,8 @@ def _goal_image(path: Path | None) -> Any:
 
 
 def _main(args: argparse.Namespace) -> int:
+    if args.live is not None:
+        return _stream(args)
     result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image))
     if args.json:
         json.dump(result.to_json(), sys.stdout)
@@ -131,4 +138,31 @@ def _main(args: argparse.Namespace) -> int:
         return 1
     if not result.what_if and not result.identical:
         return 1
+    return 0
+
+
+def _stream(args: argparse.Namespace) -> int:
+    """``--live``: stream the recording as it is (no replay)."""
+    from vsp.live.replay import recording_channels, stream_recording
+    from vsp.live.server import LiveServer, parse_address
+
+    if overrides_from_args(args) or args.out is not None or args.goal_image is not None:
+        raise ValueError("--live streams the recording as it is: write a what-if with --out first, then stream "
+                         "that file with --live")
+    if not (args.rate > 0 and args.rate < float("inf")):
+        raise ValueError(f"--rate must be > 0, got {args.rate}")
+    recording_channels(args.recording)  # refuse a damaged or non-vsp file before listening
+    host, port = parse_address(args.live)
+    with LiveServer(host, port) as server:
+        print(f"vsp replay: streaming {args.recording} at {args.rate:g}x on {server.url}", file=sys.stderr,
+              flush=True)
+        result = stream_recording(args.recording, server, rate=args.rate)
+    summary = {"recording": str(args.recording), "url": server.url, "rate": args.rate, "messages": result.counts,
+               "span_s": result.span_s, "seconds": result.seconds}
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(f"streamed {sum(result.counts.values())} messages on {len(result.counts)} topics "
+              f"({result.span_s:.2f} s of recording in {result.seconds:.2f} s)")
     return 0

@@ -19,6 +19,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
 from vsp.scenario import Scenario, load_scenario
@@ -26,6 +27,9 @@ from vsp.scenarios import resolve
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.camera import CameraSource
 from vsp.source.video import ImageFolderSource, VideoFileSource
+
+if TYPE_CHECKING:
+    from vsp.live.server import LiveServer
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -58,6 +62,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--max-duration", type=float, metavar="SECONDS", default=None, help="stop the run after this many seconds"
+    )
+    p.add_argument(
+        "--live", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
+        help="stream every recorded message to Foxglove while the run goes (a Foxglove WebSocket server; default "
+        "127.0.0.1:8765; open ws://HOST:PORT in the Foxglove app with docs/foxglove-layout.json)",
     )
     p.set_defaults(func=_main)
 
@@ -126,9 +135,29 @@ def _main(args: argparse.Namespace) -> int:
     path = resolve(args.scenario)
     scenario = load_scenario(path)
     out = args.out if args.out is not None else Path("out") / f"{scenario.name}.mcap"
-    out.parent.mkdir(parents=True, exist_ok=True)
     if args.max_duration is not None and not args.max_duration > 0:
         raise ValueError(f"--max-duration must be > 0 s, got {args.max_duration}")
+    live = _start_live(args.live)
+    try:
+        return _run(args, path, scenario, out, live)
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _start_live(address: str | None) -> LiveServer | None:
+    if address is None:
+        return None
+    from vsp.live.server import start_for_run
+
+    live = start_for_run(address)
+    print(f"vsp run: live view at {live.url} (Foxglove: Open connection, Foxglove WebSocket)", file=sys.stderr,
+          flush=True)
+    return live
+
+
+def _run(args: argparse.Namespace, path: Path, scenario: Scenario, out: Path, live: LiveServer | None) -> int:
+    out.parent.mkdir(parents=True, exist_ok=True)
     source = _frame_source(args, scenario)
     stop = StopRequest()
     try:
@@ -136,7 +165,7 @@ def _main(args: argparse.Namespace) -> int:
             try:
                 summary = run_scenario(
                     scenario, out, realtime=args.realtime, stop_request=stop, source=source,
-                    max_duration_s=args.max_duration,
+                    max_duration_s=args.max_duration, sink=live,
                 )
             except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
                 out.unlink(missing_ok=True)

@@ -37,6 +37,7 @@ from vsp.features.observation import Observation
 from vsp.features.points import project_points
 from vsp.geometry import pose_error
 from vsp.recorder import Recorder, topics
+from vsp.recorder.sink import MessageSink
 from vsp.recorder.writer import BackgroundWriter, RecorderError, WriterStats
 from vsp.robot.base import Robot
 from vsp.robot.null import NullRobot
@@ -842,18 +843,22 @@ class _RunState:
 
 
 def run_scenario(
-    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, **loop_options: Any
+    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, sink: MessageSink | None = None,
+    **loop_options: Any
 ) -> RunSummary:
     """Run ``scenario`` on the simulated camera and robot, recording to ``out`` (an MCAP path) when given.
 
     ``realtime``: pace the synthetic camera by the wall clock at ``camera.rate_hz`` (default: batch, as fast as
-    possible, deterministic). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
+    possible, deterministic). ``sink``: also gets every recorded message (:mod:`vsp.recorder.sink`, e.g. the live
+    view). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
     file) whatever ends the run.
     """
     # A run killed without warning (SIGKILL, power loss) loses the chunk being written: 1 MiB holds ~3 rendered VGA
     # frames, 64 KiB ~27 frames of an image-less (ideal) run, ~1 s at 30 Hz.
     chunk_size = (1 << 20) if scenario.features == "rendered" else (64 << 10)
     recorder = Recorder(out, chunk_size=chunk_size) if out is not None else None
+    if recorder is not None and sink is not None:
+        recorder.add_sink(sink)
     try:
         return ServoLoop(scenario, recorder, realtime=realtime, **loop_options).run()
     finally:
