@@ -4,105 +4,35 @@ blocks nothing. ``vsp replay --live`` streams a recording at its rate. Bad addre
 
 from __future__ import annotations
 
-import asyncio
 import base64
 import json
 import os
 import re
 import socket
-import struct
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
 import pytest
-import websockets
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.reader import make_reader
 
 from vsp.cli import main
+from vsp.live.client import SUBPROTOCOLS, FoxgloveClient
 from vsp.live.replay import stream_recording
 from vsp.live.server import LiveServer, parse_address, start_for_run
 from vsp.pipeline.loop import ServoLoop
 from vsp.recorder import Recorder, topics
-from vsp.recorder.mcap_recorder import topic_schema
+from vsp.recorder.sink import topic_schema
 
 ROOT = Path(__file__).resolve().parent.parent
 LAYOUT = ROOT / "docs" / "foxglove-layout.json"
 IBVS = ROOT / "recordings" / "ibvs.mcap"
-# foxglove-sdk 0.30 speaks "foxglove.sdk.v1"; older servers "foxglove.websocket.v1" (same messages)
-SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 
 def layout_topics() -> set[str]:
     return set(re.findall(r"/(?:camera|vsp|tf|replay)/[A-Za-z_/]*[A-Za-z_]", LAYOUT.read_text()))
-
-
-class FoxgloveClient:
-    """A Foxglove WebSocket client on its own thread: subscribes to every advertised channel (``topics``: only those)
-    and keeps each message (topic -> [(log_time, payload, receive time)]). ``stalled``: subscribes, then never reads
-    again (its socket fills up)."""
-
-    def __init__(self, url: str, topics: set[str] | None = None, stalled: bool = False) -> None:
-        self.url, self.wanted, self.stalled = url, topics, stalled
-        self.advertised: dict[str, dict[str, Any]] = {}
-        self.messages: dict[str, list[tuple[int, bytes, float]]] = {}
-        self.subprotocol: str | None = None
-        self.subscribed = threading.Event()
-        self._stop = threading.Event()
-        self.error: BaseException | None = None
-        self.closed_by_server = False
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._main()), daemon=True)
-        self._thread.start()
-
-    async def _main(self) -> None:
-        try:
-            for _ in range(200):  # the server may still be starting (vsp run --live in another thread)
-                try:
-                    ws = await websockets.connect(self.url, subprotocols=SUBPROTOCOLS, max_size=None,
-                                                  max_queue=1 if self.stalled else 64)
-                    break
-                except OSError:
-                    await asyncio.sleep(0.05)
-            async with ws:
-                self.subprotocol = ws.subprotocol
-                subs: dict[int, str] = {}
-                while not self._stop.is_set():
-                    try:
-                        m = await asyncio.wait_for(ws.recv(), 0.1)
-                    except asyncio.TimeoutError:
-                        continue
-                    if isinstance(m, str):
-                        j = json.loads(m)
-                        if j.get("op") == "advertise":
-                            new = []
-                            for c in j["channels"]:
-                                self.advertised[c["topic"]] = c
-                                if self.wanted is None or c["topic"] in self.wanted:
-                                    subs[len(subs) + 1] = c["topic"]
-                                    new.append({"id": len(subs), "channelId": c["id"]})
-                            await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
-                            self.subscribed.set()
-                            if self.stalled:
-                                while not self._stop.is_set():
-                                    await asyncio.sleep(0.05)
-                                ws.transport.abort()  # no closing handshake through a full socket
-                                return
-                    elif m[0] == 1:  # message data: opcode, subscription id, log time, payload
-                        _, sub, t = struct.unpack_from("<BIQ", m)
-                        self.messages.setdefault(subs[sub], []).append((t, bytes(m[13:]), time.perf_counter()))
-        except websockets.ConnectionClosedOK:
-            self.closed_by_server = True
-        except BaseException as e:  # noqa: BLE001  (seen by the test)
-            self.error = e
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(10)
-
-    def count(self, topic: str) -> int:
-        return len(self.messages.get(topic, []))
 
 
 def _recorded(path: Path) -> dict[str, list[tuple[int, bytes]]]:
@@ -143,7 +73,7 @@ def test_a_paced_30hz_run_streams_every_topic_live_to_foxglove_clients(default_s
 
         threading.Thread(target=connect_late, daemon=True).start()
         with Recorder(out) as rec:
-            rec.add_sink(server)
+            rec.sinks.append(server)
             loop = ServoLoop(s, rec, realtime=True, max_duration_s=2.0)
             times = FrameTimes.attach(loop)
             t0 = time.perf_counter()

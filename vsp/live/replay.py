@@ -75,7 +75,7 @@ def stream_recording(
         wait = due - (time.perf_counter() - t0_wall)
         if wait > 0:
             sleep(wait)
-        server(raw.topic, channels[raw.topic], bytes(raw.data), raw.log_time)
+        server.publish(raw.topic, bytes(raw.data), raw.log_time)
         result.counts[raw.topic] = result.counts.get(raw.topic, 0) + 1
         result.span_s = (raw.log_time - t0_log) * 1e-9
     result.seconds = time.perf_counter() - t0_wall

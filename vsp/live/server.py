@@ -26,7 +26,7 @@ from foxglove import Channel, Context, Schema
 from foxglove.websocket import ChannelView, Client, ServerListener
 
 from vsp.recorder import topics
-from vsp.recorder.sink import TopicSchema
+from vsp.recorder.sink import TopicSchema, topic_schema
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +90,21 @@ class _Listener(ServerListener):
         self.server._resend_latched(channel.topic)
 
 
+_SDK_LOGGING = threading.Lock()
+_sdk_logging_on = False
+
+
+def _route_sdk_logging() -> None:
+    """The SDK's own log lines go to Python's ``logging`` (loggers ``foxglove.*``) rather than straight to stderr;
+    a client's connection errors (a viewer closed without a goodbye) are its business, not the run's."""
+    global _sdk_logging_on
+    with _SDK_LOGGING:
+        if not _sdk_logging_on:
+            foxglove.set_log_level(logging.INFO)
+            logging.getLogger("foxglove.websocket.connected_client").setLevel(logging.CRITICAL)
+            _sdk_logging_on = True
+
+
 class LiveServer:
     """A Foxglove WebSocket server fed by the recorder.
 
@@ -113,6 +128,7 @@ class LiveServer:
         if not host:
             raise ValueError("the live server needs a host")
         _check_bindable(host, port)
+        _route_sdk_logging()
         self.host = host
         self._context = Context()
         self._channels: dict[str, Channel] = {}
@@ -153,13 +169,23 @@ class LiveServer:
             self._channels[topic] = ch
         return ch
 
-    def __call__(self, topic: str, schema: TopicSchema, data: bytes, log_time_ns: int) -> None:
-        """The sink: stream one message (never blocks; a failure of the server stops the streaming only)."""
+    def __call__(self, topic: str, schema_name: str, message_encoding: str, data: bytes, log_time_ns: int) -> None:
+        """The recorder's sink (:mod:`vsp.recorder.sink`): stream one recorded message."""
+        if topic not in self._channels:
+            try:
+                self.advertise(topic, topic_schema(topic))
+            except KeyError:
+                log.warning("live view: %s (%s) is not a recording topic; not streamed", topic, schema_name)
+                return
+        self.publish(topic, data, log_time_ns)
+
+    def publish(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        """Stream one message of an advertised topic (never blocks; a failure stops the streaming only)."""
         if self.closed or self.failed is not None:
             return
         try:
             with self._lock:
-                ch = self._channel(topic, schema)
+                ch = self._channels[topic]
                 if topic in LATCHED:
                     self._latched[topic] = (data, log_time_ns)
             ch.log(data, log_time=log_time_ns)
@@ -202,12 +228,12 @@ def _is_ipv6(host: str) -> bool:
 def start_for_run(address: str) -> LiveServer:
     """A server at ``address`` (``[HOST:]PORT``) with every topic a recording may hold already advertised, on the
     recording's schemas (a client that connects before the first frame sees them all)."""
-    from vsp.recorder.mcap_recorder import RECORDING_TOPICS, topic_schema
+    from vsp.recorder.sink import recording_topics
 
     host, port = parse_address(address)
     server = LiveServer(host, port)
     try:
-        server.advertise_all((t, topic_schema(t)) for t in RECORDING_TOPICS)
+        server.advertise_all((t, topic_schema(t)) for t in recording_topics())
     except BaseException:
         server.close()
         raise

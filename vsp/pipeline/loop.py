@@ -37,7 +37,7 @@ from vsp.features.observation import Observation
 from vsp.features.points import project_points
 from vsp.geometry import pose_error
 from vsp.recorder import Recorder, topics
-from vsp.recorder.sink import MessageSink
+from vsp.recorder.mcap_recorder import Sink
 from vsp.recorder.writer import BackgroundWriter, RecorderError, WriterStats
 from vsp.robot.base import Robot
 from vsp.robot.null import NullRobot
@@ -843,7 +843,7 @@ class _RunState:
 
 
 def run_scenario(
-    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, sink: MessageSink | None = None,
+    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, sink: Sink | None = None,
     **loop_options: Any
 ) -> RunSummary:
     """Run ``scenario`` on the simulated camera and robot, recording to ``out`` (an MCAP path) when given.
@@ -858,7 +858,7 @@ def run_scenario(
     chunk_size = (1 << 20) if scenario.features == "rendered" else (64 << 10)
     recorder = Recorder(out, chunk_size=chunk_size) if out is not None else None
     if recorder is not None and sink is not None:
-        recorder.add_sink(sink)
+        recorder.sinks.append(sink)
     try:
         return ServoLoop(scenario, recorder, realtime=realtime, **loop_options).run()
     finally:

@@ -7,12 +7,11 @@ A :class:`Recorder` is used from one thread at a time: the servo loop hands it t
 
 from __future__ import annotations
 
-import functools
 import json
 import logging
 import math
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Callable
 
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
@@ -26,7 +25,6 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from vsp.camera import CameraIntrinsics
 from vsp.recorder import schemas, topics
-from vsp.recorder.sink import MessageSink, TopicSchema
 
 log = logging.getLogger(__name__)
 
@@ -114,27 +112,8 @@ def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     return x / n, y / n, z / n, w / n
 
 
-@functools.lru_cache(maxsize=None)
-def topic_schema(topic: str) -> TopicSchema:
-    """The encoding and schema a vsp recording gives ``topic``.
-
-    Raises
-    ------
-    KeyError
-        ``topic`` is not a recording topic.
-    """
-    if topic in _JSON_TOPICS:
-        name = _JSON_TOPICS[topic]
-        return TopicSchema(name, "jsonschema", json.dumps(schemas.BY_NAME[name]).encode(), "json")
-    if topic in _PROTO_TOPICS:
-        cls = _PROTO_TOPICS[topic]
-        fds = build_file_descriptor_set(cls)
-        return TopicSchema(cls.DESCRIPTOR.full_name, "protobuf", fds.SerializeToString(), "protobuf")
-    raise KeyError(f"unknown recording topic {topic!r}")
-
-
-#: Every topic a recording may hold.
-RECORDING_TOPICS = tuple(_JSON_TOPICS) + tuple(_PROTO_TOPICS)
+#: A sink receives every message the recorder writes: (topic, schema name, message encoding, data, log_time ns).
+Sink = Callable[[str, str, str, bytes, int], None]
 
 
 class Recorder:
@@ -171,26 +150,34 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self.closed = False
         self._calibration_cache: tuple[CameraIntrinsics, bytes] | None = None
-        self._topic_schemas: dict[str, TopicSchema] = {}
-        self._sinks: list[MessageSink] = []
+        #: Called with every message written, after it is in the file (a live view's tap, vsp.recorder.sink).
+        #: A sink that raises is removed (logged): a viewer never stops a recording.
+        self.sinks: list[Sink] = []
 
     # -- channels --------------------------------------------------------------------------------------------------
     def _channel(self, topic: str) -> int:
         if topic in self._channels:
             return self._channels[topic]
-        ts = topic_schema(topic)
-        if ts.name not in self._schemas:
-            self._schemas[ts.name] = self._writer.register_schema(name=ts.name, encoding=ts.encoding, data=ts.data)
-        ch = self._writer.register_channel(
-            topic=topic, message_encoding=ts.message_encoding, schema_id=self._schemas[ts.name]
-        )
+        if topic in _JSON_TOPICS:
+            name = _JSON_TOPICS[topic]
+            if name not in self._schemas:
+                self._schemas[name] = self._writer.register_schema(
+                    name=name, encoding="jsonschema", data=json.dumps(schemas.BY_NAME[name]).encode()
+                )
+            ch = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=self._schemas[name])
+        elif topic in _PROTO_TOPICS:
+            cls = _PROTO_TOPICS[topic]
+            name = cls.DESCRIPTOR.full_name
+            if name not in self._schemas:
+                fds = build_file_descriptor_set(cls)
+                self._schemas[name] = self._writer.register_schema(
+                    name=name, encoding="protobuf", data=fds.SerializeToString()
+                )
+            ch = self._writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=self._schemas[name])
+        else:
+            raise KeyError(f"unknown recording topic {topic!r}")
         self._channels[topic] = ch
-        self._topic_schemas[topic] = ts
         return ch
-
-    def add_sink(self, sink: MessageSink) -> None:
-        """Hand every message written from now on to ``sink`` too (see :mod:`vsp.recorder.sink`)."""
-        self._sinks.append(sink)
 
     def prepare(self, names: list[str] | tuple[str, ...]) -> None:
         """Register the channels (and schemas) of ``names`` now, so that the first message of each costs no more
@@ -206,12 +193,21 @@ class Recorder:
         self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
         self._sequence[topic] = seq + 1
         self.counts[topic] = self.counts.get(topic, 0) + 1
-        for sink in tuple(self._sinks):
-            try:
-                sink(topic, self._topic_schemas[topic], data, t_ns)
-            except Exception as e:  # noqa: BLE001  (a sink never stops the recording)
-                log.error("message sink %r failed, removed: %s", sink, e)
-                self._sinks.remove(sink)
+        if self.sinks:
+            schema, encoding = self.schema_of(topic)
+            for sink in list(self.sinks):
+                try:
+                    sink(topic, schema, encoding, data, t_ns)
+                except Exception as e:
+                    log.error("recording sink %r failed, removed: %s", sink, e)
+                    self.sinks.remove(sink)
+
+    @staticmethod
+    def schema_of(topic: str) -> tuple[str, str]:
+        """(schema name, message encoding) of a topic, e.g. ``("vsp.Command", "json")``."""
+        if topic in _JSON_TOPICS:
+            return _JSON_TOPICS[topic], "json"
+        return _PROTO_TOPICS[topic].DESCRIPTOR.full_name, "protobuf"
 
     def write_json(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
         """A vsp JSON message (validated by ``vsp check`` against its schema)."""

@@ -1,15 +1,18 @@
-"""Message sinks: where every recorded message goes besides the MCAP file (e.g. the live view, :mod:`vsp.live`).
+"""Recorder sinks: where every recorded message goes besides the MCAP file (e.g. the live view, :mod:`vsp.live`).
 
-A sink is called, in recording order, on the thread (or process) that encodes the messages, never on the control
-loop's, with ``(topic, schema, data, log_time_ns)``: the topic, its :class:`TopicSchema`, the encoded message as
-written to the file, and its log time. A sink must return quickly and never block (the recorder waits for it); a
-sink that raises is removed and the recording goes on.
+A sink (:data:`vsp.recorder.mcap_recorder.Sink`) is called, in recording order, on the thread or process that
+encodes the messages for the file, never on the control loop's, with ``(topic, schema name, message encoding,
+data, log_time_ns)``: the encoded message exactly as written to the file. A sink must return quickly and never
+block (the recorder waits for it); a sink that raises is removed and the recording goes on.
+
+A sink that re-publishes the messages needs the schemas themselves: :func:`topic_schema`.
 """
 
 from __future__ import annotations
 
+import functools
+import json
 from dataclasses import dataclass
-from typing import Protocol
 
 
 @dataclass(frozen=True)
@@ -23,5 +26,31 @@ class TopicSchema:
     message_encoding: str
 
 
-class MessageSink(Protocol):
-    def __call__(self, topic: str, schema: TopicSchema, data: bytes, log_time_ns: int) -> None: ...
+@functools.lru_cache(maxsize=None)
+def topic_schema(topic: str) -> TopicSchema:
+    """The schema a vsp recording gives ``topic`` (the same bytes as the file's Schema record).
+
+    Raises
+    ------
+    KeyError
+        ``topic`` is not a recording topic.
+    """
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    from vsp.recorder import mcap_recorder, schemas
+
+    if topic in mcap_recorder._JSON_TOPICS:
+        name = mcap_recorder._JSON_TOPICS[topic]
+        return TopicSchema(name, "jsonschema", json.dumps(schemas.BY_NAME[name]).encode(), "json")
+    if topic in mcap_recorder._PROTO_TOPICS:
+        cls = mcap_recorder._PROTO_TOPICS[topic]
+        return TopicSchema(cls.DESCRIPTOR.full_name, "protobuf", build_file_descriptor_set(cls).SerializeToString(),
+                           "protobuf")
+    raise KeyError(f"unknown recording topic {topic!r}")
+
+
+def recording_topics() -> tuple[str, ...]:
+    """Every topic a vsp recording may hold."""
+    from vsp.recorder import mcap_recorder
+
+    return tuple(mcap_recorder._JSON_TOPICS) + tuple(mcap_recorder._PROTO_TOPICS)
