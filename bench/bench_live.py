@@ -18,6 +18,7 @@ messages the reading client received.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import statistics
 import sys
@@ -71,7 +72,7 @@ def bench_export(frames: int, repeat: int, tmp: Path) -> None:
 def _endless(rate: float) -> Scenario:
     s = load_scenario(resolve("default"))
     camera = dict(s.to_dict()["camera"], rate_hz=rate)
-    return s.replace(name="live", camera=camera, max_iterations=10**6, tolerance_px=1e-9)
+    return s.replace(name="live", camera=camera, max_iterations=10**6, tolerance_px=1e-9, gain=0.05)
 
 
 def _paced(s: Scenario, seconds: float, out: Path, server: LiveServer | None) -> tuple[Any, int]:
@@ -88,9 +89,9 @@ def _paced(s: Scenario, seconds: float, out: Path, server: LiveServer | None) ->
 
 def bench_live(seconds: float, rate: float, tmp: Path) -> None:
     s = _endless(rate)
-    print(f"| {rate:g} Hz, {seconds:g} s, rendered 640x480 | captured | processed | dropped | dropped in stalls | "
-          "p99 latency ms | images / commands received |")
-    print("|---|---|---|---|---|---|---|")
+    print(f"| {rate:g} Hz, {seconds:g} s, rendered 640x480 | status | captured | processed | dropped | "
+          "dropped in stalls | p99 latency ms | images / commands received |")
+    print("|---|---|---|---|---|---|---|---|")
     for label in ("no live view", "live server, no client", "one client", "one client + one stalled client"):
         clients: list[FoxgloveClient] = []
         server = None if label == "no live view" else start_for_run("127.0.0.1:0")
@@ -109,8 +110,8 @@ def bench_live(seconds: float, rate: float, tmp: Path) -> None:
             if server is not None:
                 server.close()
         got = (f"{clients[0].count(topics.IMAGE)} / {clients[0].count(topics.COMMAND)}" if clients else "-")
-        print(f"| {label} | {summary.frames_captured} | {summary.frames} | {summary.dropped_frames} | {in_stalls} | "
-              f"{summary.latency_ms['p99']:.1f} | {got} |")
+        print(f"| {label} | {summary.status} | {summary.frames_captured} | {summary.frames} | "
+              f"{summary.dropped_frames} | {in_stalls} | {summary.latency_ms['p99']:.1f} | {got} |")
         sys.stdout.flush()
 
 
@@ -122,6 +123,7 @@ def main() -> int:
     p.add_argument("--rate", type=float, default=30.0)
     p.add_argument("--part", choices=("export", "live", "all"), default="all")
     args = p.parse_args()
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     load = os.getloadavg()
     print(f"load average {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores\n")
     with tempfile.TemporaryDirectory() as d:

@@ -95,12 +95,13 @@ _sdk_logging_on = False
 
 
 def _route_sdk_logging() -> None:
-    """The SDK's own log lines go to Python's ``logging`` (loggers ``foxglove.*``) rather than straight to stderr;
-    a client's connection errors (a viewer closed without a goodbye) are its business, not the run's."""
+    """When the application has configured ``logging``, the SDK's own warnings go there (loggers ``foxglove.*``)
+    rather than straight to stderr; a client's connection errors (a viewer closed without a goodbye) are its
+    business, not the run's, and are not shown."""
     global _sdk_logging_on
     with _SDK_LOGGING:
-        if not _sdk_logging_on:
-            foxglove.set_log_level(logging.INFO)
+        if not _sdk_logging_on and logging.getLogger().handlers:  # else the SDK would call logging.basicConfig
+            foxglove.set_log_level(logging.WARNING)
             logging.getLogger("foxglove.websocket.connected_client").setLevel(logging.CRITICAL)
             _sdk_logging_on = True
 
