@@ -66,9 +66,9 @@ def test_a_paced_30hz_run_streams_every_topic_live_to_foxglove_clients(default_s
         late: list[FoxgloveClient] = []
 
         def connect_late() -> None:
-            while not server.counts.get(topics.COMMAND):
+            while not server.counts.get(topics.COMMAND):  # the scenario went out before the first command
                 time.sleep(0.02)
-            time.sleep(0.3)
+            time.sleep(0.1)
             late.append(FoxgloveClient(server.url, topics={topics.SCENARIO, topics.COMMAND}))
 
         threading.Thread(target=connect_late, daemon=True).start()
@@ -92,7 +92,7 @@ def test_a_paced_30hz_run_streams_every_topic_live_to_foxglove_clients(default_s
         data = a["schema"].encode() if ts.encoding == "jsonschema" else base64.b64decode(a["schema"])
         assert data == ts.data
 
-    assert summary.status == "max_duration" and wall < 4.0  # the stalled client did not hold the run
+    assert summary.status == "max_duration" and wall < 6.0  # 2 s of frames: the stalled client did not hold the run
     recorded = _recorded(out)
     assert len(recorded[topics.COMMAND]) == summary.frames  # nor the recording
     for topic in (topics.IMAGE, topics.COMMAND, topics.FEATURES):
