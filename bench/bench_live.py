@@ -29,11 +29,12 @@ from typing import Any, Callable
 
 from vsp.export.ros2 import export_ros2
 from vsp.export.video import export_video
+from vsp.layout import topics
 from vsp.live.client import FoxgloveClient
 from vsp.live.server import LiveServer, start_for_run
 from vsp.pipeline import run_scenario
 from vsp.pipeline.loop import ServoLoop
-from vsp.recorder import Recorder, topics
+from vsp.recorder import Recorder
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.pacing_probe import FrameTimes, StallWatch, drops_in_stalls

@@ -18,8 +18,8 @@ from vsp.analysis.recording import ReadReport, RecordingHeader, iter_frames, ite
 from vsp.cli import main
 from vsp.export import ros2, ros2_msgs
 from vsp.export.video import export_video
+from vsp.layout import topics
 from vsp.pipeline import run_scenario
-from vsp.recorder import topics
 
 RECORDINGS = Path(__file__).resolve().parent.parent / "recordings"
 PLANNED = RECORDINGS / "planned.mcap"

@@ -19,11 +19,12 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.reader import make_reader
 
 from vsp.cli import main
+from vsp.layout import topics
 from vsp.live.client import SUBPROTOCOLS, FoxgloveClient
 from vsp.live.replay import stream_recording
 from vsp.live.server import LiveServer, parse_address, start_for_run
 from vsp.pipeline.loop import ServoLoop
-from vsp.recorder import Recorder, topics
+from vsp.recorder import Recorder
 from vsp.recorder.sink import topic_schema
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -41,7 +41,7 @@ from vsp.analysis.recording import RawMessage, RecordingError
 from vsp.export import ros2_msgs
 from vsp.export.output import atomic_output
 from vsp.export.source import SourceRecording
-from vsp.recorder import topics
+from vsp.layout import topics
 
 log = logging.getLogger(__name__)
 

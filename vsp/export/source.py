@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from vsp.analysis.recording import RawMessage, ReadReport, RecordingError, iter_messages
-from vsp.recorder import topics
+from vsp.layout import topics
 
 #: Message encodings a vsp recording uses.
 VSP_ENCODINGS = frozenset({"json", "protobuf"})

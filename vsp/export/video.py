@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from vsp.analysis.recording import RecordedFrame, RecordingError, RecordingHeader, iter_frames
 from vsp.export.output import OutputError, atomic_output
 from vsp.export.source import SourceRecording
-from vsp.recorder import topics
+from vsp.layout import topics
 
 log = logging.getLogger(__name__)
 

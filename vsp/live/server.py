@@ -25,7 +25,7 @@ import foxglove
 from foxglove import Channel, Context, Schema
 from foxglove.websocket import ChannelView, Client, ServerListener
 
-from vsp.recorder import topics
+from vsp.layout import topics
 from vsp.recorder.sink import TopicSchema, topic_schema
 
 log = logging.getLogger(__name__)

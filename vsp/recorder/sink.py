@@ -37,20 +37,20 @@ def topic_schema(topic: str) -> TopicSchema:
     """
     from mcap_protobuf.schema import build_file_descriptor_set
 
-    from vsp.recorder import mcap_recorder, schemas
+    from vsp.layout import foxglove, schemas, topics
 
-    if topic in mcap_recorder._JSON_TOPICS:
-        name = mcap_recorder._JSON_TOPICS[topic]
+    if topic in topics.JSON_SCHEMA_OF:
+        name = topics.JSON_SCHEMA_OF[topic]
         return TopicSchema(name, "jsonschema", json.dumps(schemas.BY_NAME[name]).encode(), "json")
-    if topic in mcap_recorder._PROTO_TOPICS:
-        cls = mcap_recorder._PROTO_TOPICS[topic]
+    if topic in foxglove.PROTO_CLASSES:
+        cls = foxglove.PROTO_CLASSES[topic]
         return TopicSchema(cls.DESCRIPTOR.full_name, "protobuf", build_file_descriptor_set(cls).SerializeToString(),
                            "protobuf")
     raise KeyError(f"unknown recording topic {topic!r}")
 
 
 def recording_topics() -> tuple[str, ...]:
-    """Every topic a vsp recording may hold."""
-    from vsp.recorder import mcap_recorder
+    """Every topic a vsp recording may hold (those ``vsp replay --out`` adds included)."""
+    from vsp.layout import foxglove, topics
 
-    return tuple(mcap_recorder._JSON_TOPICS) + tuple(mcap_recorder._PROTO_TOPICS)
+    return tuple(topics.JSON_SCHEMA_OF) + tuple(foxglove.PROTO_CLASSES)
