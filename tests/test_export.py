@@ -235,3 +235,24 @@ def test_an_unwritable_output_gets_one_line_and_exit_2(kind, suffix, tmp_path, c
 def test_a_video_suffix_without_a_codec_is_refused(tmp_path, capsys):
     assert main(["export", "video", str(IBVS), str(tmp_path / "x.mkv")]) == 2
     assert ".mkv" in capsys.readouterr().err and list(tmp_path.iterdir()) == []
+
+
+def _other_layout(tmp_path: Path) -> Path:
+    """ibvs.mcap copied message for message, but saying it is of layout version 2.0."""
+    from vsp.recorder import Recorder
+
+    p = tmp_path / "layout2.mcap"
+    with Recorder(p) as rec:
+        for raw in iter_messages(IBVS):
+            rec.copy(raw)
+        rec.metadata("layout", {"version": "2.0"})
+    return p
+
+
+@pytest.mark.parametrize("kind,suffix", [("ros2", ".mcap"), ("video", ".mp4")])
+def test_a_recording_of_another_major_layout_version_is_refused(kind, suffix, tmp_path, capsys):
+    src = _other_layout(tmp_path)
+    out = tmp_path / f"x{suffix}"
+    assert main(["export", kind, str(src), str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "layout version 2.0" in err and not out.exists()

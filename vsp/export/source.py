@@ -8,6 +8,7 @@ from pathlib import Path
 
 from vsp.analysis.recording import RawMessage, ReadReport, RecordingError, iter_messages
 from vsp.layout import topics
+from vsp.layout.version import check_layout
 
 #: Message encodings a vsp recording uses.
 VSP_ENCODINGS = frozenset({"json", "protobuf"})
@@ -44,7 +45,8 @@ class SourceRecording:
             break
 
     def check(self) -> None:
-        """Raise :class:`RecordingError` when the pass did not read the whole file, or found no vsp frames."""
+        """Raise :class:`RecordingError` when the pass did not read the whole file, or found no vsp frames;
+        :class:`~vsp.layout.version.LayoutVersionError` for a recording of another major layout version."""
         if not self.report.complete:
             raise RecordingError(f"damaged recording, not exported: {self.report.describe()}")
         if not self.report.messages.get(topics.FEATURES):
@@ -52,3 +54,4 @@ class SourceRecording:
                 f"{self.path}: not a vsp recording (no {topics.FEATURES} messages; topics: "
                 f"{', '.join(sorted(self.report.messages)) or 'none'})"
             )
+        check_layout(self.metadata, str(self.path))

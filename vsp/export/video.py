@@ -213,6 +213,7 @@ def export_video(src: str | Path, out: str | Path, fps: float | None = None, for
         finally:
             if writer is not None:
                 writer.release()
+        recording.metadata.update(header.metadata)
         recording.check()
     result.seconds = time.perf_counter() - t0
     log.info("wrote %d frames to %s in %.2f s", result.frames, out, result.seconds)
