@@ -192,3 +192,61 @@ def test_replay_live_refuses_a_damaged_or_non_vsp_file_before_listening(tmp_path
         assert main(["replay", str(bad), "--live", "127.0.0.1:0"]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and bad.name in err and "streaming" not in err
+
+
+def _recorder_process(address: str, started: Any, go: Any) -> None:
+    """What a recorder in its own process does with a sink spec: the factory, then every message it writes."""
+    import io
+
+    from vsp.live.server import ADDRESS_ENV, recorder_process_sink
+    from vsp.recorder import Recorder
+
+    os.environ[ADDRESS_ENV] = address
+    sink = recorder_process_sink({"name": "test"})
+    rec = Recorder(io.BytesIO())
+    rec.sinks.append(sink)
+    started.set()
+    go.wait(20)
+    rec.write_json(topics.SCENARIO, 0, {"scenario": {"name": "test"}, "vsp_version": "0"})
+    for k in range(20):
+        rec.write_json(topics.COMMAND, k * 33_333_333, {"frame": k, "t": k / 30, "velocity": [0.0] * 6,
+                                                        "status": "ok"})
+        time.sleep(0.01)
+    time.sleep(0.5)
+    rec.close()
+    sink.close()
+
+
+def test_a_live_sink_made_in_a_recorder_process_streams_from_there():
+    """The factory the recorder process calls (``vsp.live.server:recorder_process_sink``) starts the server in that
+    process, at the address the parent put in the environment; a client in the parent receives what it writes."""
+    import multiprocessing as mp
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    ctx = mp.get_context("spawn")
+    started, go = ctx.Event(), ctx.Event()
+    proc = ctx.Process(target=_recorder_process, args=(f"127.0.0.1:{port}", started, go))
+    proc.start()
+    try:
+        assert started.wait(60)
+        client = FoxgloveClient(f"ws://127.0.0.1:{port}", topics={topics.COMMAND, topics.SCENARIO})
+        assert client.subscribed.wait(10)
+        go.set()
+        proc.join(30)
+        client.close()
+    finally:
+        if proc.is_alive():
+            proc.kill()
+    assert proc.exitcode == 0
+    assert client.count(topics.COMMAND) == 20 and client.count(topics.SCENARIO) >= 1
+    assert json.loads(client.messages[topics.COMMAND][-1][1])["frame"] == 19
+
+
+def test_the_recorder_process_sink_factory_needs_the_address(monkeypatch):
+    from vsp.live.server import ADDRESS_ENV, LiveError, recorder_process_sink
+
+    monkeypatch.delenv(ADDRESS_ENV, raising=False)
+    with pytest.raises(LiveError, match=ADDRESS_ENV):
+        recorder_process_sink(None)

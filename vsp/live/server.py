@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import os
 import socket
 import threading
 from collections.abc import Iterable
@@ -238,4 +239,27 @@ def start_for_run(address: str) -> LiveServer:
     except BaseException:
         server.close()
         raise
+    return server
+
+
+#: The environment variable that gives a recorder in its own process the live view's address (``[HOST:]PORT``).
+ADDRESS_ENV = "VSP_LIVE_ADDRESS"
+
+
+def recorder_process_sink(scenario: dict[str, Any] | None = None) -> LiveServer:
+    """A sink factory for a recorder that runs in its own process (the ``"package.module:function"`` sinks of the
+    recorder process: ``"vsp.live.server:recorder_process_sink"``): the process calls it once, at start, and the
+    server it returns lives, and streams, in that process. The address comes from :data:`ADDRESS_ENV`, set by the
+    parent before it starts the process (after checking the address with :func:`parse_address` and a bind).
+
+    Raises
+    ------
+    LiveError
+        :data:`ADDRESS_ENV` is not set, or the server cannot start there.
+    """
+    address = os.environ.get(ADDRESS_ENV)
+    if not address:
+        raise LiveError(f"the live view's address is not set (environment variable {ADDRESS_ENV})")
+    server = start_for_run(address)
+    log.info("live view at %s (recorder process %d)", server.url, os.getpid())
     return server
