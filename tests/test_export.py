@@ -256,3 +256,24 @@ def test_a_recording_of_another_major_layout_version_is_refused(kind, suffix, tm
     assert main(["export", kind, str(src), str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "layout version 2.0" in err and not out.exists()
+
+
+def test_the_video_of_a_planned_run_draws_the_planned_paths(tmp_path):
+    """Law planned: the paths of /vsp/plan (blue) are on the first frame already, before any trajectory."""
+    out = tmp_path / "planned.avi"
+    r = export_video(PLANNED, out)
+    cap = cv2.VideoCapture(str(out))
+    ok, first = cap.read()
+    cap.release()
+    assert ok and r.frames == 269
+    b, g, red = (first[..., i].astype(int) for i in range(3))
+    blue = (b > 180) & (red < 120) & (g < 170)
+    assert blue.sum() > 200  # four polylines across the image
+
+    plain = tmp_path / "ibvs.avi"
+    export_video(IBVS, plain)
+    cap = cv2.VideoCapture(str(plain))
+    ok, first = cap.read()
+    cap.release()
+    b, g, red = (first[..., i].astype(int) for i in range(3))
+    assert ((b > 180) & (red < 120) & (g < 170)).sum() < 20  # no plan, no blue
