@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from vsp import __version__, _startup
 from vsp.cli import bench as _bench
 from vsp.cli import check as _check
+from vsp.cli import export as _export
 from vsp.cli import info as _info
 from vsp.cli import recover as _recover
 from vsp.cli import replay as _replay
@@ -30,7 +31,7 @@ from vsp.cli import trajectories as _trajectories
 _startup.end_of_startup()  # the command's modules are imported: Ctrl-C is handled by main() from here
 
 # Subcommand modules, in the order ``vsp --help`` lists them.
-SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check, _recover, _scenarios, _reproduce]
+SUBCOMMANDS = [_run, _sweep, _replay, _trajectories, _bench, _info, _check, _recover, _scenarios, _reproduce, _export]
 
 log = logging.getLogger("vsp")
 

@@ -25,6 +25,7 @@ from vsp.pipeline.step import ServoStep, StepResult
 from vsp.pipeline.summary import RunSummary, percentiles
 from vsp.pipeline.tap import RecordingTap, chunk_size
 from vsp.recorder import Recorder
+from vsp.recorder.mcap_recorder import Sink
 from vsp.robot.base import Robot
 from vsp.scenario import Scenario, ScenarioError
 from vsp.source.base import FrameClock, FrameSource
@@ -162,15 +163,16 @@ class SetupError(ValueError):
 
 
 def run_scenario(
-    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, force: bool = False,
-    **loop_options: Any,
+    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, sink: Sink | None = None,
+    force: bool = False, **loop_options: Any,
 ) -> RunSummary:
     """Run ``scenario`` on the simulated camera and robot, recording to ``out`` (an MCAP path) when given.
 
     ``force``: ``out`` may exist (it is replaced at the first frame; a run refused before it leaves it intact).
 
     ``realtime``: pace the synthetic camera by the wall clock at ``camera.rate_hz`` (default: batch, as fast as
-    possible, deterministic). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
+    possible, deterministic). ``sink``: also gets every recorded message (:mod:`vsp.recorder.sink`, e.g. the live
+    view). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
     file) whatever ends the run.
     """
     # Everything that can refuse the run (the law built, the goal taught) happens before the output is touched.
@@ -186,6 +188,8 @@ def run_scenario(
     except ValueError as e:
         raise SetupError(str(e)) from e
     recorder = Recorder(out, chunk_size=chunk_size(scenario), force=force) if out is not None else None
+    if recorder is not None and sink is not None:
+        recorder.sinks.append(sink)
     loop.recorder = recorder
     try:
         return loop.run()
