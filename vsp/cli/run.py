@@ -163,7 +163,6 @@ def _start_live(address: str | None) -> LiveServer | None:
 
 
 def _run(args: argparse.Namespace, path: Path, scenario: Scenario, out: Path, live: LiveServer | None) -> int:
-    out.parent.mkdir(parents=True, exist_ok=True)
     source = _frame_source(args, scenario)
     stop = StopRequest()
     try:
