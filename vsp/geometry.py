@@ -7,6 +7,8 @@ A velocity screw is ``(v, w)``: linear velocity (m/s) then angular velocity (rad
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -84,22 +86,80 @@ def exp_se3(v: ArrayLike, dt: float) -> Array:
     """Exponential map of the screw ``v = (v, w)`` applied for ``dt`` seconds.
 
     Returns ``c(t)Mc(t+dt)``, the displacement of a frame moving with constant velocity ``v`` expressed in itself, as
-    ViSP's ``vpExponentialMap::direct``.
+    ViSP's ``vpExponentialMap::direct``: (4, 4) for one screw (6,), (N, 4, 4) for a batch (N, 6).
+
+    With ``K = [w dt]x``, ``theta = |w dt|`` and ``K^2 = (w dt)(w dt)^T - theta^2 I``: ``R = I + a K + b K^2``,
+    ``t = (I + b K + c K^2) v dt``, ``a = sin(theta)/theta``, ``b = (1 - cos(theta))/theta^2``,
+    ``c = (theta - sin(theta))/theta^3`` (their limits 1, 1/2, 1/6 below theta = 1e-8). One screw is computed on
+    Python floats (a few microseconds), a batch on arrays, with the same formulas in the same order.
     """
-    v = np.asarray(v, dtype=float).reshape(6) * dt
-    rho, phi = v[:3], v[3:]
-    theta = float(np.linalg.norm(phi))
-    R = rotation_from_thetau(phi)
-    K = skew(phi)
+    va = np.asarray(v, dtype=float)
+    if va.ndim == 2:
+        return _exp_se3_batch(va * dt)
+    rx, ry, rz, wx, wy, wz = (float(x) * dt for x in va.reshape(6))
+    th2 = wx * wx + wy * wy + wz * wz
+    theta = math.sqrt(th2)
     if theta < 1e-8:
-        V = np.eye(3) + 0.5 * K + K @ K / 6.0
+        a, b, c = 1.0, 0.5, 1.0 / 6.0
     else:
-        V = (
-            np.eye(3)
-            + (1.0 - np.cos(theta)) / theta**2 * K
-            + (theta - np.sin(theta)) / theta**3 * K @ K
-        )
-    return homogeneous(R, V @ rho)
+        s, co = math.sin(theta), math.cos(theta)
+        a, b, c = s / theta, (1.0 - co) / th2, (theta - s) / (th2 * theta)
+    xx, yy, zz, xy, xz, yz = wx * wx, wy * wy, wz * wz, wx * wy, wx * wz, wy * wz
+    tx = (1.0 + c * (xx - th2)) * rx + (-b * wz + c * xy) * ry + (b * wy + c * xz) * rz
+    ty = (b * wz + c * xy) * rx + (1.0 + c * (yy - th2)) * ry + (-b * wx + c * yz) * rz
+    tz = (-b * wy + c * xz) * rx + (b * wx + c * yz) * ry + (1.0 + c * (zz - th2)) * rz
+    return np.array(
+        [
+            [1.0 + b * (xx - th2), -a * wz + b * xy, a * wy + b * xz, tx],
+            [a * wz + b * xy, 1.0 + b * (yy - th2), -a * wx + b * yz, ty],
+            [-a * wy + b * xz, a * wx + b * yz, 1.0 + b * (zz - th2), tz],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def _exp_se3_batch(v: Array) -> Array:
+    """:func:`exp_se3` of (N, 6) screws already multiplied by dt."""
+    rx, ry, rz, wx, wy, wz = v.T
+    th2 = wx * wx + wy * wy + wz * wz
+    theta = np.sqrt(th2)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    s, co = np.sin(safe), np.cos(safe)
+    a = np.where(small, 1.0, s / safe)
+    b = np.where(small, 0.5, (1.0 - co) / np.where(small, 1.0, th2))
+    c = np.where(small, 1.0 / 6.0, (safe - s) / (np.where(small, 1.0, th2) * safe))
+    xx, yy, zz, xy, xz, yz = wx * wx, wy * wy, wz * wz, wx * wy, wx * wz, wy * wz
+    M = np.zeros((len(v), 4, 4))
+    M[:, 0, 0] = 1.0 + b * (xx - th2)
+    M[:, 0, 1] = -a * wz + b * xy
+    M[:, 0, 2] = a * wy + b * xz
+    M[:, 1, 0] = a * wz + b * xy
+    M[:, 1, 1] = 1.0 + b * (yy - th2)
+    M[:, 1, 2] = -a * wx + b * yz
+    M[:, 2, 0] = -a * wy + b * xz
+    M[:, 2, 1] = a * wx + b * yz
+    M[:, 2, 2] = 1.0 + b * (zz - th2)
+    M[:, 0, 3] = (1.0 + c * (xx - th2)) * rx + (-b * wz + c * xy) * ry + (b * wy + c * xz) * rz
+    M[:, 1, 3] = (b * wz + c * xy) * rx + (1.0 + c * (yy - th2)) * ry + (-b * wx + c * yz) * rz
+    M[:, 2, 3] = (-b * wy + c * xz) * rx + (b * wx + c * yz) * ry + (1.0 + c * (zz - th2)) * rz
+    M[:, 3, 3] = 1.0
+    return M
+
+
+def move_target(cMo: Array, v: ArrayLike, dt: float) -> tuple[Array, Array]:
+    """``cMo <- exp(v dt)^-1 cMo`` for a camera moving at ``v`` (camera frame) for ``dt``, as the simulated robot.
+
+    ``cMo`` (4, 4) with ``v`` (6,), or (N, 4, 4) with (N, 6). Returns the new pose(s) and the camera displacement(s)
+    ``c(t)Mc(t+dt)`` (whose translation norm is the path length of the step).
+    """
+    M = exp_se3(v, dt)
+    Rt = np.swapaxes(M[..., :3, :3], -1, -2)
+    out = np.zeros_like(np.asarray(cMo, dtype=float))
+    out[..., :3, :3] = Rt @ cMo[..., :3, :3]
+    out[..., :3, 3] = (Rt @ (cMo[..., :3, 3] - M[..., :3, 3])[..., None])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out, M
 
 
 def log_se3(M: ArrayLike) -> Array:

@@ -10,7 +10,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsp.camera import CameraIntrinsics
-from vsp.control.gain import Gain, saturate_velocity
+from vsp.control.gain import Gain
+from vsp.control.task import BatchCommand, solve_task
 from vsp.features.observation import Observation
 from vsp.target import TargetModel
 
@@ -155,19 +156,36 @@ def servo_command(
     settings: "ServoSettings",
     **extras: Any,
 ) -> Command:
-    """``v = -lambda L^+ e`` with the law's gain, the condition-number bound and the velocity saturation.
+    """``v = -lambda L^+ e`` with the law's gain, the condition-number bound and the velocity saturation: the N = 1
+    case of :func:`vsp.control.task.solve_task`.
 
     Returns a ``"singular"`` stop (zero velocity) when L's condition number exceeds ``settings.max_condition_number``
     or is not finite.
     """
-    error = np.asarray(error, dtype=float).reshape(-1)
-    L_pinv, cond = damped_pinv(L)
-    if not np.isfinite(cond) or cond > settings.max_condition_number:
-        return Command.stop(error, "singular", cond, reason="ill-conditioned interaction matrix", **extras)
-    gain = settings.gain(error)
-    velocity = -gain * L_pinv @ error
-    velocity, factor = saturate_velocity(velocity, settings.max_linear_velocity, settings.max_angular_velocity)
-    return Command(velocity, error, cond, "ok", {"gain": gain, "saturation": factor, **extras})
+    error = np.asarray(error, dtype=float).reshape(1, -1)
+    L = np.asarray(L, dtype=float)
+    batch = solve_task(L.reshape((1,) + L.shape), error, settings.gain, settings.max_condition_number,
+                       settings.max_linear_velocity, settings.max_angular_velocity)
+    return single_command(batch, **extras)
+
+
+def single_command(batch: BatchCommand, **extras: Any) -> Command:
+    """The :class:`Command` of a batch of one run (the live loop's view of :class:`~vsp.control.task.BatchCommand`):
+    ``extras`` and the batch's own per-run extras (nan entries left out) go into ``Command.extras``."""
+    error = batch.error[0]
+    cond = float(batch.condition_number[0])
+    own: dict[str, Any] = {}
+    for k, v in batch.extras.items():
+        x = v[0] if isinstance(v, (np.ndarray, list)) else v
+        if isinstance(x, (float, np.floating)):
+            if np.isnan(x):
+                continue
+            x = float(x)
+        own[k] = x
+    if batch.ok[0]:
+        return Command(batch.velocity[0].copy(), error, cond, "ok",
+                       {"gain": float(batch.gain[0]), "saturation": float(batch.saturation[0]), **extras, **own})
+    return Command.stop(error, str(batch.status[0]), cond, reason=str(batch.reason[0]), **own, **extras)
 
 
 @dataclass(frozen=True)

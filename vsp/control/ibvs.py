@@ -18,8 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, servo_command
-from vsp.features.observation import Observation
+from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, single_command
+from vsp.control.task import BatchCommand, solve_task
+from vsp.features.observation import BatchObservation, Observation
 from vsp.features.partial_pose import DegenerateGeometry, PartialPoseEstimator
 from vsp.features.points import point_interaction_matrix
 
@@ -73,6 +74,8 @@ class IBVSPoints(ControlLaw):
         self._xy_star = goal.xy_star
         self._Z_star = goal.Z_star
         self._L_star_all = point_interaction_matrix(self._xy_star, self._Z_star)
+        st = self.settings
+        self._task = (st.gain, st.max_condition_number, st.max_linear_velocity, st.max_angular_velocity)
         self._partial_pose = (
             PartialPoseEstimator("homography", goal.uv_star) if depth == "homography" and interaction != "desired"
             else None
@@ -81,6 +84,12 @@ class IBVSPoints(ControlLaw):
     def reset(self) -> None:
         if self._partial_pose is not None:
             self._partial_pose.reset()
+
+    @property
+    def batchable(self) -> bool:
+        """True when :meth:`compute_batch` serves this law: it keeps no state between frames (the homography depth
+        keeps the plane normal of its run, so that law is stepped run by run)."""
+        return self._partial_pose is None
 
     def depths(self, obs: Observation) -> np.ndarray:
         """Z(t) of the measured points from the law's depth source."""
@@ -93,8 +102,7 @@ class IBVSPoints(ControlLaw):
 
     def interaction_matrix(self, obs: Observation) -> np.ndarray:
         """The (2m, 6) matrix the law inverts for the points seen in ``obs``."""
-        rows = np.stack([2 * obs.indices, 2 * obs.indices + 1], axis=1).reshape(-1)
-        L_star = self._L_star_all[rows]
+        L_star = self._L_star_all[_rows(obs.indices)]
         if self.interaction == "desired":
             return L_star
         Z = self.depths(obs)
@@ -104,14 +112,57 @@ class IBVSPoints(ControlLaw):
         return L if self.interaction == "current" else 0.5 * (L + L_star)
 
     def compute(self, obs: Observation, t: float) -> Command:
-        error = (obs.xy - self._xy_star[obs.indices]).reshape(-1)
+        """The N = 1 case of :meth:`compute_batch` (the homography depth estimated here, with the law's state)."""
+        batch = BatchObservation.of(obs)
+        if self._partial_pose is None or self.interaction == "desired":
+            return single_command(self._command(batch))
         try:
-            L = self.interaction_matrix(obs)
-        except _NonPositiveDepth as e:
-            return Command.stop(error, "singular", reason="depth <= 0", min_depth=float(np.min(e.depths)))
+            Z = self.depths(obs)[None]
         except DegenerateGeometry as e:
+            error = (obs.xy - self._xy_star[obs.indices]).reshape(-1)
             return Command.stop(error, "singular", reason=str(e))
-        return servo_command(L, error, self.settings)
+        return single_command(self._command(batch, Z, np.full(1, "", dtype=object)))
+
+    def compute_batch(self, obs: BatchObservation, t: np.ndarray | float = 0.0) -> BatchCommand:
+        """The commands of N runs (``batchable`` laws only): ``v = -lambda L^+ (s - s*)`` for each."""
+        if not self.batchable:
+            raise ValueError("IBVS with depth = 'homography' keeps per-run state: step it run by run")
+        return self._command(obs)
+
+    def _command(
+        self, obs: BatchObservation, Z: np.ndarray | None = None, no_depth: np.ndarray | None = None
+    ) -> BatchCommand:
+        idx = obs.indices
+        n = len(obs)
+        error = (obs.xy - self._xy_star[idx]).reshape(n, -1)
+        L_star = self._L_star_all[_rows(idx)] if len(idx) != len(self._xy_star) else self._L_star_all
+        if self.interaction == "desired":
+            return solve_task(np.broadcast_to(L_star, (n,) + L_star.shape), error, *self._task)
+        if Z is None:
+            Z, no_depth = obs.depths(self.depth, self._Z_star)
+        assert no_depth is not None
+        with np.errstate(invalid="ignore"):
+            bad = ~(Z > 0.0).all(axis=1)  # nan compares False
+        if bad.any():
+            no_pose = no_depth != ""
+            bad_depth = bad & ~no_pose
+            min_depth = np.where(bad_depth, np.min(Z, axis=1), np.nan)
+            Z = np.where(bad[:, None], 1.0, Z)
+        L = point_interaction_matrix(obs.xy, Z)
+        if self.interaction == "mean":
+            L = 0.5 * (L + L_star)
+        cmd = solve_task(L, error, *self._task)
+        if bad.any():
+            cmd.stop(no_pose, "singular", no_depth[no_pose])
+            cmd.stop(bad_depth, "singular", "depth <= 0")
+            if bad_depth.any():
+                cmd.extras["min_depth"] = min_depth
+        return cmd
+
+
+def _rows(indices: np.ndarray) -> np.ndarray:
+    """Rows (2m,) of a stacked point interaction matrix for the points ``indices``."""
+    return np.stack([2 * indices, 2 * indices + 1], axis=1).reshape(-1)
 
 
 class _NonPositiveDepth(Exception):

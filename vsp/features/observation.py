@@ -100,3 +100,95 @@ class Observation:
                 raise ValueError("depth = 'desired' needs the desired depths")
             return np.asarray(desired_depths, dtype=float)[self.indices]
         raise ValueError(f"depth source {source!r} is not available here")
+
+
+@dataclass
+class BatchObservation:
+    """The features of N runs at one step, the same points measured in every run (the atlas's ideal features).
+
+    Attributes
+    ----------
+    indices:
+        (m,) indices into ``target.points`` of the points measured in every run.
+    uv:
+        (N, m, 2) measured pixels.
+    intrinsics:
+        The controller's intrinsics (the same for every run of the batch).
+    target:
+        The target model.
+    cMo_true:
+        (N, 4, 4) ground-truth poses when the source knows them, else None.
+    """
+
+    indices: NDArray[np.int64]
+    uv: Array
+    intrinsics: CameraIntrinsics
+    target: TargetModel
+    cMo_true: Array | None = None
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @staticmethod
+    def of(obs: Observation) -> "BatchObservation":
+        """The batch of one run holding ``obs`` (N = 1); a pose already estimated for ``obs`` is reused."""
+        b = BatchObservation(
+            obs.indices, obs.uv[None], obs.intrinsics, obs.target, None if obs.cMo_true is None else obs.cMo_true[None]
+        )
+        b._single = obs
+        return b
+
+    _single: Observation | None = field(default=None, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.uv)
+
+    @property
+    def xy(self) -> Array:
+        """(N, m, 2) normalized coordinates computed with the controller's intrinsics."""
+        if "xy" not in self._cache:
+            c = self.intrinsics
+            self._cache["xy"] = (self.uv - (c.u0, c.v0)) / (c.px, c.py)
+        return self._cache["xy"]
+
+    @property
+    def points_o(self) -> Array:
+        """(m, 3) model points (target frame) matching ``uv``."""
+        return self.target.points[self.indices]
+
+    def poses(self) -> tuple[Array, NDArray[np.object_]]:
+        """(N, 4, 4) poses cMo estimated from the measured points (as :meth:`Observation.pose`, run by run) and (N,)
+        the reason each failed ('' where it did not; the pose is then nan)."""
+        if "cMo" not in self._cache:
+            n = len(self)
+            cMo = np.full((n, 4, 4), np.nan)
+            failed = np.full(n, "", dtype=object)
+            if self._single is not None:
+                singles = [self._single]
+            else:
+                singles = [Observation(self.indices, self.uv[j], self.intrinsics, self.target) for j in range(n)]
+            for j, o in enumerate(singles):
+                try:
+                    cMo[j] = o.pose()
+                except DegenerateGeometry as e:
+                    failed[j] = str(e)
+            self._cache["cMo"] = (cMo, failed)
+        return self._cache["cMo"]
+
+    def depths(self, source: str, desired_depths: Array | None = None) -> tuple[Array, NDArray[np.object_]]:
+        """(N, m) depth of each measured point from ``source`` (see :meth:`Observation.depths`) and (N,) the reason
+        it is not available for a run ('' where it is; its depths are then nan)."""
+        n = len(self)
+        none = np.full(n, "", dtype=object)
+        if source == "true":
+            if self.cMo_true is None:
+                raise ValueError("depth = 'true' needs a simulated source that knows the true pose")
+            return project_points(self.cMo_true, self.points_o)[1], none
+        if source == "pose":
+            cMo, failed = self.poses()
+            with np.errstate(invalid="ignore"):
+                return project_points(cMo, self.points_o)[1], failed
+        if source == "desired":
+            if desired_depths is None:
+                raise ValueError("depth = 'desired' needs the desired depths")
+            Z = np.asarray(desired_depths, dtype=float)[self.indices]
+            return np.broadcast_to(Z, (n, len(Z))), none
+        raise ValueError(f"depth source {source!r} is not available here")

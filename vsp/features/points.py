@@ -18,27 +18,31 @@ Array = NDArray[np.float64]
 
 
 def point_interaction_matrix(xy: ArrayLike, Z: ArrayLike) -> Array:
-    """Stacked interaction matrix (2n, 6) of n points ``xy`` (n, 2) at depths ``Z`` (n,)."""
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    Z = np.broadcast_to(np.asarray(Z, dtype=float), (len(xy),))
-    x, y = xy[:, 0], xy[:, 1]
-    inv_z = 1.0 / Z
-    L = np.zeros((len(xy), 2, 6))
-    L[:, 0, 0] = -inv_z
-    L[:, 0, 2] = x * inv_z
-    L[:, 0, 3] = x * y
-    L[:, 0, 4] = -(1.0 + x * x)
-    L[:, 0, 5] = y
-    L[:, 1, 1] = -inv_z
-    L[:, 1, 2] = y * inv_z
-    L[:, 1, 3] = 1.0 + y * y
-    L[:, 1, 4] = -x * y
-    L[:, 1, 5] = -x
-    return L.reshape(-1, 6)
+    """Stacked interaction matrix of points ``xy`` at depths ``Z``: (2n, 6) for (n, 2) and (n,); over a leading
+    batch dimension, (N, 2n, 6) for (N, n, 2) and (N, n) (``Z`` broadcasts against ``xy[..., 0]``)."""
+    xy = np.asarray(xy, dtype=float)
+    if xy.ndim < 2:
+        xy = xy.reshape(-1, 2)
+    x, y = xy[..., 0], xy[..., 1]
+    inv_z = 1.0 / np.broadcast_to(np.asarray(Z, dtype=float), x.shape)
+    L = np.zeros(x.shape + (2, 6))
+    L[..., 0, 0] = -inv_z
+    L[..., 0, 2] = x * inv_z
+    xy_ = x * y
+    L[..., 0, 3] = xy_
+    L[..., 0, 4] = -(1.0 + x * x)
+    L[..., 0, 5] = y
+    L[..., 1, 1] = -inv_z
+    L[..., 1, 2] = y * inv_z
+    L[..., 1, 3] = 1.0 + y * y
+    L[..., 1, 4] = -xy_
+    L[..., 1, 5] = -x
+    return L.reshape(x.shape[:-1] + (-1, 6))
 
 
 def project_points(cMo: ArrayLike, points_o: ArrayLike) -> tuple[Array, Array]:
-    """Normalized coordinates (n, 2) and depths (n,) of target points ``points_o`` (n, 3) seen from ``cMo``."""
+    """Normalized coordinates and depths of target points ``points_o`` (n, 3) seen from ``cMo``: (n, 2) and (n,) for
+    one pose (4, 4), (N, n, 2) and (N, n) for a batch of poses (N, 4, 4)."""
     cMo = np.asarray(cMo, dtype=float)
-    P = np.asarray(points_o, dtype=float) @ cMo[:3, :3].T + cMo[:3, 3]
-    return P[:, :2] / P[:, 2:3], P[:, 2].copy()
+    P = np.asarray(points_o, dtype=float) @ np.swapaxes(cMo[..., :3, :3], -1, -2) + cMo[..., None, :3, 3]
+    return P[..., :2] / P[..., 2:3], P[..., 2].copy()
