@@ -91,13 +91,22 @@ def _runner(plain: dict[str, Any]) -> SweepRunner:
 
 
 def run_chunk(plain: dict[str, Any], indices: Sequence[int]) -> list[dict[str, Any]]:
-    """Result rows of the runs ``indices`` of the sweep ``plain`` (:meth:`Sweep.to_plain` plus ``_fingerprint``)."""
+    """Result rows of the runs ``indices`` of the sweep ``plain`` (:meth:`Sweep.to_plain` plus ``_fingerprint``),
+    the runs of each law x error model stepped together (:meth:`SweepRunner.run_many`).
+
+    When a batch raises, its runs are run again one by one to name the run that fails (a run's result does not
+    depend on its batch, so the others' rows are the same either way).
+    """
     runner = _runner(plain)
+    try:
+        return runner.run_many([int(i) for i in indices])
+    except Exception:  # a bug in a law or in vsp: find the run, name it, keep the others
+        pass
     rows = []
     for i in indices:
         try:
             rows.append(runner.run(int(i)))
-        except Exception as e:  # a bug in a law or in vsp: name the run, keep the others
+        except Exception as e:
             key = runner.sweep.run_key(int(i))
             raise RunError(
                 f"run {i} (pose {key.pose}, law {runner.sweep.laws[key.law].label!r}, "

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, single_command
-from vsp.control.task import BatchCommand, solve_task
+from vsp.control.task import BatchCommand, BatchedLaw, solve_task
 from vsp.features.observation import BatchObservation, Observation
 from vsp.features.partial_pose import DegenerateGeometry, PartialPoseEstimator
 from vsp.features.points import point_interaction_matrix
@@ -36,7 +36,7 @@ def check_interaction_and_depth(interaction: str, depth: str) -> None:
         raise ValueError(f"depth must be one of {', '.join(DEPTH_SOURCES)}, got {depth!r}")
 
 
-class IBVSPoints(ControlLaw):
+class IBVSPoints(ControlLaw, BatchedLaw):
     """v = -lambda L^+ (s - s*) on the target's points.
 
     Parameters

@@ -11,12 +11,14 @@ matrix of the stack on its own), so a batched run equals the same run alone.
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vsp.control.gain import Gain
+from vsp.features.observation import BatchObservation
 
 Array = NDArray[np.float64]
 
@@ -170,3 +172,17 @@ def empty_command(n: int, k: int) -> BatchCommand:
         np.zeros((n, 6)), np.zeros((n, k)), np.full(n, np.nan), np.ones(n, dtype=bool), np.zeros(n), np.ones(n),
         np.full(n, OK, dtype=object), np.full(n, "", dtype=object),
     )
+
+
+class BatchedLaw(abc.ABC):
+    """A law with a batched form: :meth:`compute_batch` gives the commands of N runs at once (the live ``compute`` is
+    its N = 1 case)."""
+
+    @property
+    @abc.abstractmethod
+    def batchable(self) -> bool:
+        """True when :meth:`compute_batch` serves this law's configuration (no per-run state between frames)."""
+
+    @abc.abstractmethod
+    def compute_batch(self, obs: BatchObservation, t: Array | float = 0.0) -> BatchCommand:
+        """The commands for the N runs of ``obs`` at times ``t`` (s since each run's start)."""
