@@ -23,6 +23,8 @@ from vsp.atlas.outcome import INVALID_START
 from vsp.atlas.sampling import SampledPose, sample_pose
 from vsp.atlas.sweep import Sweep, with_initial_pose
 from vsp.control.base import Goal, make_law
+from vsp.pipeline.compose import build_tracker
+from vsp.pipeline.goal import teach_goal as pipeline_teach_goal
 from vsp.scenario import Scenario
 from vsp.target import TargetModel
 
@@ -39,13 +41,11 @@ COLUMNS = (
 
 
 def teach_goal(scenario: Scenario, target: TargetModel | None = None) -> Goal:
-    """The goal exactly as :class:`~vsp.pipeline.loop.ServoLoop` teaches it for ``scenario`` (ideal features: the
-    desired pixels, the desired pose estimated with the controller's intrinsics, the controller's Z*, d*), with
-    ``target`` (an equal model) in place of the loop's."""
-    from vsp.pipeline.loop import ServoLoop
-
-    goal = ServoLoop(scenario).goal
-    return goal if target is None else dataclasses.replace(goal, target=target)
+    """The goal exactly as the servo loop teaches it for ``scenario`` (ideal features: the desired pixels, the desired
+    pose estimated with the controller's intrinsics, the controller's Z*, d*; :func:`vsp.pipeline.goal.teach_goal`),
+    with ``target`` (an equal model) in place of the scenario's."""
+    model = target if target is not None else scenario.target.model
+    return pipeline_teach_goal(scenario, build_tracker(scenario, model), None, target=model)
 
 
 def run_ideal(
