@@ -36,3 +36,14 @@ def test_exponential_map_matches_integrating_a_constant_screw():
 def test_inverse_is_the_inverse():
     M = pose_from_tu((0.1, 0.2, 0.3), (0.4, -0.5, 0.6))
     assert np.allclose(inverse(M) @ M, np.eye(4))
+
+
+def test_exp_se3_of_a_batch_equals_exp_se3_of_each_screw_to_the_last_bit() -> None:
+    # The atlas steps N runs with the batch form and a run alone with the float form: they must agree exactly.
+    rng = np.random.default_rng(3)
+    screws = np.concatenate([rng.normal(0.0, 1.0, (500, 6)), rng.normal(0.0, 1e-9, (20, 6)), np.zeros((1, 6))])
+    batch = exp_se3(screws, 0.04)
+    assert batch.shape == (len(screws), 4, 4)
+    for v, M in zip(screws, batch, strict=True):
+        assert np.array_equal(exp_se3(v, 0.04), M)
+    assert np.array_equal(exp_se3(screws[:1], 0.04)[0], batch[0])

@@ -95,7 +95,9 @@ def exp_se3(v: ArrayLike, dt: float) -> Array:
     """
     va = np.asarray(v, dtype=float)
     if va.ndim == 2:
-        return _exp_se3_batch(va * dt)
+        # A batch of one goes the float way: the same operations on the same values, a tenth of the time
+        # (tests/test_geometry.py checks that both ways agree to the last bit).
+        return exp_se3(va[0], dt)[None] if len(va) == 1 else _exp_se3_batch(va * dt)
     rx, ry, rz, wx, wy, wz = (float(x) * dt for x in va.reshape(6))
     th2 = wx * wx + wy * wy + wz * wz
     theta = math.sqrt(th2)

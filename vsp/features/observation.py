@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from vsp._core import estimate_pose
 from vsp.camera import CameraIntrinsics
+from vsp.features.planar_pose import planar_poses
 from vsp.features.points import project_points
 from vsp.target import TargetModel
 
@@ -129,14 +130,10 @@ class BatchObservation:
 
     @staticmethod
     def of(obs: Observation) -> "BatchObservation":
-        """The batch of one run holding ``obs`` (N = 1); a pose already estimated for ``obs`` is reused."""
-        b = BatchObservation(
+        """The batch of one run holding ``obs`` (N = 1)."""
+        return BatchObservation(
             obs.indices, obs.uv[None], obs.intrinsics, obs.target, None if obs.cMo_true is None else obs.cMo_true[None]
         )
-        b._single = obs
-        return b
-
-    _single: Observation | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.uv)
@@ -155,22 +152,26 @@ class BatchObservation:
         return self.target.points[self.indices]
 
     def poses(self) -> tuple[Array, NDArray[np.object_]]:
-        """(N, 4, 4) poses cMo estimated from the measured points (as :meth:`Observation.pose`, run by run) and (N,)
-        the reason each failed ('' where it did not; the pose is then nan)."""
+        """(N, 4, 4) poses cMo estimated from the measured points with the controller's intrinsics, and (N,) the
+        reason each failed ('' where it did not; the pose is then nan).
+
+        A planar target (every model point at z = 0, vsp's tag boards) gets :func:`vsp.features.planar_pose.
+        planar_poses`, all runs in a few array calls; any other runs :meth:`Observation.pose` (vpPose) run by run.
+        """
         if "cMo" not in self._cache:
-            n = len(self)
-            cMo = np.full((n, 4, 4), np.nan)
-            failed = np.full(n, "", dtype=object)
-            if self._single is not None:
-                singles = [self._single]
+            points = self.points_o
+            if not np.any(points[:, 2]):
+                self._cache["cMo"] = planar_poses(points, self.xy)
             else:
-                singles = [Observation(self.indices, self.uv[j], self.intrinsics, self.target) for j in range(n)]
-            for j, o in enumerate(singles):
-                try:
-                    cMo[j] = o.pose()
-                except DegenerateGeometry as e:
-                    failed[j] = str(e)
-            self._cache["cMo"] = (cMo, failed)
+                n = len(self)
+                cMo = np.full((n, 4, 4), np.nan)
+                failed = np.full(n, "", dtype=object)
+                for j in range(n):
+                    try:
+                        cMo[j] = Observation(self.indices, self.uv[j], self.intrinsics, self.target).pose()
+                    except DegenerateGeometry as e:
+                        failed[j] = str(e)
+                self._cache["cMo"] = (cMo, failed)
         return self._cache["cMo"]
 
     def depths(self, source: str, desired_depths: Array | None = None) -> tuple[Array, NDArray[np.object_]]:
