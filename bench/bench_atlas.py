@@ -1,8 +1,19 @@
-"""Benchmark of the convergence atlas (issue 9): cost per ideal-feature iteration of every law, and a full sweep.
+"""Benchmark of the convergence atlas (issues 9, 20): cost per ideal-feature iteration of every law, the batch engine
+against a naive per-run loop, speed against the batch size, and a full sweep.
 
-    python3 bench/bench_atlas.py                      # per-law table + the 10,000-run target sweep (about 5 min)
+    python3 bench/bench_atlas.py                      # every table + the 10,000-run target sweep
     python3 bench/bench_atlas.py --runs 1000          # a shorter target sweep
-    python3 bench/bench_atlas.py --skip-target        # per-law table only
+    python3 bench/bench_atlas.py --skip-target        # no target sweep
+    python3 bench/bench_atlas.py --skip-per-law --skip-reference --skip-batch-sizes --laws ibvs   # the sweep only
+
+Batch engine vs naive loop (``--reference-runs`` runs per IBVS variant of the target sweep): the batch engine
+(:mod:`vsp.atlas.batch`, in this process, batches of 256) and, in the same process, a naive per-run numpy loop of the
+same law with the same depth source (project the points, estimate the pose with one native vpPose call for the
+pose depth, stack L, ``np.linalg.pinv``, exponential map; no recording, no classification) run for the same number
+of iterations from the same starts; iterations per CPU second of each and their ratio.
+
+Batch sizes: ``ibvs-current`` runs of the target sweep through the batch engine with batches of 1, 10, 100, 1,000 and
+10,000 runs (``--batch-sizes``), iterations per CPU second.
 
 Per-law table: serial runs of the shipped ``comparison`` sweep (no calibration errors), timed with the process CPU
 clock (robust to other load on the machine): microseconds per iteration in total, inside ``law.compute`` and in the
@@ -26,10 +37,15 @@ import time
 from collections import Counter, defaultdict
 from pathlib import Path
 
+import numpy as np
+
 import vsp.atlas.runner as runner_module
+from vsp._core import estimate_pose
 from vsp.atlas.engines import run_sweep
-from vsp.atlas.sweep import load_sweep, loads_sweep
 from vsp.atlas.runner import SweepRunner
+from vsp.atlas.sweep import Sweep, load_sweep, loads_sweep
+from vsp.features.points import point_interaction_matrix
+from vsp.geometry import exp_se3, inverse
 
 TARGET = """
 name = "bench-target"
@@ -101,6 +117,80 @@ def per_law(runs_per_law: int) -> list[dict[str, object]]:
     finally:
         runner_module.make_law = make_law  # type: ignore[assignment]
     return rows
+
+
+def target_sweep(runs_per_law: int, laws: str) -> Sweep:
+    """The target sweep with about ``runs_per_law`` runs of each law."""
+    return loads_sweep(TARGET.format(poses=max(1, runs_per_law), laws=laws))
+
+
+def naive_iterations(runner: SweepRunner, index: int, iterations: int) -> None:
+    """``iterations`` iterations of run ``index``'s IBVS law as a naive per-run numpy loop (the reference)."""
+    key = runner.sweep.run_key(index)
+    scenario = runner.scenario_for(index)
+    goal = runner.goal(key.law, key.errors)
+    points = goal.target.points
+    true, ctrl = scenario.camera.intrinsics, goal.intrinsics
+    xy_star = goal.xy_star
+    L_star = point_interaction_matrix(xy_star, goal.Z_star)
+    gain, dt = float(scenario.gain), scenario.dt
+    interaction = scenario.interaction
+    cMo = runner.pose(key.pose).cMo.copy()
+    for _ in range(iterations):
+        P = points @ cMo[:3, :3].T + cMo[:3, 3]
+        uv = true.to_pixels(P[:, :2] / P[:, 2:3])
+        xy = ctrl.to_normalized(uv)
+        if interaction == "desired":
+            L = L_star
+        else:
+            pose, _ = estimate_pose(points, uv, ctrl.px, ctrl.py, ctrl.u0, ctrl.v0)
+            Z = (points @ pose[:3, :3].T + pose[:3, 3])[:, 2]
+            L = point_interaction_matrix(xy, Z)
+            if interaction == "mean":
+                L = 0.5 * (L + L_star)
+        v = -gain * np.linalg.pinv(L) @ (xy - xy_star).reshape(-1)
+        cMo = inverse(exp_se3(v, dt)) @ cMo
+
+
+def reference(runs_per_law: int) -> list[dict[str, object]]:
+    """Batch engine vs the naive loop, per IBVS variant, same starts and iteration counts, same process."""
+    sweep = target_sweep(runs_per_law, IBVS_LAWS)
+    runner = SweepRunner(sweep)
+    out = []
+    for li, law in enumerate(sweep.laws):
+        runs = [i for i in range(sweep.n_runs) if sweep.run_key(i).law == li]
+        runner.run_many(runs[:8])  # warm-up (goal, imports)
+        t0 = time.process_time()
+        rows = runner.run_many(runs)
+        batch_cpu = time.process_time() - t0
+        iters = sum(int(r["iterations"]) for r in rows)
+        t0 = time.process_time()
+        naive_iters = 0
+        for r in rows:
+            naive_iterations(runner, int(r["run"]), int(r["iterations"]))
+            naive_iters += int(r["iterations"])
+        naive_cpu = time.process_time() - t0
+        batch_rate, naive_rate = iters / batch_cpu, naive_iters / naive_cpu
+        out.append({"law": law.label, "runs": len(rows), "iterations": iters, "batch": batch_rate,
+                    "naive": naive_rate, "ratio": batch_rate / naive_rate})
+    return out
+
+
+def batch_sizes(sizes: list[int]) -> list[dict[str, object]]:
+    """Iterations per CPU second of ibvs-current through the batch engine against the batch size."""
+    out = []
+    for b in sizes:
+        runs_wanted = max(200, b)
+        sweep = target_sweep(runs_wanted, IBVS_LAWS.split("[[laws]]")[1].join(["[[laws]]", ""]))
+        runner = SweepRunner(sweep)
+        runs = list(range(sweep.n_runs))
+        runner.run_many(runs[:4])
+        t0 = time.process_time()
+        rows = runner.run_many(runs, batch_size=b)
+        cpu = time.process_time() - t0
+        iters = sum(int(r["iterations"]) for r in rows)
+        out.append({"batch": b, "runs": len(rows), "iterations": iters, "rate": iters / cpu, "us": cpu / iters * 1e6})
+    return out
 
 
 def target(runs: int, workers: int | None, laws: str) -> dict[str, object]:
@@ -177,6 +267,10 @@ def main() -> int:
     ap.add_argument("--laws", choices=["ibvs", "all", "both"], default="both", help="laws of the target sweep")
     ap.add_argument("--skip-target", action="store_true")
     ap.add_argument("--skip-per-law", action="store_true")
+    ap.add_argument("--skip-reference", action="store_true")
+    ap.add_argument("--skip-batch-sizes", action="store_true")
+    ap.add_argument("--reference-runs", type=int, default=200, help="runs per IBVS variant against the naive loop")
+    ap.add_argument("--batch-sizes", default="1,10,100,1000,10000")
     args = ap.parse_args()
     print(f"# vsp atlas benchmark ({os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start)")
     if not args.skip_per_law:
@@ -188,6 +282,20 @@ def main() -> int:
                 f"| {r['law']} | {r['runs']} | {r['iterations']} | {r['us_per_iter']:.0f} | {r['law_us']:.0f} | "
                 f"{r['runner_us']:.0f} | {r['runs_per_s']:.1f} | {r['iter_per_s']:.0f} | {100 * r['converged']:.0f}% |"
             )
+    if not args.skip_reference:
+        print(f"\nBatch engine vs naive per-run loop, same starts and iteration counts, {args.reference_runs} runs "
+              "per law, serial, CPU time:\n")
+        print("| law | runs | iterations | batch engine iter/CPU s | naive loop iter/CPU s | ratio |")
+        print("|---|---|---|---|---|---|")
+        for r in reference(args.reference_runs):
+            print(f"| {r['law']} | {r['runs']} | {r['iterations']} | {r['batch']:.0f} | {r['naive']:.0f} | "
+                  f"{r['ratio']:.1f}x |", flush=True)
+    if not args.skip_batch_sizes:
+        print("\nibvs-current (pose depth) through the batch engine against the batch size, serial, CPU time:\n")
+        print("| batch size | runs | iterations | iter/CPU s | us/iter |")
+        print("|---|---|---|---|---|")
+        for r in batch_sizes([int(x) for x in args.batch_sizes.split(",")]):
+            print(f"| {r['batch']} | {r['runs']} | {r['iterations']} | {r['rate']:.0f} | {r['us']:.1f} |", flush=True)
     if not args.skip_target:
         choices = {"ibvs": [IBVS_LAWS], "all": [ALL_LAWS], "both": [IBVS_LAWS, ALL_LAWS]}[args.laws]
         print(f"\nTarget sweep: {args.runs} runs, up to 500 iterations, process pool, wall clock:\n")

@@ -1,8 +1,9 @@
 """Engines that run the missing runs of a sweep: in-process, a local process pool (default), or Ray.
 
-All engines hand out chunks of run indices and append each finished chunk to the results file; a run's result
-depends only on the sweep and its index (see :mod:`vsp.atlas.runner`), so every engine and worker count gives the
-same rows, only in another order of completion.
+All engines hand out chunks of run indices and append each finished chunk to the results file; a chunk is run as
+batches, its runs of one law x error model stepped together (:mod:`vsp.atlas.batch`). A run's result depends only
+on the sweep and its index (see :mod:`vsp.atlas.runner`), not on its chunk or batch, so every engine, worker count
+and chunk size gives the same rows, only in another order of completion.
 
 - ``workers = 1`` runs in this process (no pool).
 - ``workers = N > 1`` (default: every core) uses a ``multiprocessing`` pool of ``spawn``-ed processes.
@@ -34,6 +35,9 @@ from vsp.atlas.runner import SweepRunner
 from vsp.atlas.sweep import Sweep, sweep_from_plain
 
 log = logging.getLogger(__name__)
+
+#: The largest default task: a Ray task or a pool task is a batch of runs (see :mod:`vsp.atlas.batch`).
+MAX_CHUNK = 1024
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 _RAY_USAGE_STATS = "RAY_USAGE_STATS_ENABLED"
@@ -231,7 +235,8 @@ def run_sweep(
     progress:
         Show a progress bar with ETA (on stderr).
     chunk_size:
-        Runs per task (default: enough tasks for about 8 per worker, at most 64 runs each).
+        Runs per task (default: enough tasks for about 8 per worker, at most ``MAX_CHUNK`` runs each). A task's
+        runs of one law x error model are stepped together (:mod:`vsp.atlas.batch`), so larger tasks run faster.
     limit:
         Run at most this many of the missing runs (the rest stay for the next call).
 
@@ -257,7 +262,7 @@ def run_sweep(
     else:
         engine, report.engine = _pool, "pool"
     if chunk_size is None:
-        chunk_size = max(1, min(64, math.ceil(len(todo) / (8 * n_workers)))) if todo else 1
+        chunk_size = max(1, min(MAX_CHUNK, math.ceil(len(todo) / (8 * n_workers)))) if todo else 1
     plain = {**sweep.to_plain(), "_fingerprint": sweep.fingerprint}
     start = time.perf_counter()
     bar = tqdm(total=len(todo), desc=sweep.name, unit="run", disable=not progress or not todo, smoothing=0.1)

@@ -128,18 +128,24 @@ class SweepRunner:
         ``batch_size`` at a time (:func:`vsp.atlas.batch.run_batch`); the rows do not depend on ``batch_size``."""
         rows: dict[int, dict[str, Any]] = {}
         groups: dict[tuple[int, int], list[int]] = {}
+        poses: dict[int, SampledPose] = {}  # sampled once per call (the runner's cache keeps only a few)
         for index in indices:
             key = self.sweep.run_key(int(index))
-            row = self._row_start(int(index))
+            if key.pose not in poses:
+                poses[key.pose] = self.pose(key.pose)
+            row = self._row_start(int(index), poses[key.pose])
             rows[int(index)] = row
-            if self.pose(key.pose).valid:
+            if poses[key.pose].valid:
                 groups.setdefault((key.law, key.errors), []).append(int(index))
             else:
                 self._finish(row, RunOutcome(INVALID_START, "no draw put the whole target in view", 0,
                                              *([math.nan] * 9)))
         for (law, errors), members in groups.items():
-            scenarios = [self.scenario_for(i) for i in members]
-            starts = [self.pose(self.sweep.run_key(i).pose).cMo for i in members]
+            base = self.scenario(law, errors)
+            keys = [self.sweep.run_key(i) for i in members]
+            scenarios = [with_initial_pose(base, poses[k.pose].spec, self.run_seed(i)) for i, k in zip(members, keys,
+                                                                                                    strict=True)]
+            starts = [poses[k.pose].cMo for k in keys]
             ends = run_batch(scenarios, self.goal(law, errors), starts, make_law,
                              self.sweep.outcome.local_minimum_ratio, self.sweep.outcome.local_minimum_patience,
                              batch_size)
@@ -147,9 +153,8 @@ class SweepRunner:
                 self._finish(rows[i], end)
         return [{c: rows[int(i)][c] for c in COLUMNS} for i in indices]
 
-    def _row_start(self, index: int) -> dict[str, Any]:
+    def _row_start(self, index: int, pose: SampledPose) -> dict[str, Any]:
         key = self.sweep.run_key(index)
-        pose = self.pose(key.pose)
         return {
             "run": index,
             "pose": key.pose,

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, single_command
-from vsp.control.task import BatchCommand, BatchedLaw, solve_task
+from vsp.control.task import BatchCommand, BatchedLaw, pinv_batch, solve_task
 from vsp.features.observation import BatchObservation, Observation
 from vsp.features.partial_pose import DegenerateGeometry, PartialPoseEstimator
 from vsp.features.points import point_interaction_matrix
@@ -74,6 +74,7 @@ class IBVSPoints(ControlLaw, BatchedLaw):
         self._xy_star = goal.xy_star
         self._Z_star = goal.Z_star
         self._L_star_all = point_interaction_matrix(self._xy_star, self._Z_star)
+        self._L_star_inverse = pinv_batch(self._L_star_all[None])
         st = self.settings
         self._task = (st.gain, st.max_condition_number, st.max_linear_velocity, st.max_angular_velocity)
         self._partial_pose = (
@@ -137,7 +138,10 @@ class IBVSPoints(ControlLaw, BatchedLaw):
         error = (obs.xy - self._xy_star[idx]).reshape(n, -1)
         L_star = self._L_star_all[_rows(idx)] if len(idx) != len(self._xy_star) else self._L_star_all
         if self.interaction == "desired":
-            return solve_task(np.broadcast_to(L_star, (n,) + L_star.shape), error, *self._task)
+            if len(idx) != len(self._xy_star):
+                return solve_task(np.broadcast_to(L_star, (n,) + L_star.shape), error, *self._task)
+            # L(s*, Z*) is constant: inverted once (the same pseudo-inverse, bit for bit, as inverting it each time)
+            return solve_task(L_star[None], error, *self._task, inverse=self._L_star_inverse)
         if Z is None:
             Z, no_depth = obs.depths(self.depth, self._Z_star)
         assert no_depth is not None

@@ -136,6 +136,7 @@ def solve_task(
     max_linear_velocity: float = 0.0,
     max_angular_velocity: float = 0.0,
     feed_forward: Array | None = None,
+    inverse: tuple[Array, Array] | None = None,
 ) -> BatchCommand:
     """``v = -lambda L^+ e (+ feed_forward)``, saturated, for N runs; ``"singular"`` where L's condition number is not
     finite or exceeds ``max_condition_number``.
@@ -150,8 +151,14 @@ def solve_task(
         The law's gain.
     feed_forward:
         (N, 6) added to ``-lambda L^+ e`` before the saturation (a planned motion), or None.
+    inverse:
+        ``pinv_batch(L)`` when the caller has it (a constant L, such as L(s*, Z*), inverted once): (N or 1, 6, k)
+        and (N or 1,), broadcast over the runs; ``L`` is then not read.
     """
-    P, cond = pinv_batch(L)
+    n = len(error)
+    P, cond = pinv_batch(L) if inverse is None else inverse
+    if len(P) != n:
+        P, cond = np.broadcast_to(P, (n,) + P.shape[1:]), np.broadcast_to(cond, (n,)).copy()
     lam = gain_batch(gain, error)
     with np.errstate(invalid="ignore", over="ignore"):
         velocity = ((-lam[:, None, None] * P) @ error[:, :, None])[:, :, 0]
