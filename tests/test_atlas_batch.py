@@ -1,0 +1,146 @@
+"""The batch engine: runs stepped together give the results of the same runs stepped alone (the same code, N = 1).
+
+Specifications:
+- every law of the shipped ``comparison`` sweep, with and without calibration errors: batched == alone (same
+  outcome class, same iteration count, final errors within 1e-9 px; a run moved across a threshold is listed);
+- a run's result does not depend on its batch: batch sizes 1, 3 and 256 give the same rows;
+- a batched law's ``compute_batch`` rows equal its live ``compute`` on each run, noise and all;
+- the planar pose of N runs equals the truth on exact points and vpPose's estimate on noisy ones (to its precision).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from vsp._core import estimate_pose
+from vsp.atlas.runner import SweepRunner, teach_goal
+from vsp.atlas.sweep import load_sweep, loads_sweep
+from vsp.control.base import make_law
+from vsp.features.observation import BatchObservation, Observation
+from vsp.features.planar_pose import planar_poses
+from vsp.features.points import project_points
+from vsp.scenario import Scenario
+
+FLOAT_TOLERANCE = 1e-9
+
+
+def _differences(batched: list[dict], alone: list[dict]) -> tuple[list[tuple], float]:
+    """Runs whose class or iteration count differ, and the largest difference of the final pixel error."""
+    moved, worst = [], 0.0
+    for b, a in zip(batched, alone, strict=True):
+        assert b["run"] == a["run"]
+        if (b["outcome"], b["iterations"]) != (a["outcome"], a["iterations"]):
+            moved.append((b["run"], b["law"], b["errors"], a["outcome"], b["outcome"], a["iterations"],
+                          b["iterations"]))
+        fa, fb = a["final_error_px"], b["final_error_px"]
+        if not (math.isnan(fa) and math.isnan(fb)):
+            worst = max(worst, abs(fa - fb))
+    return moved, worst
+
+
+def test_batched_comparison_runs_equal_the_same_runs_alone_for_every_law_and_error_model() -> None:
+    sweep = load_sweep("comparison")
+    runner = SweepRunner(sweep)
+    per_pose = len(sweep.laws) * len(sweep.errors)
+    indices = list(range(12 * per_pose))  # 12 starts x 8 laws x 2 error models = 192 runs
+    batched = runner.run_many(indices)
+    alone = [runner.run(i) for i in indices]
+    moved, worst = _differences(batched, alone)
+    assert moved == [], f"runs moved across a threshold by batched arithmetic: {moved}"
+    assert worst <= FLOAT_TOLERANCE
+    assert {r["law"] for r in batched} == {law.label for law in sweep.laws}
+    assert {r["outcome"] for r in batched} >= {"converged", "left_image"}  # runs that end in different classes
+
+
+def test_a_runs_result_does_not_depend_on_its_batch() -> None:
+    sweep = loads_sweep(
+        """
+name = "batch-independence"
+scenario = "default"
+seed = 11
+[overrides]
+gain = 1.0
+max_iterations = 120
+tolerance_px = 0.1
+[poses]
+count = 9
+distance_m = [0.4, 0.9]
+rotation_deg = [0.0, 120.0]
+axis_tilt_deg = [0.0, 40.0]
+[[laws]]
+label = "cur"
+law = "ibvs"
+interaction = "current"
+[[laws]]
+label = "des"
+law = "ibvs"
+interaction = "desired"
+[[errors]]
+label = "noisy"
+pixel_noise_std = 0.5
+"""
+    )
+    runner = SweepRunner(sweep)
+    indices = list(range(sweep.n_runs))
+    rows = {b: runner.run_many(indices, batch_size=b) for b in (1, 3, 256)}
+    assert rows[1] == rows[3] == rows[256]
+    assert rows[1] == [runner.run(i) for i in indices]
+
+
+@pytest.mark.parametrize("interaction", ["current", "desired", "mean"])
+@pytest.mark.parametrize("depth", ["pose", "true", "desired"])
+def test_compute_batch_rows_equal_the_live_compute_of_each_run(
+    default_scenario: Scenario, interaction: str, depth: str
+) -> None:
+    scenario = default_scenario.replace(features="ideal", interaction=interaction, depth=depth)
+    goal = teach_goal(scenario)
+    law = make_law(scenario, goal)
+    rng = np.random.default_rng(5)
+    points = goal.target.points
+    base = scenario.pose.initial.cMo
+    poses = np.repeat(base[None], 6, axis=0)
+    poses[:, :3, 3] += rng.normal(0.0, 0.03, (6, 3))
+    poses[5, :3, 3] = (0.0, 0.0, -0.5)  # the target behind the camera: the true depth is <= 0
+    xy, _ = project_points(poses, points)
+    uv = scenario.camera.intrinsics.to_pixels(xy) + rng.normal(0.0, 0.3, xy.shape)
+    indices = np.arange(len(points), dtype=np.int64)
+    batch = law.compute_batch(BatchObservation(indices, uv, goal.intrinsics, goal.target, cMo_true=poses), 0.0)
+    for j in range(len(poses)):
+        one = law.compute(Observation(indices, uv[j], goal.intrinsics, goal.target, cMo_true=poses[j]), 0.0)
+        assert np.array_equal(one.velocity, batch.velocity[j])
+        assert one.status == batch.status[j]
+        assert np.array_equal(one.error, batch.error[j])
+        assert one.condition_number == batch.condition_number[j] or (
+            math.isnan(one.condition_number) and math.isnan(batch.condition_number[j])
+        )
+    if interaction != "desired" and depth == "true":
+        assert batch.status[5] == "singular"
+        assert batch.reason[5] == "depth <= 0"
+
+
+def test_planar_pose_of_a_batch_is_exact_on_exact_points_and_agrees_with_vppose_on_noisy_ones(
+    default_scenario: Scenario,
+) -> None:
+    sweep = load_sweep("comparison")
+    runner = SweepRunner(sweep)
+    poses = np.array([runner.pose(i).cMo for i in range(40) if runner.pose(i).valid])
+    points = runner.target.points
+    xy, Z = project_points(poses, points)
+    est, failed = planar_poses(points, xy)
+    assert (failed == "").all()
+    np.testing.assert_allclose(est, poses, atol=1e-9)
+    cam = default_scenario.camera.intrinsics
+    uv = cam.to_pixels(xy) + np.random.default_rng(2).normal(0.0, 0.2, xy.shape)
+    est, failed = planar_poses(points, cam.to_normalized(uv))
+    assert (failed == "").all()
+    for j in range(len(poses)):
+        vp, _ = estimate_pose(points, uv[j], cam.px, cam.py, cam.u0, cam.v0)
+        Z_est = project_points(est[j], points)[1]
+        Z_vp = project_points(vp, points)[1]
+        np.testing.assert_allclose(Z_est, Z_vp, rtol=1e-4)
+    # Degenerate: every point on one image point.
+    _, failed = planar_poses(points, np.zeros((1, len(points), 2)))
+    assert failed[0] != ""
