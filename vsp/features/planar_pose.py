@@ -4,11 +4,13 @@ For each run: the homography from the target plane to the normalized image (line
 all runs in one batched solve), its closed-form pose ``[r1 r2 t] ~ H`` (r1, r2 made orthonormal), then
 Gauss-Newton on the reprojection error in normalized coordinates: ``v = -L^+ e`` with the points' interaction matrix
 (:func:`vsp.features.points.point_interaction_matrix`) and ``cMo <- exp(v)^-1 cMo`` (:func:`vsp.geometry.move_target`),
-which is ViSP's virtual visual servoing (``vpPose::VIRTUAL_VS``) with gain 1. A run stops iterating when its step is
-below ``STEP_TOL`` (its own test, so a run's estimate does not depend on the others of the batch), at most
-``MAX_ITERATIONS`` steps. The result is the minimiser of the reprojection error that vpPose's VVS approaches (vpPose
-stops when the residual changes by less than 1e-8, i.e. earlier: the two agree to about 1e-6 in depth on noisy
-points, see tests/test_planar_pose.py).
+which is ViSP's virtual visual servoing (``vpPose::VIRTUAL_VS``) with gain 1. A run stops iterating after a step
+below ``STEP_TOL`` (m and rad; Gauss-Newton shrinks the step about a hundredfold per iteration here, so the pose is
+then within about 1e-10 of the minimiser), a test on its own step, so that a run's estimate does not depend on the
+others of the batch; at most ``MAX_ITERATIONS`` steps. The result is the minimiser of the reprojection error that
+vpPose's VVS approaches (vpPose stops when the squared residual changes by less than 1e-8, i.e. earlier): the two
+agree to better than 1e-4 in depth on noisy points, and the pose is exact on exact ones
+(tests/test_atlas_batch.py).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from vsp.geometry import move_target
 
 Array = NDArray[np.float64]
 
-STEP_TOL = 1e-10
+STEP_TOL = 1e-8
 MAX_ITERATIONS = 20
 
 
@@ -89,27 +91,34 @@ def planar_poses(points_o: Array, xy: Array) -> tuple[Array, NDArray[np.object_]
     cMo[:, :3, 3] = np.where(degenerate[:, None], (0.0, 0.0, 1.0), t)
     cMo[:, 3, 3] = 1.0
     active = np.flatnonzero(~degenerate)
-    target = xy.reshape(n, 2 * m)
-    for _ in range(MAX_ITERATIONS):
-        if not len(active):
-            break
-        pose = cMo[active]
-        Pc = P @ np.swapaxes(pose[:, :3, :3], 1, 2) + pose[:, None, :3, 3]
-        Z = Pc[:, :, 2]
-        behind = ~(Z > 0.0).all(axis=1)
-        Zs = np.where(behind[:, None], 1.0, Z)
-        proj = Pc[:, :, :2] / Zs[:, :, None]
-        e = proj.reshape(len(active), 2 * m) - target[active]
-        L = point_interaction_matrix(proj, Zs)
-        Lt = np.swapaxes(L, 1, 2)
-        with np.errstate(invalid="ignore", over="ignore"):
-            v = -np.linalg.solve(Lt @ L, (Lt @ e[:, :, None]))[:, :, 0]
-        bad = behind | ~np.isfinite(v).all(axis=1)
-        degenerate[active[bad]] = True
-        v[bad] = 0.0
-        cMo[active], _ = move_target(pose, v, 1.0)
-        step = np.abs(v).max(axis=1)
-        active = active[~bad & (step >= STEP_TOL)]
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for _ in range(MAX_ITERATIONS):
+            k = len(active)
+            if not k:
+                break
+            full = k == n
+            pose = cMo if full else cMo[active]
+            Pc = P @ np.swapaxes(pose[:, :3, :3], 1, 2) + pose[:, None, :3, 3]
+            Z = Pc[:, :, 2]
+            behind = ~(Z.min(axis=1) > 0.0)
+            if behind.any():
+                Z = np.where(behind[:, None], 1.0, Z)
+            proj = Pc[:, :, :2] / Z[:, :, None]
+            e = (proj - (xy if full else xy[active])).reshape(k, 2 * m, 1)
+            L = point_interaction_matrix(proj, Z)
+            Lt = np.swapaxes(L, 1, 2)
+            v = -np.linalg.solve(Lt @ L, Lt @ e)[:, :, 0]
+            bad = behind | ~np.isfinite(v).all(axis=1)
+            if bad.any():
+                degenerate[active[bad]] = True
+                v[bad] = 0.0
+            moved, _ = move_target(pose, v, 1.0)
+            if full:
+                cMo = moved
+            else:
+                cMo[active] = moved
+            step = np.abs(v).max(axis=1)
+            active = active[~bad & (step >= STEP_TOL)]
     failed[degenerate] = "pose estimation: the points do not determine a pose in front of the camera"
     cMo[degenerate] = np.nan
     return cMo, failed
