@@ -15,9 +15,10 @@ of iterations from the same starts; iterations per CPU second of each and their 
 Batch sizes: ``ibvs-current`` runs of the target sweep through the batch engine with batches of 1, 10, 100, 1,000 and
 10,000 runs (``--batch-sizes``), iterations per CPU second.
 
-Per-law table: serial runs of the shipped ``comparison`` sweep (no calibration errors), timed with the process CPU
-clock (robust to other load on the machine): microseconds per iteration in total, inside ``law.compute`` and in the
-runner around it; runs and iterations per second per core.
+Per-law table: serial runs of the shipped ``comparison`` sweep (no calibration errors), each run alone (a batch of
+one), timed with the process CPU clock (robust to other load on the machine): microseconds per iteration in total,
+inside the law (``law.compute`` or ``law.compute_batch``) and in the engine around it; runs and iterations per second
+per core.
 
 Target sweep: ``--runs`` runs (default 10,000) of the IBVS variants and of every other law, up to 500 iterations
 each, on the local process pool (``--workers``, default every core): wall clock, and the CPU time of the pool's
@@ -84,6 +85,16 @@ def per_law(runs_per_law: int) -> list[dict[str, object]]:
             return out
 
         law.compute = timed  # type: ignore[method-assign]
+        compute_batch = getattr(law, "compute_batch", None)  # a batched law (vsp.control.task.BatchedLaw)
+        if compute_batch is not None:
+
+            def timed_batch(obs, t):  # type: ignore[no-untyped-def]
+                t0 = time.process_time()
+                out = compute_batch(obs, t)
+                law_time[current[0]] += time.process_time() - t0
+                return out
+
+            law.compute_batch = timed_batch
         return law
 
     runner_module.make_law = timed_make_law  # type: ignore[assignment]
@@ -275,7 +286,8 @@ def main() -> int:
     print(f"# vsp atlas benchmark ({os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start)")
     if not args.skip_per_law:
         print(f"\nPer law, serial, CPU time, {args.per_law_runs} runs of the comparison sweep each (no errors):\n")
-        print("| law | runs | iterations | us/iter | in law.compute | in runner | runs/s/core | iter/s/core | converged |")
+        print("| law | runs | iterations | us/iter | in the law | in the engine | runs/s/core | iter/s/core "
+              "| converged |")
         print("|---|---|---|---|---|---|---|---|---|")
         for r in per_law(args.per_law_runs):
             print(
