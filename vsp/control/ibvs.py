@@ -7,9 +7,13 @@ eq. (3) with a proportional gain), with the interaction matrix L (seed 001, eq. 
 - ``"desired"``: L(s*, Z*), constant, computed at the desired position with the controller's Z^*;
 - ``"mean"``: (L(s(t), Z(t)) + L(s*, Z*)) / 2.
 
-Depth Z(t) (scenario key ``depth``): ``"true"`` (simulation only), ``"pose"`` (pose of the known target),
+Depth Z(t) (scenario key ``depth``): ``"true"`` (simulation only), ``"pose"`` (pose of the known planar target,
+:func:`vsp.features.planar_pose.planar_poses`: homography then Gauss-Newton, N runs at once),
 ``"homography"`` (Z = rho d^*, rho = Z/d* from the homography between the current and the desired image, seed 003
 eq. (5), d^* the controller's estimate) or ``"desired"`` (the constant Z^*).
+
+The law is written over a leading batch dimension (:meth:`IBVSPoints.compute_batch`: (N, m, 2) points, (N, 2m, 6)
+matrices, :func:`vsp.control.task.solve_task`); the live :meth:`IBVSPoints.compute` is its N = 1 case.
 """
 
 from __future__ import annotations
