@@ -21,11 +21,15 @@ import time
 import numpy as np
 
 from vsp.atlas.runner import teach_goal
-from vsp.control.base import make_law
 from vsp.features.observation import Observation
 from vsp.features.points import project_points
 from vsp.scenario import load_scenario
 from vsp.scenarios import resolve
+
+try:
+    from vsp.control.registry import make_law
+except ImportError:  # a checkout from before the law registry (for the before/after table)
+    from vsp.control.base import make_law  # type: ignore[attr-defined,no-redef]
 
 LAWS = (
     ("ibvs-current (pose depth)", {"law": "ibvs", "interaction": "current", "depth": "pose"}),

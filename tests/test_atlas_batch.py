@@ -18,7 +18,7 @@ import pytest
 from vsp._core import estimate_pose
 from vsp.atlas.runner import SweepRunner, teach_goal
 from vsp.atlas.sweep import load_sweep, loads_sweep
-from vsp.control.base import make_law
+from vsp.control.registry import make_law
 from vsp.features.observation import BatchObservation, Observation
 from vsp.features.planar_pose import planar_poses
 from vsp.features.points import project_points

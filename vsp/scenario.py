@@ -19,6 +19,7 @@ from typing import Any, Literal, Union, get_args, get_origin
 import numpy as np
 
 from vsp.camera import CameraIntrinsics
+from vsp.control.registry import DEPTHS, INTERACTIONS, LAW_NAMES
 from vsp.geometry import pose_from_tu
 from vsp.target import TagSpec, TargetModel
 
@@ -231,14 +232,12 @@ class Scenario:
     """A whole run. See ``docs/scenario.md`` for every key."""
 
     name: str = field(default="unnamed", metadata=REQUIRED)
-    law: Literal["ibvs", "ibvs-lines", "pbvs", "hybrid", "hybrid-t", "planned"] = field(
-        default="ibvs", metadata=REQUIRED
-    )
+    law: str = field(default="ibvs", metadata={**REQUIRED, "choices": LAW_NAMES})
     gain: float = field(default=0.5, metadata=positive(required=True))
     max_iterations: int = field(default=1000, metadata=positive(required=True))
     tolerance_px: float = field(default=0.1, metadata=positive(required=True))
-    interaction: Literal["current", "desired", "mean"] = "current"
-    depth: Literal["true", "pose", "homography", "desired"] = "pose"
+    interaction: str = field(default="current", metadata={"choices": INTERACTIONS})
+    depth: str = field(default="pose", metadata={"choices": DEPTHS})
     reference_point: Union[Literal["centroid", "nearest_border"], int] = "centroid"
     features: Literal["rendered", "ideal"] = "rendered"
     out_of_view: Literal["stop", "continue"] = "stop"
@@ -266,7 +265,7 @@ class Scenario:
         """A copy with top-level keys changed (sections are replaced whole), validated again."""
         data = self.to_dict()
         for k, v in changes.items():
-            data[k] = _to_plain(dataclasses.asdict(v)) if dataclasses.is_dataclass(v) else v
+            data[k] = _to_plain(dataclasses.asdict(v)) if dataclasses.is_dataclass(v) and not isinstance(v, type) else v
         return scenario_from_dict(data)
 
 
@@ -337,7 +336,7 @@ def _convert(value: Any, tp: Any, key: str, meta: typing.Mapping[str, Any]) -> A
             return tuple(_convert(v, args[0], f"{key}[{i}]", meta) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ScenarioError(f"{key}: must have {len(args)} elements, got {len(value)}")
-        return tuple(_convert(v, a, f"{key}[{i}]", meta) for i, (v, a) in enumerate(zip(value, args)))
+        return tuple(_convert(v, a, f"{key}[{i}]", meta) for i, (v, a) in enumerate(zip(value, args, strict=False)))
     if tp is bool:
         if not isinstance(value, bool):
             raise ScenarioError(f"{key}: must be true or false, got {value!r}")
@@ -356,6 +355,11 @@ def _convert(value: Any, tp: Any, key: str, meta: typing.Mapping[str, Any]) -> A
         _check_range(value, meta, key)
         return value
     if tp is str:
+        choices = meta.get("choices")
+        if choices is not None:  # a name from a registry (e.g. the laws of vsp.control.registry)
+            if not isinstance(value, str) or value not in choices:
+                raise ScenarioError(f"{key}: must be one of {' | '.join(map(repr, choices))}, got {value!r}")
+            return value
         if not isinstance(value, str) or not value:
             raise ScenarioError(f"{key}: must be a non-empty string, got {value!r}")
         return value

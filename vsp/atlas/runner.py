@@ -22,7 +22,8 @@ from vsp.atlas.batch import DEFAULT_BATCH, RunOutcome, run_batch
 from vsp.atlas.outcome import INVALID_START
 from vsp.atlas.sampling import SampledPose, sample_pose
 from vsp.atlas.sweep import Sweep, with_initial_pose
-from vsp.control.base import Goal, make_law
+from vsp.control.base import Goal
+from vsp.control.registry import make_law
 from vsp.pipeline.compose import build_tracker
 from vsp.pipeline.goal import teach_goal as pipeline_teach_goal
 from vsp.scenario import Scenario

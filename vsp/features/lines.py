@@ -16,7 +16,8 @@ Interaction matrix (seed 001, ref. [6], Espiau, Chaumette & Rives 1992): for a 3
 
 The issue writes ``l_rho = -(A rho cos + B rho sin + C) / D``; the finite-difference test
 (tests/test_interaction_matrices.py) against the simulator's projection says the sign is + (as in ViSP's
-vpFeatureLine), for any scaling of (A, B, C, D) since l_theta, which uses the same plane, matches as written. vsp writes the target plane as
+vpFeatureLine), for any scaling of (A, B, C, D) since l_theta, which uses the same plane, matches as written. vsp
+writes the target plane as
 ``n . X = d`` with n the unit normal pointing away from the camera and d > 0 the distance, i.e. (A, B, C, D) =
 (n, -d).
 
@@ -28,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vsp.features.degenerate import DegenerateGeometry
 from vsp.target import TargetModel
 
 Array = NDArray[np.float64]
@@ -48,7 +50,7 @@ def line_parameters(p1: ArrayLike, p2: ArrayLike) -> Array:
     d = p2 - p1
     length = np.linalg.norm(d, axis=1)
     if np.any(length <= 0.0) or not np.all(np.isfinite(length)):
-        raise ValueError("a line needs two distinct, finite points")
+        raise DegenerateGeometry("a line needs two distinct, finite points")
     theta = np.arctan2(-d[:, 0], d[:, 1])
     rho = p1[:, 0] * np.cos(theta) + p1[:, 1] * np.sin(theta)
     return np.column_stack([rho, theta])
@@ -77,7 +79,7 @@ def line_interaction_matrix(lines: ArrayLike, plane: ArrayLike) -> Array:
     P = np.broadcast_to(np.asarray(plane, dtype=float), (len(s), 4))
     A, B, C, D = P.T
     if np.any(np.abs(D) < 1e-12):
-        raise ValueError("the lines' plane passes through the optical centre (D = 0)")
+        raise DegenerateGeometry("the lines' plane passes through the optical centre (D = 0)")
     rho, theta = s[:, 0], s[:, 1]
     co, si = np.cos(theta), np.sin(theta)
     l_rho = (A * rho * co + B * rho * si + C) / D

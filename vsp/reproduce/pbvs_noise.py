@@ -26,7 +26,6 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp._core import estimate_pose
 from vsp.features.points import project_points
 from vsp.geometry import inverse, pose_error
 from vsp.reproduce.result import ClaimResult
@@ -64,6 +63,8 @@ class StaticScatter:
 def static_scatter(scenario: Scenario, level: float, draws: int, seed: int = 0) -> StaticScatter:
     """Scatter of the pose estimated at the initial view: ``level`` px of Gaussian noise on the corners (ideal mode)
     or grey levels on the rendered image (rendered mode), ``draws`` repetitions."""
+    from vsp._core import estimate_pose  # native (vpPose), loaded at first use
+
     cMo = scenario.pose.initial.cMo
     cam = scenario.camera.intrinsics
     P = scenario.target.model.points
@@ -84,7 +85,7 @@ def static_scatter(scenario: Scenario, level: float, draws: int, seed: int = 0) 
             camera = SyntheticCamera(cam, scenario.target.model, image_noise_std=level, seed=seed * 1000 + k)
             tracker = TagTracker(scenario.target.family, tr.quad_decimate, tr.quad_sigma, tr.threads,
                                  tr.refine_edges, tr.decode_sharpening)
-            idx, uv = tracker.process(camera.render(cMo)).model_points(scenario.target.model)
+            idx, uv = tracker.detect(camera.render(cMo)).model_points(scenario.target.model)
             if len(idx) < 4:
                 continue
             M, _ = estimate_pose(P[idx], uv, cam.px, cam.py, cam.u0, cam.v0)
@@ -155,7 +156,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         sp = scatter_from(reference["pbvs"], paths["pbvs"][level])
         si = scatter_from(reference["ibvs"], paths["ibvs"][level])
         at = f"noise level {i}"
-        res.add(f"static_t_{i}", f"{at}: pose estimate at the start, RMS translation error", st.translation_rms_mm, "mm")
+        res.add(f"static_t_{i}", f"{at}: pose estimate at the start, RMS translation error", st.translation_rms_mm,
+                "mm")
         res.add(f"static_r_{i}", f"{at}: pose estimate at the start, RMS rotation error", st.rotation_rms_deg, "deg")
         res.add(f"static_rmax_{i}", f"{at}: pose estimate at the start, largest rotation error", st.rotation_max_deg,
                 "deg")
@@ -172,13 +174,15 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     si_top = float(scatter_from(reference["ibvs"], paths["ibvs"][top]).max())
     path_len = float(np.sum(np.linalg.norm(np.diff(reference["pbvs"], axis=0), axis=1)))
     res.add("pbvs_path_length", "noise-free PBVS camera path length", path_len, "m")
-    res.add("scatter_ratio", f"noise level {len(levels) - 1}: PBVS / IBVS camera-path scatter", sp_top / si_top if si_top else
+    res.add("scatter_ratio", f"noise level {len(levels) - 1}: PBVS / IBVS camera-path scatter",
+            sp_top / si_top if si_top else
             math.nan, "", "PBVS: very different results")
     scat = [float(scatter_from(reference["pbvs"], paths["pbvs"][lv]).max()) for lv in levels[1:]]
     res.check("the estimated pose scatters with image noise (RMS rotation error above 0.5 deg at the top level)",
               statics[top].rotation_rms_deg > 0.5, f"{statics[top].rotation_rms_deg:.3g} deg, "
               f"{statics[top].translation_rms_mm:.3g} mm")
-    res.check("PBVS camera paths scatter more with more noise", all(b > a for a, b in zip(scat, scat[1:])),
+    res.check("PBVS camera paths scatter more with more noise", all(b > a for a, b in zip(scat, scat[1:],
+                                                                                          strict=False)),
               ", ".join(f"{1e3 * x:.3g} mm" for x in scat))
     res.check("PBVS camera paths scatter more than IBVS ones under the same noise", sp_top > si_top,
               f"{1e3 * sp_top:.3g} mm vs {1e3 * si_top:.3g} mm")
@@ -187,15 +191,15 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     if mode == "ideal":
         st = statics[top]
         res.notes.append(
-            f"The pose estimate is as fragile as seed 001 says: at {top:g} {unit} of noise on a 16 cm square 1.5 m away, "
-            f"RMS errors of {st.translation_rms_mm:.3g} mm and {st.rotation_rms_deg:.3g} deg, up to "
+            f"The pose estimate is as fragile as seed 001 says: at {top:g} {unit} of noise on a 16 cm square 1.5 m "
+            f"away, RMS errors of {st.translation_rms_mm:.3g} mm and {st.rotation_rms_deg:.3g} deg, up to "
             f"{st.rotation_max_deg:.3g} deg, {100 * st.flip_fraction:.0f}% of the estimates flipped to the planar "
             "target's other pose. The camera trajectory is not: with noise drawn anew every frame the closed loop "
             f"averages it (gain {base.gain:g}/s at {base.camera.rate_hz:g} Hz: each frame moves the camera by "
             f"{100 * base.gain / base.camera.rate_hz:.2g}% of the error), and the PBVS paths stay within "
             f"{1e3 * sp_top:.3g} mm of the noise-free one over a {path_len:.3g} m path - less than IBVS's "
-            f"{1e3 * si_top:.3g} mm under the same noise (IBVS here takes Z from the same pose estimate). 'Very different "
-            "results' are not reproduced with independent per-frame noise.")
+            f"{1e3 * si_top:.3g} mm under the same noise (IBVS here takes Z from the same pose estimate). 'Very "
+            "different results' are not reproduced with independent per-frame noise.")
     if mode == "rendered":
         res.notes.append(
             "Grey-level noise on rendered frames reaches the corners much attenuated (the detector fits each corner "
@@ -204,5 +208,6 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         from vsp.reproduce import plots
 
         res.figures.append(plots.pbvs_noise(base, paths, statics, levels, unit,
-                                            figures / f"claim3-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+                                            figures / f"claim3-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png",
+                                            scatter_from=scatter_from))
     return res
