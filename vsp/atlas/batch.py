@@ -149,7 +149,8 @@ def run_batch(
     centroid_o = points.mean(axis=0)
     patience = int(local_minimum_patience)
     law0 = make_law(s0, goal)
-    batched = isinstance(law0, BatchedLaw) and law0.batchable
+    batch_law = law0 if isinstance(law0, BatchedLaw) and law0.batchable else None
+    batched = batch_law is not None
 
     results: list[RunOutcome | None] = [None] * len(scenarios)
     state = _State(patience)
@@ -186,100 +187,98 @@ def run_batch(
             )
 
     refill()
-    while len(state):
-        n = len(state)
-        iterations = state.k + 1
-        R, t = state.cMo[:, :3, :3], state.cMo[:, :3, 3]
-        P = points @ np.swapaxes(R, 1, 2) + t[:, None, :]
-        Z = P[:, :, 2]
-        c = R @ centroid_o + t
-        state.max_dist = np.maximum(state.max_dist, np.sqrt(np.einsum("ij,ij->i", c, c)))
-        in_front = Z.min(axis=1) > 0.0
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # such rows are classified below
+        while len(state):
+            n = len(state)
+            iterations = state.k + 1
+            R, t = state.cMo[:, :3, :3], state.cMo[:, :3, 3]
+            P = points @ np.swapaxes(R, 1, 2) + t[:, None, :]
+            Z = P[:, :, 2]
+            c = R @ centroid_o + t
+            state.max_dist = np.maximum(state.max_dist, np.sqrt(np.einsum("ij,ij->i", c, c)))
+            in_front = Z.min(axis=1) > 0.0
             uv = P[:, :, :2] / Z[:, :, None] * scale + offset
             lo, hi = uv.min(axis=1), uv.max(axis=1)
             margin = np.minimum(np.minimum(lo[:, 0], lo[:, 1]), np.minimum(w1 - hi[:, 0], h1 - hi[:, 1]))
-        margin = np.where(in_front, margin, -math.inf)
-        state.min_margin = np.minimum(state.min_margin, margin)
-        lost = ~in_front | (stop_out_of_view & (margin < 0.0))
-        done = lost.copy()
-        outcome = np.full(n, "", dtype=object)
-        reason = np.full(n, "", dtype=object)
-        outcome[lost] = LEFT_IMAGE
-        reason[lost & ~in_front] = "a target point is behind the camera"
-        reason[lost & in_front] = "a target point left the image"
-        go = np.flatnonzero(~lost)
-        if len(go):
-            uv_go = uv[go]
-            if noise_std > 0.0:
-                for r, j in enumerate(go):
-                    uv_go[r] = uv_go[r] + state.rngs[j].normal(0.0, noise_std, uv_go[r].shape)
-            if batched:
-                assert isinstance(law0, BatchedLaw)
-                obs = BatchObservation(indices, uv_go, ctrl, target, cMo_true=state.cMo[go])
-                cmd = law0.compute_batch(obs, state.k[go] * dt)
-            else:
-                cmd = _per_run(state.laws, go, uv_go, indices, ctrl, target, state.cMo, state.k * dt, scenario_gain)
-            d = uv_go - uv_star
-            error_px = np.abs(d).max(axis=(1, 2))
-            state.error_px[go] = error_px
-            first = state.k[go] == 0
-            state.initial_error[go[first]] = error_px[first]
-            cond = cmd.condition_number
-            state.max_cond[go] = np.where(cond > state.max_cond[go], cond, state.max_cond[go])
-            ok = cmd.ok
-            v = cmd.velocity
-            with np.errstate(invalid="ignore", over="ignore"):
+            margin = np.where(in_front, margin, -math.inf)
+            state.min_margin = np.minimum(state.min_margin, margin)
+            lost = ~in_front | (stop_out_of_view & (margin < 0.0))
+            done = lost.copy()
+            outcome = np.full(n, "", dtype=object)
+            reason = np.full(n, "", dtype=object)
+            outcome[lost] = LEFT_IMAGE
+            reason[lost & ~in_front] = "a target point is behind the camera"
+            reason[lost & in_front] = "a target point left the image"
+            go = np.flatnonzero(~lost)
+            if len(go):
+                uv_go = uv[go]
+                if noise_std > 0.0:
+                    for r, j in enumerate(go):
+                        uv_go[r] = uv_go[r] + state.rngs[j].normal(0.0, noise_std, uv_go[r].shape)
+                if batched:
+                    obs = BatchObservation(indices, uv_go, ctrl, target, cMo_true=state.cMo[go])
+                    cmd = batch_law.compute_batch(obs, state.k[go] * dt)  # type: ignore[union-attr]
+                else:
+                    cmd = _per_run(state.laws, go, uv_go, indices, ctrl, target, state.cMo, state.k * dt,
+                                   scenario_gain)
+                d = uv_go - uv_star
+                error_px = np.abs(d).max(axis=(1, 2))
+                state.error_px[go] = error_px
+                first = state.k[go] == 0
+                state.initial_error[go[first]] = error_px[first]
+                cond = cmd.condition_number
+                state.max_cond[go] = np.where(cond > state.max_cond[go], cond, state.max_cond[go])
+                ok = cmd.ok
+                v = cmd.velocity
                 speed = np.where(ok, np.sqrt(np.einsum("ij,ij->i", v, v)), 0.0)
                 e = (d * to_normalized).reshape(len(go), -1)
                 error_norm = np.sqrt(np.einsum("ij,ij->i", e, e))
-            gain = np.where(ok, cmd.gain, scenario_gain)
-            singular = ~ok
-            converged = ok & (error_px < tolerance)
-            rest = ok & ~converged
-            with np.errstate(divide="ignore", invalid="ignore"):
+                gain = np.where(ok, cmd.gain, scenario_gain)
+                singular = ~ok
+                converged = ok & (error_px < tolerance)
+                rest = ok & ~converged
                 ratio = np.where(error_norm > 0, speed / (gain * error_norm), math.inf)
-            g_rest = go[rest]
-            state.last_ratio[g_rest] = ratio[rest]
-            state.min_ratio[g_rest] = np.fmin(state.min_ratio[g_rest], ratio[rest])
-            slow = rest & (ratio < local_minimum_ratio)
-            g_slow = go[slow]
-            count = state.slow_count[g_slow]
-            state.slow[g_slow, count % patience] = speed[slow]
-            state.slow_count[g_slow] = count + 1
-            state.slow_count[go[rest & ~slow]] = 0
-            oldest = state.slow[g_slow, (count + 1) % patience]
-            local_min = np.zeros(len(go), dtype=bool)
-            local_min[slow] = (count + 1 >= patience) & (speed[slow] <= oldest)
-            not_finite = rest & ~local_min & ~np.isfinite(speed)
-            for mask, name in ((singular, SINGULAR), (converged, CONVERGED), (local_min, LOCAL_MINIMUM),
-                               (not_finite, DIVERGED)):
-                outcome[go[mask]] = name
-            reason[go[singular]] = cmd.reason[singular]
-            for j in go[local_min]:
-                reason[j] = f"|v|/(gain |e|) = {state.last_ratio[j]:.2g} for {patience} iterations"
-            reason[go[not_finite]] = "velocity command is not finite"
-            done[go] = singular | converged | local_min | not_finite
-            move = go[~done[go]]
-            if len(move):
-                v_move = v[~done[go]]
-                state.cMo[move], M = move_target(state.cMo[move], v_move, dt)
-                state.path[move] += np.sqrt(np.einsum("ij,ij->i", M[:, :3, 3], M[:, :3, 3]))
-                tm = state.cMo[move, :3, 3]
-                target_dist = np.sqrt(np.einsum("ij,ij->i", tm, tm))
-                far = ~(np.isfinite(target_dist) & (target_dist <= max_distance))
-                outcome[move[far]] = DIVERGED
-                for j, dist in zip(move[far], target_dist[far], strict=True):
-                    reason[j] = f"target distance {dist:.3g} m beyond {max_distance} m"
-                done[move[far]] = True
-        state.k = state.k + 1
-        limit = ~done & (state.k >= max_iterations)
-        outcome[limit] = ITERATION_LIMIT
-        done |= limit
-        if done.any():
-            retire(done, outcome, list(reason), iterations)
-            state.keep(~done)
-            refill()
+                g_rest = go[rest]
+                state.last_ratio[g_rest] = ratio[rest]
+                state.min_ratio[g_rest] = np.fmin(state.min_ratio[g_rest], ratio[rest])
+                slow = rest & (ratio < local_minimum_ratio)
+                g_slow = go[slow]
+                count = state.slow_count[g_slow]
+                state.slow[g_slow, count % patience] = speed[slow]
+                state.slow_count[g_slow] = count + 1
+                state.slow_count[go[rest & ~slow]] = 0
+                oldest = state.slow[g_slow, (count + 1) % patience]
+                local_min = np.zeros(len(go), dtype=bool)
+                local_min[slow] = (count + 1 >= patience) & (speed[slow] <= oldest)
+                not_finite = rest & ~local_min & ~np.isfinite(speed)
+                for mask, name in ((singular, SINGULAR), (converged, CONVERGED), (local_min, LOCAL_MINIMUM),
+                                   (not_finite, DIVERGED)):
+                    outcome[go[mask]] = name
+                reason[go[singular]] = cmd.reason[singular]
+                for j in go[local_min]:
+                    reason[j] = f"|v|/(gain |e|) = {state.last_ratio[j]:.2g} for {patience} iterations"
+                reason[go[not_finite]] = "velocity command is not finite"
+                done[go] = singular | converged | local_min | not_finite
+                move = go[~done[go]]
+                if len(move):
+                    v_move = v[~done[go]]
+                    state.cMo[move], M = move_target(state.cMo[move], v_move, dt)
+                    state.path[move] += np.sqrt(np.einsum("ij,ij->i", M[:, :3, 3], M[:, :3, 3]))
+                    tm = state.cMo[move, :3, 3]
+                    target_dist = np.sqrt(np.einsum("ij,ij->i", tm, tm))
+                    far = ~(np.isfinite(target_dist) & (target_dist <= max_distance))
+                    outcome[move[far]] = DIVERGED
+                    for j, dist in zip(move[far], target_dist[far], strict=True):
+                        reason[j] = f"target distance {dist:.3g} m beyond {max_distance} m"
+                    done[move[far]] = True
+            state.k = state.k + 1
+            limit = ~done & (state.k >= max_iterations)
+            outcome[limit] = ITERATION_LIMIT
+            done |= limit
+            if done.any():
+                retire(done, outcome, list(reason), iterations)
+                state.keep(~done)
+                refill()
     return [r for r in results if r is not None]
 
 
