@@ -65,8 +65,15 @@ class _State:
         self.slot: list[int] = []  # position of each active run in the input list
         self.k = np.zeros(0, dtype=np.int64)
         self.cMo = np.zeros((0, 4, 4))
-        for name in _FLOAT_STATE:
-            setattr(self, name, np.zeros(0))
+        # One row per active run (see _FLOAT_STATE for their start values).
+        self.path: Array = np.zeros(0)
+        self.min_margin: Array = np.zeros(0)
+        self.max_dist: Array = np.zeros(0)
+        self.max_cond: Array = np.zeros(0)
+        self.initial_error: Array = np.zeros(0)
+        self.error_px: Array = np.zeros(0)
+        self.last_ratio: Array = np.zeros(0)
+        self.min_ratio: Array = np.zeros(0)
         self.slow = np.zeros((0, patience))
         self.slow_count = np.zeros(0, dtype=np.int64)
         self.rngs: list[np.random.Generator] = []
@@ -217,10 +224,11 @@ def run_batch(
                         uv_go[r] = uv_go[r] + state.rngs[j].normal(0.0, noise_std, uv_go[r].shape)
                 if batched:
                     obs = BatchObservation(indices, uv_go, ctrl, target, cMo_true=state.cMo[go])
-                    cmd = batch_law.compute_batch(obs, state.k[go] * dt)  # type: ignore[union-attr]
+                    assert batch_law is not None
+                    cmd = batch_law.compute_batch(obs, (state.k[go] * dt).astype(float))
                 else:
-                    cmd = _per_run(state.laws, go, uv_go, indices, ctrl, target, state.cMo, state.k * dt,
-                                   scenario_gain)
+                    t_run = (state.k * dt).astype(float)
+                    cmd = _per_run(state.laws, go, uv_go, indices, ctrl, target, state.cMo, t_run, scenario_gain)
                 d = uv_go - uv_star
                 error_px = np.abs(d).max(axis=(1, 2))
                 state.error_px[go] = error_px

@@ -148,7 +148,7 @@ class IBVSPoints(ControlLaw, BatchedLaw):
             Z, no_depth = obs.depths(self.depth, self._Z_star)
         assert no_depth is not None
         with np.errstate(invalid="ignore"):
-            bad = ~(Z > 0.0).all(axis=1)  # nan compares False
+            bad = np.asarray(~(Z > 0.0).all(axis=1))  # nan compares False
         if bad.any():
             no_pose = no_depth != ""
             bad_depth = bad & ~no_pose

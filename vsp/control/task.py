@@ -112,7 +112,7 @@ def pinv_batch(L: Array) -> tuple[Array, Array]:
     dropped; the condition number is ``s_max / s_min`` (inf when ``s_min`` is 0). A matrix that is not finite gets
     a nan pseudo-inverse and an infinite condition number.
     """
-    finite = np.isfinite(L).all(axis=(1, 2))
+    finite = np.asarray(np.isfinite(L).all(axis=(1, 2)))
     Ls = L if finite.all() else np.where(finite[:, None, None], L, 0.0)
     U, sv, Vt = np.linalg.svd(Ls, full_matrices=False)
     s_max, s_min = sv[:, 0], sv[:, -1]

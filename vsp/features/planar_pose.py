@@ -61,13 +61,13 @@ def planar_poses(points_o: Array, xy: Array) -> tuple[Array, NDArray[np.object_]
     A[~finite] = 0.0
     # H[2, 2] = 1 (the centroid of the target, the origin of the normalised plane coordinates, is seen at a finite
     # point) and least squares on the other eight entries: normal equations, one batched solve.
-    A = A.reshape(n, 2 * m, 9)
-    A8 = A[:, :, :8]
+    A2 = A.reshape(n, 2 * m, 9)
+    A8 = A2[:, :, :8]
     At = np.swapaxes(A8, 1, 2)
     N8 = At @ A8
     det_ok = np.abs(np.linalg.det(N8)) > 1e-300
     N8[~det_ok] = np.eye(8)
-    h = np.linalg.solve(N8, -(At @ A[:, :, 8:9]))[:, :, 0]
+    h = np.linalg.solve(N8, -(At @ A2[:, :, 8:9]))[:, :, 0]
     Hn = np.concatenate([h, np.ones((n, 1))], axis=1).reshape(n, 3, 3)
     T = np.array([[1.0 / spread, 0.0, -centre[0] / spread], [0.0, 1.0 / spread, -centre[1] / spread], [0, 0, 1.0]])
     H = Hn @ T  # plane (X, Y, 1) -> image
