@@ -12,8 +12,9 @@ same law with the same depth source (project the points, estimate the pose with 
 pose depth, stack L, ``np.linalg.pinv``, exponential map; no recording, no classification) run for the same number
 of iterations from the same starts; iterations per CPU second of each and their ratio.
 
-Batch sizes: ``ibvs-current`` runs of the target sweep through the batch engine with batches of 1, 10, 100, 1,000 and
-10,000 runs (``--batch-sizes``), iterations per CPU second.
+Batch sizes: runs of one IBVS variant of the target sweep (``--batch-law``, default ``ibvs-current``) through the batch
+engine with batches of 1, 10, 100, 1,000 and 10,000 runs (``--batch-sizes``), at least ``--batch-min-runs`` runs and
+one full batch each, iterations per CPU second.
 
 Per-law table: serial runs of the shipped ``comparison`` sweep (no calibration errors), each run alone (a batch of
 one), timed with the process CPU clock (robust to other load on the machine): microseconds per iteration in total,
@@ -187,12 +188,14 @@ def reference(runs_per_law: int) -> list[dict[str, object]]:
     return out
 
 
-def batch_sizes(sizes: list[int]) -> list[dict[str, object]]:
-    """Iterations per CPU second of ibvs-current through the batch engine against the batch size."""
+def batch_sizes(sizes: list[int], label: str = "ibvs-current", min_runs: int = 200) -> list[dict[str, object]]:
+    """Iterations per CPU second of one IBVS variant through the batch engine against the batch size (at least
+    ``min_runs`` runs, and at least one full batch)."""
+    entries = ["[[laws]]" + e for e in IBVS_LAWS.split("[[laws]]")[1:]]
+    laws = "".join(e for e in entries if f'label = "{label}"' in e)
     out = []
     for b in sizes:
-        runs_wanted = max(200, b)
-        sweep = target_sweep(runs_wanted, IBVS_LAWS.split("[[laws]]")[1].join(["[[laws]]", ""]))
+        sweep = target_sweep(max(min_runs, b), laws)
         runner = SweepRunner(sweep)
         runs = list(range(sweep.n_runs))
         runner.run_many(runs[:4])
@@ -282,6 +285,9 @@ def main() -> int:
     ap.add_argument("--skip-batch-sizes", action="store_true")
     ap.add_argument("--reference-runs", type=int, default=200, help="runs per IBVS variant against the naive loop")
     ap.add_argument("--batch-sizes", default="1,10,100,1000,10000")
+    ap.add_argument("--batch-law", choices=["ibvs-current", "ibvs-desired", "ibvs-mean"], default="ibvs-current",
+                    help="the IBVS variant of the batch-size table")
+    ap.add_argument("--batch-min-runs", type=int, default=200, help="runs of the batch-size table (at least a batch)")
     args = ap.parse_args()
     print(f"# vsp atlas benchmark ({os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start)")
     if not args.skip_per_law:
@@ -303,10 +309,11 @@ def main() -> int:
             print(f"| {r['law']} | {r['runs']} | {r['iterations']} | {r['batch']:.0f} | {r['naive']:.0f} | "
                   f"{r['ratio']:.1f}x |", flush=True)
     if not args.skip_batch_sizes:
-        print("\nibvs-current (pose depth) through the batch engine against the batch size, serial, CPU time:\n")
+        print(f"\n{args.batch_law} through the batch engine against the batch size, serial, CPU time (each row: "
+              f"max({args.batch_min_runs}, batch size) runs):\n")
         print("| batch size | runs | iterations | iter/CPU s | us/iter |")
         print("|---|---|---|---|---|")
-        for r in batch_sizes([int(x) for x in args.batch_sizes.split(",")]):
+        for r in batch_sizes([int(x) for x in args.batch_sizes.split(",")], args.batch_law, args.batch_min_runs):
             print(f"| {r['batch']} | {r['runs']} | {r['iterations']} | {r['rate']:.0f} | {r['us']:.1f} |", flush=True)
     if not args.skip_target:
         choices = {"ibvs": [IBVS_LAWS], "all": [ALL_LAWS], "both": [IBVS_LAWS, ALL_LAWS]}[args.laws]
