@@ -400,10 +400,11 @@ def loads_sweep(text: str, source: str = "sweep", base_dir: Path | None = None) 
 
 def sweep_from_plain(plain: dict[str, Any]) -> Sweep:
     """Rebuild a sweep from :meth:`Sweep.to_plain` (in workers; no file access, no law-availability check)."""
+    poses: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in plain["poses"].items()}
     return Sweep(
         name=plain["name"],
         seed=plain["seed"],
-        poses=PosesSection(**{k: tuple(v) if isinstance(v, list) else v for k, v in plain["poses"].items()}),
+        poses=PosesSection(**poses),
         outcome=OutcomeSection(**plain["outcome"]),
         base=plain["base"],
         laws=tuple(Variant(d["label"], {k: v for k, v in d.items() if k != "label"}) for d in plain["laws"]),
