@@ -22,7 +22,7 @@ PIP := $(PYTHON) -m pip
 STAMP := build/.vsp-installed
 NATIVE := $(wildcard native/*.cpp native/*.hpp)
 
-.PHONY: all deps install demo test test-debian13 bench figures clean
+.PHONY: all deps install demo lint test test-debian13 bench figures clean
 
 all: install
 
@@ -47,7 +47,12 @@ demo: install
 	$(PYTHON) -m vsp run default --out out/demo.mcap
 	$(PYTHON) -m vsp info out/demo.mcap
 
-test: install
+# ruff (pyflakes, pycodestyle, isort, bugbear, numpy) and mypy (check_untyped_defs), both configured in pyproject.toml
+lint: install
+	$(PYTHON) -m ruff check vsp tests bench
+	$(PYTHON) -m mypy
+
+test: install lint
 	$(PYTHON) -m pytest -q
 
 # The same suite on Debian 13 (ViSP 3.6, GCC 14, Python 3.13) in a debootstrap chroot; root, ~10 min the first time
