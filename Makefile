@@ -43,8 +43,9 @@ $(STAMP): pyproject.toml CMakeLists.txt $(NATIVE) | deps $(VENV)
 
 install: deps $(STAMP)
 
+# make demo regenerates its own out/demo.mcap (--force: the output rules refuse to replace a file otherwise)
 demo: install
-	$(PYTHON) -m vsp run default --out out/demo.mcap
+	$(PYTHON) -m vsp run default --out out/demo.mcap --force
 	$(PYTHON) -m vsp info out/demo.mcap
 
 # ruff (pyflakes, pycodestyle, isort, bugbear, numpy) and mypy (check_untyped_defs), both configured in pyproject.toml
