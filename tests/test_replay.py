@@ -66,16 +66,16 @@ def test_replay_of_a_fresh_recording_is_bit_identical(fixture, request, capsys):
     code, r = _replay_json(capsys, str(path))
     assert code == 0
     assert r["identical"] is True and r["first_differing_frame"] is None
+    assert r["matches"] is True and r["max_diff"] == 0.0 and r["max_diff_frame"] is None
     assert r["frames_replayed"] == r["commands_compared"] == FRAMES
     assert r["max_abs_diff"] == [0.0] * 6
     assert r["features_identical"] is True and r["goal_identical"] is True
     assert r["complete"] is True
 
 
-def test_a_changed_recorded_command_is_found(noisy_recording, tmp_path):
-    """The comparison can fail: one recorded velocity component nudged by 1e-12 is reported at its frame."""
-    changed = tmp_path / "changed.mcap"
-    with open(noisy_recording, "rb") as f, open(changed, "wb") as g:
+def _with_changed_commands(src: Path, dst: Path, change) -> Path:
+    """A copy of recording ``src`` whose /vsp/command velocities went through ``change(frame, velocity)``."""
+    with open(src, "rb") as f, open(dst, "wb") as g:
         w = Writer(g)
         w.start()
         ids: dict[int, int] = {}
@@ -89,15 +89,62 @@ def test_a_changed_recorded_command_is_found(noisy_recording, tmp_path):
             data = m.data
             if channel.topic == "/vsp/command":
                 c = json.loads(data)
-                if c["frame"] == 17:
-                    c["velocity"][4] += 1e-12
-                    data = json.dumps(c).encode()
+                change(c["frame"], c["velocity"])
+                data = json.dumps(c).encode()
             w.add_message(ids[channel.id], m.log_time, data, m.publish_time)
         w.finish()
+    return dst
+
+
+def _nudge(frame: int, component: int, delta: float):
+    def change(f: int, v: list[float]) -> None:
+        if f == frame:
+            v[component] += delta
+    return change
+
+
+def test_a_changed_recorded_command_is_found(noisy_recording, tmp_path):
+    """The comparison can fail: one recorded velocity component nudged by 1e-12 (above the default tolerance of
+    1e-12 x the run's largest |v|, which is below 1 m/s) is reported at its frame."""
+    changed = _with_changed_commands(noisy_recording, tmp_path / "changed.mcap", _nudge(17, 4, 1e-12))
     r = replay(changed)
     assert not r.identical and r.first_differing_frame == 17
+    assert not r.matches and r.first_frame_beyond_tolerance == 17
     assert r.max_abs_diff[4] == pytest.approx(1e-12, rel=1e-3) and max(np.delete(r.max_abs_diff, 4)) == 0.0
+    assert r.max_diff == pytest.approx(1e-12, rel=1e-3) and (r.max_diff_frame, r.max_diff_component) == (17, "wy")
+    assert r.max_diff_relative == pytest.approx(r.max_diff / r.velocity_scale)
     assert main(["replay", str(changed)]) == 1
+
+
+def test_rounding_differences_match_within_the_tolerance_but_are_not_bit_identical(noisy_recording, tmp_path,
+                                                                                     capsys):
+    """Rounding (1e-16) in a mid-run command and at the last, converged one, whose velocity is exactly 0 (where a
+    per-value relative test would fail): the replay matches, exit 0, and says it is not bit for bit."""
+    def change(frame: int, v: list[float]) -> None:
+        if frame == 17:
+            v[0] += 1e-16
+        if frame == FRAMES - 1:
+            v[2] = 1e-16 if v[2] == 0.0 else v[2] * (1 + 4e-16)
+    rounded = _with_changed_commands(noisy_recording, tmp_path / "rounded.mcap", change)
+    code, r = _replay_json(capsys, str(rounded))
+    assert code == 0
+    assert r["matches"] is True and r["first_frame_beyond_tolerance"] is None
+    assert r["identical"] is False and r["first_differing_frame"] == 17
+    assert 0 < r["max_diff"] < 1e-15 and r["tolerance"] == 1e-12
+    assert main(["replay", str(rounded)]) == 0
+    text = capsys.readouterr().out
+    assert "match the recorded ones" in text and "not identical; first difference at frame 17" in text
+    # --tolerance 0 asks for bit identity: the same file then differs.
+    assert main(["replay", str(rounded), "--tolerance", "0"]) == 1
+    assert "differ beyond" in capsys.readouterr().out
+
+
+def test_a_larger_tolerance_accepts_a_larger_difference(noisy_recording, tmp_path, capsys):
+    changed = _with_changed_commands(noisy_recording, tmp_path / "changed.mcap", _nudge(17, 4, 1e-9))
+    assert main(["replay", str(changed)]) == 1
+    assert main(["replay", str(changed), "--tolerance", "1e-6"]) == 0
+    assert main(["replay", str(changed), "--tolerance", "-1"]) == 2
+    assert "--tolerance" in capsys.readouterr().err
 
 
 def test_what_if_with_another_law_gives_other_commands_in_a_valid_mcap(noisy_recording, tmp_path, capsys):
@@ -217,14 +264,24 @@ def test_replay_refuses_to_overwrite_the_recording(noisy_recording, capsys):
     assert "new file" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("name", sorted(REFERENCE))
-def test_shipped_recordings_replay_to_their_recorded_commands(name):
-    """With the build that made them the replay is bit-identical; small numeric changes elsewhere in vsp since
-    then must not move the commands by more than 1 % of their peak (else: python3 recordings/regenerate.py)."""
-    r = replay(RECORDINGS / REFERENCE[name]["file"])
-    assert r.complete and r.frames_replayed == r.commands_compared == REFERENCE[name]["frames"]
-    peak = max(REFERENCE[name]["first_velocity"], key=abs)
-    assert max(r.max_abs_diff) <= 0.01 * abs(peak), (
-        f"{name}: replay differs from the recording by {max(r.max_abs_diff):.3g}; if vsp changed on purpose, "
+SHIPPED = sorted(p.name for p in RECORDINGS.glob("*.mcap"))
+
+
+def test_every_shipped_recording_has_a_reference():
+    assert SHIPPED == sorted(v["file"] for v in REFERENCE.values())
+
+
+@pytest.mark.parametrize("file", SHIPPED)
+def test_shipped_recordings_replay_cleanly(file, capsys):
+    """Every example recording replays to its recorded commands within the default tolerance on this build (bit
+    identity is only expected with the build that recorded them). If vsp changed on purpose, regenerate them with
+    python3 recordings/regenerate.py."""
+    name = next(k for k, v in REFERENCE.items() if v["file"] == file)
+    code, r = _replay_json(capsys, str(RECORDINGS / file))
+    assert r["complete"] and r["frames_replayed"] == r["commands_compared"] == REFERENCE[name]["frames"]
+    assert r["features_identical"] is True
+    assert code == 0 and r["matches"] is True, (
+        f"{file}: replay differs from the recording by {r['max_diff']:.3g} "
+        f"({r['max_diff_relative']:.3g} x the largest |v|, frame {r['max_diff_frame']}); if vsp changed on purpose, "
         "regenerate the examples with python3 recordings/regenerate.py"
     )

@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from vsp.replay.replay import ReplayResult, replay
+from vsp.replay.replay import DEFAULT_TOLERANCE, ReplayResult, replay
 
 
 def _value(text: str) -> Any:
@@ -33,16 +33,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "replay",
         help="re-run the pipeline on a recording's frames and compare with the recorded commands",
         description="Replay a recording open loop: every recorded frame goes through tracker -> features -> law "
-        "again (the live loop's code), and each recomputed velocity is compared bit for bit with the recorded one. "
+        "again (the live loop's code), and each recomputed velocity is compared with the recorded one: within "
+        "--tolerance of the run's largest |v| component (rounding), and bit for bit (reported separately). "
         "With what-if options (--law, --interaction, --depth, --gain, --tracker, --errors, --set) the same frames "
         "go through another configuration; --out writes the recorded messages and the replayed ones (/replay/*) "
-        "to a new MCAP. Exit status: 0 when the replay matches (or a what-if ran) on a complete recording, 1 when "
-        "a plain replay differs or the recording is truncated/corrupted, 2 on bad input.",
+        "to a new MCAP. Exit status: 0 when the replay matches within the tolerance (or a what-if ran) on a complete "
+        "recording, 1 when a plain replay differs beyond it or the recording is truncated/corrupted, 2 on bad input.",
     )
     p.add_argument("recording", type=Path, help="the recording (MCAP) to replay")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--out", type=Path, default=None, metavar="NEW.mcap",
                    help="write the recorded messages plus the replayed features/error/command on /replay/*")
+    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE, metavar="REL",
+                   help="commands match when every component is within REL times the run's largest recorded |v| "
+                   f"component (default {DEFAULT_TOLERANCE:g}: rounding of another build; 0: bit for bit)")
     p.add_argument("--goal-image", type=Path, default=None, metavar="IMAGE",
                    help="desired image to teach the goal from (recordings of a camera or video source; default: "
                    "the rendered desired view, as simulated runs do)")
@@ -83,15 +87,26 @@ def format_result(r: ReplayResult) -> str:
     """The readable report."""
     names = ("vx", "vy", "vz", "wx", "wy", "wz")
     kind = "what-if replay" if r.what_if else "replay"
+    bound = f"{r.tolerance:g} x max |v| = {r.tolerance * r.velocity_scale:.3g}"
     lines = [f"{kind} of {r.recording} (law {r.law}): {r.frames_replayed} frames replayed, "
              f"{r.commands_compared} commands compared"]
     if r.what_if:
         lines.append(f"  overrides             {json.dumps(r.overrides)}")
-    if r.identical:
-        lines.append("  commands              identical to the recorded ones, bit for bit")
+    if r.commands_compared == 0:
+        lines.append("  commands              none recorded to compare with")
+    elif r.matches:
+        lines.append(f"  commands              match the recorded ones (within {bound})")
     else:
-        lines.append(f"  commands              differ; first at frame {r.first_differing_frame}")
-    lines.append("  max |replayed - rec.| " + "  ".join(f"{n} {d:.3g}" for n, d in zip(names, r.max_abs_diff)))
+        lines.append(f"  commands              differ beyond {bound}; first at frame {r.first_frame_beyond_tolerance}")
+    if r.commands_compared:
+        bits = ("identical" if r.identical else f"not identical; first difference at frame {r.first_differing_frame}")
+        lines.append(f"  bit for bit           {bits}")
+    if r.max_diff > 0:
+        rel = f" = {r.max_diff_relative:.3g} x max |v|" if r.max_diff_relative is not None else ""
+        where = f"{r.max_diff_component}, frame {r.max_diff_frame}"
+        lines.append(f"  largest difference    {r.max_diff:.3g}{rel} ({where})")
+    per_component = "  ".join(f"{n} {d:.3g}" for n, d in zip(names, r.max_abs_diff, strict=True))
+    lines.append(f"  max |replayed - rec.| {per_component}")
     lines.append("  features              " + ("identical" if r.features_identical
                                                 else f"differ; first at frame {r.first_features_differing_frame}"))
     if r.first_stop is not None:
@@ -119,7 +134,10 @@ def _goal_image(path: Path | None) -> Any:
 
 
 def _main(args: argparse.Namespace) -> int:
-    result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image))
+    if not (args.tolerance >= 0.0 and args.tolerance < float("inf")):
+        raise ValueError(f"--tolerance: must be a finite number >= 0, got {args.tolerance}")
+    result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image),
+                    tolerance=args.tolerance)
     if args.json:
         json.dump(result.to_json(), sys.stdout)
         sys.stdout.write("\n")
@@ -128,6 +146,6 @@ def _main(args: argparse.Namespace) -> int:
     if not result.complete:
         print(f"vsp replay: recording incomplete: {result.read.get('error', '')}", file=sys.stderr)
         return 1
-    if not result.what_if and not result.identical:
+    if not result.what_if and not result.matches:
         return 1
     return 0

@@ -3,7 +3,8 @@
 The frames are fixed (open loop): each recorded frame goes through :meth:`vsp.pipeline.loop.ServoLoop.process`, the
 very code the live loop runs, on a fresh loop built from the recording's scenario (the goal is taught again from
 the rendered desired view, the pixel-noise generator starts from the scenario's seed), and the velocity it would
-send is compared bit for bit with the recorded one.
+send is compared with the recorded one: within a tolerance relative to the run's largest velocity component
+(rounding, e.g. another build of the same code), and bit for bit (a separate finding).
 
 What-if replay: the same frames through another configuration (law, interaction matrix, depth, gain, tracker
 settings, ``[errors]`` of the controller); the commands it would have sent are written to a new MCAP next to the
@@ -74,6 +75,12 @@ FIXED = {
 }
 
 
+#: Default tolerance of the command comparison, relative to the run's largest recorded |v| component: rounding
+#: differences (another compiler or BLAS, the same code) are ~1e-15 of it, a real change is far larger.
+DEFAULT_TOLERANCE = 1e-12
+_COMPONENTS = ("vx", "vy", "vz", "wx", "wy", "wz")
+
+
 @dataclass
 class ReplayResult:
     """What a replay found (``vsp replay --json`` prints :meth:`to_json`).
@@ -86,10 +93,22 @@ class ReplayResult:
         Of those, frames whose recorded command was there to compare with.
     identical:
         Every recomputed velocity equals the recorded one bit for bit (and at least one was compared).
+    matches:
+        Every recomputed velocity is within ``tolerance * velocity_scale`` of the recorded one, component by
+        component (and at least one was compared): the replay reproduces the run up to rounding.
+    tolerance:
+        The comparison's tolerance, relative to ``velocity_scale``.
+    velocity_scale:
+        The run's largest recorded |v| component (m/s or rad/s as recorded).
+    max_diff, max_diff_relative, max_diff_frame, max_diff_component:
+        The largest |replayed - recorded| over every frame and component, the same divided by ``velocity_scale``
+        (None when the scale is 0), and where it is.
     max_abs_diff:
         Per velocity component (vx, vy, vz, wx, wy, wz), the largest |replayed - recorded|.
     first_differing_frame:
-        The first frame whose velocity differs (None when none does).
+        The first frame whose velocity differs in any bit (None when none does).
+    first_frame_beyond_tolerance:
+        The first frame whose velocity differs by more than the tolerance (None when none does).
     features_identical, first_features_differing_frame:
         The same comparison for the measured features (indices and pixels).
     goal_identical:
@@ -109,8 +128,16 @@ class ReplayResult:
     frames_replayed: int = 0
     commands_compared: int = 0
     identical: bool = False
+    matches: bool = False
+    tolerance: float = DEFAULT_TOLERANCE
+    velocity_scale: float = 0.0
+    max_diff: float = 0.0
+    max_diff_relative: float | None = None
+    max_diff_frame: int | None = None
+    max_diff_component: str | None = None
     max_abs_diff: list[float] = field(default_factory=lambda: [0.0] * 6)
     first_differing_frame: int | None = None
+    first_frame_beyond_tolerance: int | None = None
     features_compared: int = 0
     features_identical: bool = True
     first_features_differing_frame: int | None = None
@@ -128,10 +155,12 @@ class ReplayResult:
     notes: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
+        """Plain data, valid JSON (a non-finite number is None)."""
         d = dict(self.__dict__)
-        for k in ("wall_s", "frames_per_s", "realtime_factor"):
+        for k in ("wall_s", "frames_per_s", "realtime_factor", "max_diff"):
             v = d[k]
             d[k] = v if math.isfinite(v) else None
+        d["max_abs_diff"] = [v if math.isfinite(v) else None for v in self.max_abs_diff]
         return d
 
 
@@ -369,12 +398,63 @@ def _bits_equal(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and a.tobytes() == b.tobytes()
 
 
+def compare_commands(
+    result: ReplayResult,
+    frames: list[int],
+    recorded: list[np.ndarray],
+    replayed: list[np.ndarray],
+    tolerance: float,
+) -> None:
+    """Fill ``result``'s comparison of the replayed velocities with the recorded ones.
+
+    Two findings: *matches*, every component within ``tolerance * scale`` where ``scale`` is the run's largest
+    recorded |v| component (a per-value relative or ulp test fails where a velocity reaches exactly 0, as every
+    converging run's does); and *identical*, every component equal bit for bit.
+
+    Parameters
+    ----------
+    result:
+        The replay's result, updated in place.
+    frames:
+        The frame index of each compared pair.
+    recorded, replayed:
+        The recorded and the recomputed velocity screws (6 values each), in frame order.
+    tolerance:
+        Relative to ``scale``.
+    """
+    result.commands_compared = len(recorded)
+    result.tolerance = float(tolerance)
+    if not recorded:
+        return
+    rec = np.asarray(recorded, dtype=np.float64).reshape(-1, 6)
+    rep = np.asarray(replayed, dtype=np.float64).reshape(-1, 6)
+    diff = np.abs(rep - rec)
+    diff[np.isnan(diff) & ~(np.isnan(rep) & np.isnan(rec))] = np.inf  # NaN on one side only: no match
+    diff[np.isnan(diff)] = 0.0
+    scale = float(np.max(np.abs(rec[np.isfinite(rec)]), initial=0.0))
+    bound = tolerance * scale
+    result.velocity_scale = scale
+    result.max_abs_diff = [float(x) for x in diff.max(axis=0)]
+    worst = np.unravel_index(int(np.argmax(diff)), diff.shape)
+    result.max_diff = float(diff[worst])
+    result.max_diff_relative = result.max_diff / scale if scale > 0 and math.isfinite(result.max_diff) else None
+    result.max_diff_frame = frames[int(worst[0])] if result.max_diff > 0 else None
+    result.max_diff_component = _COMPONENTS[int(worst[1])] if result.max_diff > 0 else None
+    bitwise = [_bits_equal(a, b) for a, b in zip(rec, rep, strict=True)]
+    beyond = np.any(diff > bound, axis=1)
+    result.first_differing_frame = next((f for f, same in zip(frames, bitwise, strict=True) if not same), None)
+    result.first_frame_beyond_tolerance = next((f for f, b in zip(frames, beyond, strict=True) if b), None)
+    result.identical = result.first_differing_frame is None
+    result.matches = result.first_frame_beyond_tolerance is None
+
+
 def replay(
     path: str | Path,
     overrides: dict[str, Any] | None = None,
     out: str | Path | None = None,
     prefetch: bool = True,
     goal_image: np.ndarray | None = None,
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> ReplayResult:
     """Replay the recording at ``path`` (see the module doc).
 
@@ -391,6 +471,9 @@ def replay(
     goal_image:
         The desired image to teach the goal from (a recording of a camera or video source: the run was taught
         from an image the recording does not hold); default: the rendered desired view, as simulated runs do.
+    tolerance:
+        Commands match when every component is within ``tolerance`` times the run's largest recorded |v|
+        component (see :func:`compare_commands`).
 
     Raises
     ------
@@ -402,6 +485,8 @@ def replay(
         A bad override.
     """
     p = Path(path)
+    if not (math.isfinite(tolerance) and tolerance >= 0.0):
+        raise ValueError(f"tolerance: must be a finite number >= 0, got {tolerance!r}")
     report = ReadReport(str(p), 0)
     header = RecordingHeader()
     overrides = overrides or {}
@@ -417,6 +502,7 @@ def replay(
     result: ReplayResult | None = None
     recorded_v: list[np.ndarray] = []
     replayed_v: list[np.ndarray] = []
+    compared_frames: list[int] = []
     last_t_ns = 0
     start = time.perf_counter()
     try:
@@ -451,8 +537,7 @@ def replay(
                 rv = np.asarray(fr.command["velocity"], dtype=np.float64)
                 recorded_v.append(rv)
                 replayed_v.append(np.asarray(step.velocity, dtype=np.float64))
-                if result.first_differing_frame is None and not _bits_equal(rv, step.velocity):
-                    result.first_differing_frame = fr.index
+                compared_frames.append(fr.index)
             if fr.features is not None:
                 result.features_compared += 1
                 same = _bits_equal(np.asarray(fr.features.get("indices", []), dtype=np.float64),
@@ -479,11 +564,7 @@ def replay(
     if writer is not None:
         for raw in header.post_frame_messages:
             writer.copy(raw)
-    result.commands_compared = len(recorded_v)
-    if recorded_v:
-        diff = np.abs(np.asarray(replayed_v) - np.asarray(recorded_v))
-        result.max_abs_diff = [float(x) for x in diff.max(axis=0)]
-    result.identical = result.commands_compared > 0 and result.first_differing_frame is None
+    compare_commands(result, compared_frames, recorded_v, replayed_v, tolerance)
     result.complete = report.complete
     result.read = report.to_json()
     result.wall_s = wall
