@@ -6,26 +6,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
+from vsp.cli.options import add_set_option, assignment
+from vsp.overrides import nest
 from vsp.replay.replay import DEFAULT_TOLERANCE, ReplayResult, replay
-
-
-def _value(text: str) -> Any:
-    """A TOML value (number, boolean, string, array); bare words are strings."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def _assignment(text: str) -> tuple[str, Any]:
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    return key.strip(), _value(value.strip())
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -55,12 +41,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="what-if: the interaction matrix the law inverts")
     p.add_argument("--depth", default=None, help="what-if: depth source (true, pose, homography, desired)")
     p.add_argument("--gain", type=float, default=None, help="what-if: the law's gain lambda")
-    p.add_argument("--tracker", type=_assignment, action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--tracker", type=assignment, action="append", default=[], metavar="KEY=VALUE",
                    help="what-if: a [tracker] setting, e.g. quad_decimate=2 (repeatable)")
-    p.add_argument("--errors", type=_assignment, action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--errors", type=assignment, action="append", default=[], metavar="KEY=VALUE",
                    help="what-if: an [errors] setting of the controller, e.g. pixel_noise_std=0.5 (repeatable)")
-    p.add_argument("--set", type=_assignment, action="append", default=[], metavar="KEY=VALUE", dest="settings",
-                   help="what-if: any other replayable scenario key, dotted, e.g. safety.max_condition_number=1e4")
+    add_set_option(p, "what-if: any other replayable scenario key, dotted, e.g. safety.max_condition_number=1e4 "
+                   "(repeatable; values are TOML)")
     p.set_defaults(func=_main)
 
 
@@ -71,15 +57,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         value = getattr(args, key)
         if value is not None:
             out[key] = value
-    for section, pairs in (("tracker", args.tracker), ("errors", args.errors)):
-        for k, v in pairs:
-            out.setdefault(section, {})[k] = v
-    for k, v in args.settings:
-        node = out
-        parts = k.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = v
+    pairs = [(f"tracker.{k}", v) for k, v in args.tracker] + [(f"errors.{k}", v) for k, v in args.errors]
+    out.update(nest(pairs + list(args.settings)))
     return out
 
 

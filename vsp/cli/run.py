@@ -20,6 +20,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
 
+from vsp.cli.options import add_set_option
+from vsp.overrides import nest, override_scenario
 from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
@@ -40,6 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--out", type=Path, default=None, help="recording to write (default: out/<scenario name>.mcap)"
     )
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
+    add_set_option(p, "change a scenario key, dotted, e.g. gain=1.2, camera.rate_hz=60, "
+                   "errors.intrinsics_factor=[1.1,0.9,1,1] (repeatable; values are TOML; validated like the file)")
     p.add_argument(
         "--realtime",
         action="store_true",
@@ -124,7 +128,7 @@ def stop_on_signals(stop: StopRequest) -> Iterator[dict[str, int]]:
 
 def _main(args: argparse.Namespace) -> int:
     path = resolve(args.scenario)
-    scenario = load_scenario(path)
+    scenario = override_scenario(load_scenario(path), nest(args.settings), f"{path} with --set")
     out = args.out if args.out is not None else Path("out") / f"{scenario.name}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.max_duration is not None and not args.max_duration > 0:

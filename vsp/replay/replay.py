@@ -16,7 +16,6 @@ native detector both release the GIL).
 
 from __future__ import annotations
 
-import copy
 import json
 import logging
 import math
@@ -39,6 +38,7 @@ from vsp.analysis.recording import (
     RecordingHeader,
     iter_frames,
 )
+from vsp.overrides import apply_overrides, flatten
 from vsp.pipeline.loop import ServoLoop, StepResult
 from vsp.recorder import schemas, topics
 from vsp.scenario import Scenario, ScenarioError, scenario_from_dict
@@ -168,17 +168,6 @@ class ReplayResult:
 # Scenario of the replay
 
 
-def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
 def replay_scenario(recorded: dict[str, Any], overrides: dict[str, Any] | None) -> Scenario:
     """The scenario to replay: the recorded one with ``overrides`` (nested dict, e.g. ``{"law": "pbvs",
     "tracker": {"quad_decimate": 2.0}}``) applied and validated.
@@ -188,23 +177,16 @@ def replay_scenario(recorded: dict[str, Any], overrides: dict[str, Any] | None) 
     ScenarioError
         An override of a key that shapes the recorded frames (see :data:`FIXED`), or an invalid value.
     """
-    data = copy.deepcopy(recorded)
-    for key, value in _flatten(overrides or {}).items():
+    flat = flatten(overrides or {})
+    for key in flat:
         top = key.split(".")[0]
         if key in FIXED or top in FIXED:
             reason = FIXED.get(key, FIXED.get(top, ""))
             raise ScenarioError(f"replay: {key} cannot be changed in a replay: {reason}")
         if top not in OVERRIDABLE:
             raise ScenarioError(f"replay: unknown or unsupported override {key!r} (allowed: {sorted(OVERRIDABLE)})")
-        node = data
-        parts = key.split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ScenarioError(f"replay: {key}: {p} is not a table")
-        node[parts[-1]] = value
     try:
-        return scenario_from_dict(data)
+        return scenario_from_dict(apply_overrides(recorded, flat))
     except ScenarioError as e:
         raise ScenarioError(f"replay: {e}") from e
 
