@@ -2,9 +2,16 @@
 
 Data flow: ``source`` (frames) -> ``tracker`` (AprilTag corners) -> ``features`` -> ``control`` (laws) -> ``robot``,
 with ``recorder`` tapping each stage and ``pipeline`` running the loop at camera rate.
+
+The Python API (:mod:`vsp.api`): ``vsp.load_scenario(name_or_path, **overrides)``, ``vsp.run(scenario, out=None,
+realtime=False, force=False, stop=None)``, ``vsp.load_recording(path)``, ``vsp.replay(path, **options)``; with
+``vsp.Scenario``, ``vsp.RunSummary``, ``vsp.StopRequest``. They are imported on first use (module ``__getattr__``).
 """
 
 from __future__ import annotations
+
+import importlib
+from typing import Any
 
 from vsp._core import (
     AprilTagDetector,
@@ -19,7 +26,39 @@ from vsp._core import (
 
 __version__ = "0.1.0"
 
+#: The Python API, name -> module, imported on first access. ``vsp.replay`` is the replay package, which is callable
+#: as :func:`vsp.api.replay` (a function of that name here would be replaced by the package once it is imported).
+_API = {
+    "load_scenario": "vsp.api",
+    "run": "vsp.api",
+    "load_recording": "vsp.api",
+    "Scenario": "vsp.scenario",
+    "ScenarioError": "vsp.scenario",
+    "RunSummary": "vsp.pipeline.loop",
+    "StopRequest": "vsp.pipeline.loop",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name == "replay":
+        return importlib.import_module("vsp.replay")
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module 'vsp' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
 __all__ = [
+    "load_scenario",
+    "run",
+    "load_recording",
+    "replay",
+    "Scenario",
+    "ScenarioError",
+    "RunSummary",
+    "StopRequest",
     "AprilTagDetector",
     "apriltag_families",
     "decompose_homography",

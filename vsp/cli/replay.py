@@ -118,8 +118,7 @@ def _main(args: argparse.Namespace) -> int:
     result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image),
                     tolerance=args.tolerance)
     if args.json:
-        json.dump(result.to_json(), sys.stdout)
-        sys.stdout.write("\n")
+        sys.stdout.write(result.to_json() + "\n")
     else:
         print(format_result(result))
     if not result.complete:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
 import signal
 import sys
@@ -149,8 +148,7 @@ def _main(args: argparse.Namespace) -> int:
         if source is not None:
             source.close()
     if args.json:
-        json.dump(summary.to_json(), sys.stdout)
-        sys.stdout.write("\n")
+        sys.stdout.write(summary.to_json() + "\n")
     else:
         print(format_summary(summary))
     sys.stdout.flush()

@@ -93,8 +93,13 @@ class RunSummary:
     stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
     recorder: dict[str, Any] | None = None
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data, JSON-ready (a non-finite number is None): what ``/vsp/summary`` holds."""
         return _finite_or_none(asdict(self))
+
+    def to_json(self) -> str:
+        """The JSON text of :meth:`to_dict` (what ``vsp run --json`` prints)."""
+        return json.dumps(self.to_dict(), allow_nan=False)
 
 
 def _finite_or_none(x: Any) -> Any:
@@ -632,7 +637,7 @@ class ServoLoop:
         if rec is not None and (writer is None or writer.error is None):
             try:
                 t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
-                rec.write_json(topics.SUMMARY, t_ns, summary.to_json())
+                rec.write_json(topics.SUMMARY, t_ns, summary.to_dict())
                 if writer_stats is not None:
                     rec.metadata("recorder", {k: json.dumps(v) for k, v in writer_stats.to_json().items()})
             except Exception as e:

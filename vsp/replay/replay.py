@@ -154,8 +154,12 @@ class ReplayResult:
     vsp_version: str = __version__
     notes: list[str] = field(default_factory=list)
 
-    def to_json(self) -> dict[str, Any]:
-        """Plain data, valid JSON (a non-finite number is None)."""
+    def to_json(self) -> str:
+        """The JSON text of :meth:`to_dict` (what ``vsp replay --json`` prints)."""
+        return json.dumps(self.to_dict(), allow_nan=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data, JSON-ready (a non-finite number is None)."""
         d = dict(self.__dict__)
         for k in ("wall_s", "frames_per_s", "realtime_factor", "max_diff"):
             v = d[k]
@@ -565,7 +569,7 @@ def replay(
         result.notes.append(f"recording incomplete: {report.describe()}")
     if writer is not None:
         summary = {"status": (result.first_stop or {}).get("outcome", "max_iterations"),
-                   "iterations": result.frames_replayed, **result.to_json()}
+                   "iterations": result.frames_replayed, **result.to_dict()}
         writer.write_json("summary", last_t_ns, summary)
         writer.metadata("replay", {"replay_of": str(p), "overrides": json.dumps(overrides),
                                    "vsp_version": __version__})
