@@ -87,7 +87,7 @@ def test_pose_table_has_one_row_per_frame_with_the_recorded_pose_and_velocity(tm
     transforms = [FrameTransform.FromString(d) for _, d in _messages(IBVS, "/tf/target")]
     for k in (0, len(transforms) // 2, len(transforms) - 1):
         tr = transforms[k]
-        tu = np.array([table[f"cMo_tu{a}"][k] for a in "xyz"])
+        tu = np.array([table[f"cMo_tu{a}_rad"][k] for a in "xyz"])
         R = rotation_from_thetau(tu)
         x, y, z, w = tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w
         R_q = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -96,7 +96,8 @@ def test_pose_table_has_one_row_per_frame_with_the_recorded_pose_and_velocity(tm
         assert np.allclose(R, R_q, atol=1e-12)
         assert [table[f"cMo_t{a}"][k] for a in "xyz"] == [tr.translation.x, tr.translation.y, tr.translation.z]
     # The world frame is the initial camera frame.
-    assert [table[c][0] for c in ("wMc_tx", "wMc_ty", "wMc_tz", "wMc_tux", "wMc_tuy", "wMc_tuz")] == [0.0] * 6
+    world = ("wMc_tx", "wMc_ty", "wMc_tz", "wMc_tux_rad", "wMc_tuy_rad", "wMc_tuz_rad")
+    assert [table[c][0] for c in world] == [0.0] * 6
 
 
 def test_plot_is_a_png_of_the_documented_size(tmp_path):

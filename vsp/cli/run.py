@@ -78,23 +78,48 @@ def _frame_source(args: argparse.Namespace, scenario: Scenario) -> FrameSource |
     return None
 
 
-def format_summary(s: RunSummary) -> str:
-    """The readable summary ``vsp run`` prints."""
+def _finite(x: float | None) -> bool:
+    return x is not None and math.isfinite(x)
 
-    def f(x: float | None, unit: str, scale: float = 1.0, digits: int = 3) -> str:
-        return "n/a" if x is None or not math.isfinite(x) else f"{x * scale:.{digits}f} {unit}"
+
+def _length(x: float) -> str:
+    """A length in mm below a metre, in m above."""
+    return f"{x * 1e3:.3f} mm" if abs(x) < 1.0 else f"{x:.3f} m"
+
+
+def format_summary(s: RunSummary) -> str:
+    """The readable summary ``vsp run`` prints. A line whose values are all unknown (a video, folder or camera
+    source has no ground truth) is left out; a paced run says how it kept real time."""
+
+    def f(x: float | None, unit: str, digits: int = 3) -> str:
+        return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f} {unit}"
 
     lines = [
         f"scenario {s.scenario!r} law {s.law}: {s.status} after {s.iterations} iterations"
         + (f" ({s.reason})" if s.reason else ""),
         f"  final image error     {f(s.final_error_px, 'px')}",
-        f"  final pose error      {f(s.final_translation_error_m, 'mm', 1e3)}, {f(s.final_rotation_error_deg, 'deg')}",
-        f"  min border margin     {f(s.min_border_margin_px, 'px', digits=1)}",
-        f"  camera path length    {f(s.camera_path_length_m, 'm')}",
-        f"  target distance       {f(s.min_target_distance_m, 'm')} .. {f(s.max_target_distance_m, 'm')}",
-        f"  loop rate             {f(s.loop_rate_hz, 'Hz', digits=1)}",
-        f"  recording             {s.recording}",
     ]
+    if _finite(s.final_translation_error_m) or _finite(s.final_rotation_error_deg):
+        t_err = _length(s.final_translation_error_m) if _finite(s.final_translation_error_m) else "n/a"
+        lines.append(f"  final pose error      {t_err}, {f(s.final_rotation_error_deg, 'deg')}")
+    if _finite(s.min_border_margin_px):
+        lines.append(f"  min border margin     {f(s.min_border_margin_px, 'px', digits=1)}")
+    if _finite(s.camera_path_length_m):
+        lines.append(f"  camera path length    {_length(s.camera_path_length_m)}")
+    if _finite(s.min_target_distance_m) or _finite(s.max_target_distance_m):
+        lines.append(f"  target distance       {f(s.min_target_distance_m, 'm')} .. {f(s.max_target_distance_m, 'm')}")
+    if s.lost_frames:
+        lines.append(f"  target lost           {s.lost_frames} frames (zero velocity sent)")
+    if s.realtime:
+        lines.append(f"  real time             {f(s.achieved_rate_hz, 'Hz', digits=1)} achieved of "
+                     f"{f(s.target_rate_hz, 'Hz', digits=1)}; {s.dropped_frames} of {s.frames_captured} frames "
+                     "dropped")
+        lat = s.latency_ms
+        p50, p99, worst = (f(lat.get(k), "ms", 1) for k in ("p50", "p99", "max"))
+        lines.append(f"  latency               p50 {p50}, p99 {p99}, max {worst} (frame capture to command)")
+    else:
+        lines.append(f"  loop rate             {f(s.loop_rate_hz, 'Hz', digits=1)} (batch: as fast as it goes)")
+    lines.append(f"  recording             {s.recording}")
     return "\n".join(lines)
 
 
