@@ -98,11 +98,11 @@ def test_180deg_optical_axis_ibvs_desired_advances_until_the_target_leaves_the_i
     # when the loop keeps servoing on out-of-view points, until a corner passes behind the camera.
     s = _from(_ideal(default_scenario, interaction="desired"), (0.0, 0.0, 180.0))
     end = _run(s)
-    assert end.outcome == "left_image"
+    assert end.outcome == "target_lost"
     assert end.min_border_margin_px < 0
     assert end.max_target_distance_m == pytest.approx(0.5, abs=1e-9)  # it only came closer
     end = _run(s.replace(out_of_view="continue"))
-    assert end.outcome == "left_image" and "behind the camera" in end.reason
+    assert end.outcome == "target_lost" and "behind the camera" in end.reason
     assert end.min_border_margin_px == -math.inf
 
 
@@ -149,10 +149,10 @@ def test_ibvs_current_stops_in_a_local_minimum_that_ibvs_desired_escapes(default
     assert escaped.final_rotation_error_deg < 0.5
 
 
-def test_iteration_limit_when_the_run_is_too_short(default_scenario: Scenario) -> None:
+def test_max_iterations_when_the_run_is_too_short(default_scenario: Scenario) -> None:
     s = _ideal(default_scenario).replace(max_iterations=20)
     end = _run(s)
-    assert end.outcome == "iteration_limit" and end.iterations == 20
+    assert end.outcome == "max_iterations" and end.iterations == 20
     assert end.final_error_px > s.tolerance_px
 
 
@@ -176,7 +176,7 @@ def test_classifier_local_minimum_needs_a_stopped_camera_for_patience_iterations
     # below tolerance a slow camera is a converged one; a refusing law is singular whatever the error
     assert c.before_motion(**{**args, "error_px": 0.05}, speed=0.0) == "converged"
     assert c.before_motion(**{**args, "law_status": "singular"}, speed=0.0) == "singular"
-    assert c.before_motion(**{**args, "in_front": False}, speed=1.0) == "left_image"
+    assert c.before_motion(**{**args, "in_front": False}, speed=1.0) == "target_lost"
     assert c.after_motion(10.5) == "diverged" and c.after_motion(float("nan")) == "diverged"
     assert c.after_motion(9.0) is None
 
@@ -185,14 +185,13 @@ def test_lean_runner_reproduces_the_servo_loop(default_scenario: Scenario) -> No
     # Same start, law, errors and noise seed: the atlas runner and ServoLoop give the same run.
     sweep = loads_sweep(SMALL)
     runner = SweepRunner(sweep)
-    statuses = {"target_lost": "left_image", "max_iterations": "iteration_limit"}
     for index in range(sweep.n_runs):
         row = runner.run(index)
         summary = ServoLoop(runner.scenario_for(index)).run()
-        assert statuses.get(summary.status, summary.status) == row["outcome"], index
+        assert summary.status == row["outcome"], index  # one vocabulary
         assert summary.iterations == row["iterations"], index
         assert summary.camera_path_length_m == pytest.approx(row["camera_path_length_m"], rel=1e-9, abs=1e-12)
-        if row["outcome"] != "left_image":
+        if row["outcome"] != "target_lost":
             assert summary.final_error_px == pytest.approx(row["final_error_px"], rel=1e-9, abs=1e-9)
 
 

@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 
 from vsp.geometry import exp_se3, inverse
-from vsp.pipeline import ServoLoop, run_scenario
+from vsp.pipeline import RunSummary, ServoLoop, run_scenario
 from vsp.recorder import Recorder, topics
 from vsp.recorder.writer import BackgroundWriter, RecorderError
 from vsp.robot import NullRobot, Robot, SimulatedRobot
@@ -391,15 +391,21 @@ def test_bench_smoke_run_prints_a_json_row_per_configuration(capsys):
     rows = json.loads(capsys.readouterr().out)
     assert len(rows) == 1
     row = rows[0]
-    assert row["size"] == "320x240" and row["target_hz"] == 30.0 and row["mode"] == "realtime"
-    assert row["processed"] + row["dropped"] == row["captured"]
-    for key in ("achieved_hz", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "cpu_percent", "record_mb_s"):
+    assert row["size"] == "320x240" and row["target_rate_hz"] == 30.0 and row["mode"] == "realtime"
+    assert row["frames"] + row["dropped_frames"] == row["frames_captured"]
+    for key in ("achieved_rate_hz", "cpu_percent", "record_mb_s"):
         assert key in row
+    # The run summary's names (RunSummary.to_dict()), nested the same way.
+    summary_keys = set(RunSummary.__dataclass_fields__)
+    assert {"target_rate_hz", "achieved_rate_hz", "frames", "frames_captured", "dropped_frames", "latency_ms",
+            "stages_ms", "status"} <= summary_keys & set(row)
+    assert set(row["latency_ms"]) == {"p50", "p99", "max"} and row["latency_ms"]["p50"] <= row["latency_ms"]["p99"]
+    assert set(row["stages_ms"]["detect"]) == {"p50", "p99", "max", "mean"}
     # The empty loop run just before at the same rate: the machine's own drops, counted the same way; and the stalls
     # seen during the run, with the drops that fell in them.
     assert isinstance(row["idle_dropped"], int) and row["idle_dropped"] >= 0
-    assert 0 <= row["dropped_in_stalls"] <= row["dropped"] and row["stalls"] >= 0
-    assert 0 <= row["frames_hit_by_stalls"] <= row["processed"]
+    assert 0 <= row["dropped_in_stalls"] <= row["dropped_frames"] and row["stalls"] >= 0
+    assert 0 <= row["frames_hit_by_stalls"] <= row["frames"]
     assert 0.0 <= row["idle_late_p99_ms"] <= row["idle_late_max_ms"]
 
 

@@ -3,7 +3,8 @@
 Every run ends in exactly one class, decided at the first iteration where one of these holds, checked in this order
 (the order of :class:`vsp.pipeline.loop.ServoLoop`):
 
-1. ``left_image``: a target point is behind the camera, or (``out_of_view = "stop"``) outside the image;
+1. ``target_lost``: a target point is behind the camera, or (``out_of_view = "stop"``) outside the image (the
+   run's ``reason`` says which; ``vsp run`` ends such a run with the same status and reason);
 2. ``singular``: the law refused to move (``Command.status != "ok"``: ill-conditioned interaction matrix, depth <= 0);
 3. ``converged``: the largest pixel error is below ``tolerance_px``;
 4. ``local_minimum``: the camera has (almost) stopped while the error is above tolerance: ``|v| / (gain |e|)`` below
@@ -16,7 +17,11 @@ Every run ends in exactly one class, decided at the first iteration where one of
    with zero velocity) is not in a local minimum;
 5. ``diverged``: after the motion, the target origin is farther than ``safety.max_target_distance_m`` (or the pose is
    no longer finite);
-6. ``iteration_limit``: none of the above within ``max_iterations``.
+6. ``max_iterations``: none of the above within ``max_iterations``.
+
+The names are ``vsp run``'s statuses; ``local_minimum`` is the atlas's own (``vsp run`` goes on until
+``max_iterations``). Results written before the names were unified say ``left_image`` and ``iteration_limit``:
+:func:`canonical_outcome` maps them (:data:`RENAMED`), so a sweep resumes over old results.
 
 ``invalid_start`` marks a sampled start with the target not fully in view; it is no run and no success-rate
 denominator counts it.
@@ -29,15 +34,26 @@ from collections import deque
 from dataclasses import dataclass, field
 
 CONVERGED = "converged"
-LEFT_IMAGE = "left_image"
+TARGET_LOST = "target_lost"
 LOCAL_MINIMUM = "local_minimum"
 SINGULAR = "singular"
 DIVERGED = "diverged"
-ITERATION_LIMIT = "iteration_limit"
+MAX_ITERATIONS = "max_iterations"
 INVALID_START = "invalid_start"
+#: The constants' former names (their values are the new words).
+LEFT_IMAGE = TARGET_LOST
+ITERATION_LIMIT = MAX_ITERATIONS
 
 #: Run outcomes, in the order plots and tables list them.
-OUTCOMES = (CONVERGED, LEFT_IMAGE, LOCAL_MINIMUM, SINGULAR, DIVERGED, ITERATION_LIMIT)
+OUTCOMES = (CONVERGED, TARGET_LOST, LOCAL_MINIMUM, SINGULAR, DIVERGED, MAX_ITERATIONS)
+
+#: Outcome names of earlier vsp versions -> today's (``vsp run``'s words).
+RENAMED = {"left_image": TARGET_LOST, "iteration_limit": MAX_ITERATIONS}
+
+
+def canonical_outcome(name: str) -> str:
+    """Today's name of an outcome class (an old name mapped by :data:`RENAMED`, any other name as it is)."""
+    return RENAMED.get(name, name)
 
 
 @dataclass

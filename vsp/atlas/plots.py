@@ -15,11 +15,11 @@ from vsp.atlas.sweep import Sweep
 
 _OUTCOME_COLOURS = {
     "converged": "#2a9d3f",
-    "left_image": "#e9a23b",
+    "target_lost": "#e9a23b",
     "local_minimum": "#8e44ad",
     "singular": "#d62728",
     "diverged": "#1f3b73",
-    "iteration_limit": "#7f7f7f",
+    "max_iterations": "#7f7f7f",
 }
 
 

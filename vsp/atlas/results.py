@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from vsp import __version__
-from vsp.atlas.outcome import CONVERGED, INVALID_START, OUTCOMES
+from vsp.atlas.outcome import CONVERGED, INVALID_START, OUTCOMES, canonical_outcome
 from vsp.atlas.runner import COLUMNS
 from vsp.atlas.sweep import Sweep, SweepError
 
@@ -51,6 +51,8 @@ def _parse(row: dict[str, str]) -> dict[str, Any]:
         v = row[k]
         if k in _INT_COLUMNS:
             out[k] = int(v)
+        elif k == "outcome":
+            out[k] = canonical_outcome(v)  # results of an older vsp: left_image, iteration_limit
         elif k in _STR_COLUMNS:
             out[k] = v
         else:

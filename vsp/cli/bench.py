@@ -192,16 +192,14 @@ def run_one(
     row: dict[str, Any] = {
         "size": f"{width}x{height}",
         "mode": "realtime" if realtime else "batch",
-        "target_hz": rate_hz,
-        "achieved_hz": summary.achieved_rate_hz if realtime else summary.loop_rate_hz,
-        "processed": summary.frames,
-        "captured": summary.frames_captured,
-        "dropped": summary.dropped_frames,
-        "latency_p50_ms": lat.get("p50"),
-        "latency_p99_ms": lat.get("p99"),
-        "latency_max_ms": lat.get("max"),
-        "stages_ms": {k: v.get("mean") for k, v in st.items()},
-        "stages_p99_ms": {k: v.get("p99") for k, v in st.items()},
+        # The names of the run summary's fields (RunSummary): target_rate_hz, achieved_rate_hz, frames, ...
+        "target_rate_hz": rate_hz,
+        "achieved_rate_hz": summary.achieved_rate_hz if realtime else summary.loop_rate_hz,
+        "frames": summary.frames,
+        "frames_captured": summary.frames_captured,
+        "dropped_frames": summary.dropped_frames,
+        "latency_ms": {k: lat.get(k) for k in ("p50", "p99", "max")},
+        "stages_ms": {k: dict(v) for k, v in st.items()},
         "cpu_percent": 100.0 * cpu / wall if wall > 0 else math.nan,
         "cpu_ms_per_frame": 1e3 * cpu / summary.frames if summary.frames else math.nan,
         "record_mb_s": size_mb / wall if wall > 0 else math.nan,
@@ -233,12 +231,13 @@ def _target(row: dict[str, Any], width: int, height: int, rate_hz: float | None)
         goal = BATCH_TARGET_HZ.get((width, height))
         if goal is None:
             return None, None
-        return f">= {goal:g} it/s", bool(row["achieved_hz"] >= goal)
+        return f">= {goal:g} it/s", bool(row["achieved_rate_hz"] >= goal)
     if (width, height, rate_hz) not in REALTIME_TARGETS:
         return None, None
     period_ms = 1e3 / rate_hz
-    p99 = row["latency_p99_ms"]
-    return f"0 drops, p99 < {period_ms:.2f} ms", bool(row["dropped"] == 0 and p99 is not None and p99 < period_ms)
+    p99 = row["latency_ms"]["p99"]
+    met = row["dropped_frames"] == 0 and p99 is not None and p99 < period_ms
+    return f"0 drops, p99 < {period_ms:.2f} ms", bool(met)
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
@@ -255,9 +254,11 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
-        st = r["stages_ms"]
+        st = {k: v.get("mean") for k, v in r["stages_ms"].items()}
+        lat = r["latency_ms"]
         met = "" if r["met"] is None else ("yes" if r["met"] else "**no**")
-        dropped = f"{r['dropped']}" + ("" if r.get("dropped_in_stalls") is None else f" ({r['dropped_in_stalls']})")
+        in_stalls = r.get("dropped_in_stalls")
+        dropped = f"{r['dropped_frames']}" + ("" if in_stalls is None else f" ({in_stalls})")
         stalls = (
             "-" if r.get("stalls") is None
             else f"{r['stalls']}, {f(r['stalls_total_ms'], 0)} / {f(r['stalls_longest_ms'], 1)}"
@@ -271,9 +272,9 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             else f"{r['idle_dropped']}, {f(r['idle_late_p99_ms'], 2)} / {f(r['idle_late_max_ms'], 2)}"
         )
         lines.append(
-            f"| {r['size']} | {'batch' if r['target_hz'] is None else f(r['target_hz'], 0)} "
-            f"| {f(r['achieved_hz'])} | {r['processed']} | {dropped} | {stalls} | {idle} "
-            f"| {f(r['latency_p50_ms'], 2)} / {f(r['latency_p99_ms'], 2)} / {f(r['latency_max_ms'], 2)} | {clear} "
+            f"| {r['size']} | {'batch' if r['target_rate_hz'] is None else f(r['target_rate_hz'], 0)} "
+            f"| {f(r['achieved_rate_hz'])} | {r['frames']} | {dropped} | {stalls} | {idle} "
+            f"| {f(lat['p50'], 2)} / {f(lat['p99'], 2)} / {f(lat['max'], 2)} | {clear} "
             f"| {f(st['acquire'], 2)} | {f(st['detect'], 2)} | {f(st['features'], 2)} | {f(st['law'], 2)} "
             f"| {f(st['robot'], 2)} | {f(st['record'], 2)} | {f(r['cpu_percent'], 0)} | {f(r['cpu_ms_per_frame'], 2)} "
             f"| {f(r['record_mb_s'], 1)} "

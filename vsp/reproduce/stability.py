@@ -267,7 +267,7 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         high = first_failure_high if first_failure_high is not None else "none"
         res.notes.append(
             f"The sweep converges everywhere inside both intervals; the first failures are at nu = {high} above and "
-            f"nu = {low} below (largest failing nu < 1). 'left_image' there means a corner passed behind the camera "
+            f"nu = {low} below (largest failing nu < 1). 'target_lost' there means a corner passed behind the camera "
             "(`out_of_view = \"continue\"` keeps measuring points outside the image): the (1 - nu) L_vw coupling, "
             "large for nu far from 1, moves the camera through the target's plane. 'local_minimum' is the atlas "
             "classifier's name for a run whose velocity vanished with an error left. The stability condition ignores "
