@@ -112,10 +112,34 @@ def format_info(report: McapReport) -> str:
     return "\n".join(lines)
 
 
+#: Resolution of MCAP log times: 1 ns.
+_CLOCK_RESOLUTION_S = 1e-9
+
+
+def round_rate(rate_hz: float | None, span_s: float) -> float | None:
+    """``rate_hz``, measured as (n - 1) / span over ``span_s`` of 1 ns log times, rounded to the decimals the clock
+    can tell: the span is known to ~1 ns, so the rate to ``rate * 1 ns / span``; digits below that are noise (a
+    30 Hz channel over 8 s reads 30.0, not 30.0000000012)."""
+    if rate_hz is None or not (span_s > 0 and math.isfinite(rate_hz)):
+        return rate_hz
+    uncertainty = rate_hz * _CLOCK_RESOLUTION_S / span_s
+    decimals = max(0, math.floor(-math.log10(uncertainty))) if uncertainty > 0 else 0
+    return round(rate_hz, decimals)
+
+
+def _json(report: McapReport) -> dict[str, Any]:
+    """``describe(report)`` with the channel rates rounded to what the clock can mean."""
+    d = describe(report)
+    spans = {c.topic: ((c.last_ns or 0) - (c.first_ns or 0)) * 1e-9 for c in report.channels.values()}
+    for c in d["channels"]:
+        c["rate_hz"] = round_rate(c["rate_hz"], spans.get(c["topic"], math.nan))
+    return d
+
+
 def _main(args: argparse.Namespace) -> int:
     report = scan(args.file, decode=False)
     if args.json:
-        json.dump(describe(report), sys.stdout, allow_nan=False, default=str)
+        json.dump(_json(report), sys.stdout, allow_nan=False, default=str)
         sys.stdout.write("\n")
     else:
         print(format_info(report))

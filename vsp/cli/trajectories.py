@@ -9,7 +9,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from vsp.analysis.recording import SOURCE_TOPICS, load_recording
+import numpy as np
+
+from vsp.analysis.recording import SOURCE_TOPICS, Recording, load_recording
 from vsp.analysis.trajectories import feature_table, pose_table, write_csv
 
 
@@ -33,6 +35,30 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="'recorded' (default): what the run recorded; 'replay': what `vsp replay --out` added")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.set_defaults(func=_main)
+
+
+def point_table(rec: Recording) -> str:
+    """One line per target point: frames measured, first and last measured pixel, desired pixel, last error."""
+    lines = [f"  {'tag':>4} {'corner':>6} {'frames':>6}  {'first (u, v) px':>18}  {'last (u, v) px':>18}  "
+             f"{'desired (u, v) px':>18}  {'last |s - s*| px':>16}"]
+
+    def uv(x: np.ndarray) -> str:
+        return f"({x[0]:7.2f}, {x[1]:7.2f})" if np.all(np.isfinite(x)) else f"{'-':>18}"
+
+    seen = rec.seen
+    for j in range(rec.n_points):
+        rows = np.flatnonzero(seen[:, j])
+        first = rec.uv[rows[0], j] if len(rows) else np.full(2, np.nan)
+        last = rec.uv[rows[-1], j] if len(rows) else np.full(2, np.nan)
+        star = rec.uv_star[rows[-1], j] if len(rows) else np.full(2, np.nan)
+        err = float(np.max(np.abs(last - star))) if len(rows) else float("nan")
+        lines.append(f"  {rec.point_tag_id[j]:>4} {rec.point_corner[j]:>6} {len(rows):>6}  {uv(first)}  {uv(last)}  "
+                     f"{uv(star)}  {err:16.3f}")
+    return "\n".join(lines)
+
+
+_HINT = ("every frame: --csv OUT.csv (points), --poses OUT.csv (camera and target poses, velocities), "
+         "--plot OUT.png (the run's figure)")
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -63,6 +89,10 @@ def _main(args: argparse.Namespace) -> int:
                 print(f"  {key:6s} {out[key]['path']} ({out[key]['rows']} rows)")
         if "plot" in out:
             print(f"  plot   {out['plot']['path']} ({out['plot']['width']}x{out['plot']['height']} px)")
+        if not any(key in out for key in ("csv", "poses", "plot")):
+            if rec.n_frames:
+                print(point_table(rec))
+            print(f"  {_HINT}")
     if rec.report.lost:
         print(f"vsp trajectories: recording incomplete: {rec.report.error}", file=sys.stderr)
         return 1
