@@ -34,8 +34,8 @@ _API = {
     "load_recording": "vsp.api",
     "Scenario": "vsp.scenario",
     "ScenarioError": "vsp.scenario",
-    "RunSummary": "vsp.pipeline.loop",
-    "StopRequest": "vsp.pipeline.loop",
+    "RunSummary": "vsp.pipeline.summary",
+    "StopRequest": "vsp.pipeline.driver",
 }
 
 
