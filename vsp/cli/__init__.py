@@ -2,7 +2,8 @@
 
 Each subcommand module defines ``register(subparsers)``, which adds its parser and sets ``func(args) -> int``.
 Errors a user can fix (bad scenario, unreadable file) print one line naming the problem and exit non-zero; the
-traceback is shown only with ``--debug``.
+traceback is shown only with ``--debug``. ``--debug``, ``-v/--verbose`` and ``-q/--quiet`` are accepted before or
+after the subcommand (``vsp --debug run ...``, ``vsp run ... --debug``).
 """
 
 from __future__ import annotations
@@ -34,17 +35,30 @@ class UserError(Exception):
     """An error the user can fix; printed as one line."""
 
 
+def _add_common_options(parser: argparse.ArgumentParser, default: object) -> None:
+    """The options every command takes; ``default`` is argparse.SUPPRESS on the subcommands, so that an option
+    given before the subcommand is not reset by the subcommand's parser."""
+    parser.add_argument("--debug", action="store_true", default=default, help="show tracebacks and debug logging")
+    noise = parser.add_mutually_exclusive_group()
+    noise.add_argument("-q", "--quiet", action="store_true", default=default,
+                       help="no status line or progress bar on the terminal, only errors on stderr")
+    noise.add_argument("-v", "--verbose", action="store_true", default=default,
+                       help="more: informational log messages, a longer status line")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vsp",
         description="vsp: real-time visual servoing (IBVS, PBVS, 2 1/2 D, planned) on ViSP, recorded to MCAP.",
     )
     parser.add_argument("--version", action="version", version=f"vsp {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logging")
+    _add_common_options(parser, False)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module in SUBCOMMANDS:
         module.register(sub)
+    for subparser in sub.choices.values():
+        _add_common_options(subparser, argparse.SUPPRESS)
     return parser
 
 
@@ -55,8 +69,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as e:  # --help, --version or a usage error
         return int(e.code or 0)
+    if args.quiet and args.verbose:
+        print("vsp: error: -q/--quiet and -v/--verbose exclude each other", file=sys.stderr)
+        return 2
     logging.basicConfig(
-        level=logging.DEBUG if args.debug else logging.WARNING,
+        level=logging.DEBUG if args.debug else (logging.INFO if args.verbose else
+                                                (logging.ERROR if args.quiet else logging.WARNING)),
         format="%(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from vsp.cli.status import StatusLine, Ticker
 from vsp.reproduce import CLAIM_MODULES, reproduce_claim
 from vsp.reproduce.report import FIGURES, claim_record, save_record, write_report
 
@@ -62,15 +63,27 @@ def _main(args: argparse.Namespace) -> int:
     figures = out / FIGURES
     figures.mkdir(parents=True, exist_ok=True)
     modes = ["ideal", "rendered"] if args.rendered else ["ideal"]
+    jobs = [(n, mode) for n in claims for mode in modes]  # counted now: what this run will do
+    line = StatusLine(sys.stderr, enabled=not args.quiet)
+    start = time.perf_counter()
     for n in claims:
         results, elapsed = {}, {}
         for mode in modes:
             t0 = time.perf_counter()
-            results[mode] = reproduce_claim(n, mode, figures, quick=args.quick, workers=args.workers)
+            k = jobs.index((n, mode)) + 1
+
+            def text(n: int = n, mode: str = mode, k: int = k, t0: float = t0) -> str:
+                now = time.perf_counter()
+                return f"{k} of {len(jobs)}: claim {n} ({mode}), {now - t0:.0f} s ({now - start:.0f} s in all)"
+
+            with Ticker(line, text):
+                results[mode] = reproduce_claim(n, mode, figures, quick=args.quick, workers=args.workers)
             elapsed[mode] = time.perf_counter() - t0
             r = results[mode]
             held = sum(c.holds for c in r.checks)
-            print(f"claim {n} ({mode}): {held}/{len(r.checks)} checks hold, {elapsed[mode]:.1f} s", file=sys.stderr)
+            if not args.quiet:
+                print(f"claim {n} ({mode}): {held}/{len(r.checks)} checks hold, {elapsed[mode]:.1f} s",
+                      file=sys.stderr)
         save_record(claim_record(n, results, elapsed), out)
     path = write_report(out)
     print(path)

@@ -20,6 +20,7 @@ from pathlib import Path
 from types import FrameType
 
 from vsp.cli.options import add_set_option
+from vsp.cli.status import StatusLine, run_status
 from vsp.overrides import nest, override_scenario
 from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
 from vsp.scenario import Scenario, load_scenario
@@ -159,12 +160,15 @@ def _main(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-duration must be > 0 s, got {args.max_duration}")
     source = _frame_source(args, scenario)
     stop = StopRequest()
+    line = StatusLine(sys.stderr, enabled=not args.quiet)
+    verbose = bool(args.verbose)
     try:
-        with stop_on_signals(stop) as received:
+        with stop_on_signals(stop) as received, line:
             try:
                 summary = run_scenario(
                     scenario, out, realtime=args.realtime, stop_request=stop, source=source,
                     max_duration_s=args.max_duration,
+                    progress=(lambda p: line.update(run_status(p, verbose))) if line.enabled else None,
                 )
             except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
                 out.unlink(missing_ok=True)

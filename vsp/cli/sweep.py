@@ -32,7 +32,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=int, default=None, help="run at most N of the missing runs, then stop")
     p.add_argument("--chunk-size", type=int, default=None, help="runs per task (default: automatic)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     p.set_defaults(func=_main)
 

@@ -44,6 +44,37 @@ STAGES = ("acquire", "detect", "features", "law", "robot", "record")
 LOOP_SWITCH_INTERVAL_S = 5e-4
 
 
+@dataclass(frozen=True)
+class Progress:
+    """What a progress hook (``ServoLoop(progress=...)``) is given after each frame, off the latency path.
+
+    Attributes
+    ----------
+    iterations, max_iterations:
+        Frames processed so far, and the scenario's limit.
+    frame, t:
+        The frame's index and time (s).
+    error_px:
+        Its largest feature error (NaN when nothing was measured).
+    dropped_frames, lost_frames:
+        So far: frames captured but not processed, frames processed with the target lost.
+    wall_s:
+        Seconds on the loop's clock since the run started.
+    """
+
+    iterations: int
+    max_iterations: int
+    frame: int
+    t: float
+    error_px: float
+    dropped_frames: int
+    lost_frames: int
+    wall_s: float
+
+
+ProgressHook = Callable[[Progress], None]
+
+
 class StopRequest:
     """Asks a running loop to stop before its next frame, with status ``"interrupted"``.
 
@@ -131,7 +162,7 @@ class Driver:
         Close the source when the run ends.
     tap:
         Where the frames' messages go (None: not recorded).
-    max_duration_s, stop_request, queue_frames, queue_bytes:
+    max_duration_s, stop_request, queue_frames, queue_bytes, progress:
         As :class:`~vsp.pipeline.loop.ServoLoop` takes them.
     """
 
@@ -151,9 +182,11 @@ class Driver:
         stop_request: StopRequest | None = None,
         queue_frames: int = 256,
         queue_bytes: int = 256 << 20,
+        progress: ProgressHook | None = None,
     ) -> None:
         self.scenario = scenario
         self.process = process
+        self.progress = progress
         self.source = source
         self.robot = robot
         self.target = target
@@ -255,6 +288,8 @@ class Driver:
             run.latency_ms.append(latency_ms)
             for k in STAGES:
                 run.stages_ms[k].append(stages[k])
+            if self.progress is not None:
+                self._report(run, frame, step, perf() - run.wall_start)
             if step.done:
                 run.status, run.reason = step.outcome, step.reason
                 return
@@ -266,6 +301,17 @@ class Driver:
                     run.reason = f"target distance {dist:.3g} m beyond {s.safety.max_target_distance_m} m"
                     return
         run.status, run.reason = "max_iterations", ""
+
+    def _report(self, run: RunState, frame: Frame, step: StepResult, wall_s: float) -> None:
+        """Hand the progress hook this frame's :class:`Progress`; a hook that raises is logged and dropped (a
+        status display must not end a run)."""
+        assert self.progress is not None
+        try:
+            self.progress(Progress(run.iterations, self.scenario.max_iterations, frame.index, frame.t,
+                                   float(step.error_px), run.dropped, run.lost, wall_s))
+        except Exception as e:
+            log.warning("progress hook failed, no more progress reports this run: %s", e)
+            self.progress = None
 
     def _finish(self, run: RunState, writer: BackgroundWriter | None, failing: bool) -> RunSummary:
         """Stop the robot, drain the writer, write the summary; raise what went wrong unless already failing."""

@@ -18,7 +18,7 @@ from vsp.camera import CameraIntrinsics
 from vsp.control.base import Command, ControlLaw, Goal
 from vsp.features.observation import Observation
 from vsp.pipeline.compose import build_camera, build_stages, build_tracker
-from vsp.pipeline.driver import STAGES, Driver, StopRequest
+from vsp.pipeline.driver import STAGES, Driver, Progress, ProgressHook, StopRequest
 from vsp.pipeline.goal import TargetLost, teach_goal
 from vsp.pipeline.step import ServoStep, StepResult
 from vsp.pipeline.summary import RunSummary, percentiles
@@ -32,7 +32,8 @@ from vsp.tracker.apriltag import TagTracker
 from vsp.tracker.ideal import IdealTracker
 
 __all__ = [
-    "STAGES", "RunSummary", "ServoLoop", "StepResult", "StopRequest", "TargetLost", "percentiles", "run_scenario",
+    "STAGES", "Progress", "RunSummary", "ServoLoop", "StepResult", "StopRequest", "TargetLost", "percentiles",
+    "run_scenario",
 ]
 
 
@@ -70,6 +71,9 @@ class ServoLoop:
         When its :meth:`StopRequest.request` is called (e.g. by a signal handler), the loop ends before its next
         frame with status ``"interrupted"``, finishing the run as on any other ending (robot stopped, everything
         processed so far recorded, the summary written).
+    progress:
+        Called after each frame with a :class:`~vsp.pipeline.driver.Progress` (frame, error, drops, ...), off the
+        latency path; e.g. ``vsp run``'s status line. It should return quickly (it runs on the loop's thread).
     """
 
     def __init__(
@@ -87,8 +91,10 @@ class ServoLoop:
         queue_bytes: int = 256 << 20,
         clock: FrameClock | None = None,
         stop_request: StopRequest | None = None,
+        progress: ProgressHook | None = None,
     ) -> None:
         self.scenario = scenario
+        self.progress = progress
         self.recorder = recorder
         self.realtime = bool(realtime)
         if max_duration_s is not None and not max_duration_s > 0:
@@ -147,6 +153,7 @@ class ServoLoop:
             self.scenario, self.process, self.source, self.robot, target=self.target, now=self._now,
             paced=self.paced, owns_source=self._owns_source, tap=tap, max_duration_s=self.max_duration_s,
             stop_request=self.stop_request, queue_frames=self.queue_frames, queue_bytes=self.queue_bytes,
+            progress=self.progress,
         )
         return driver.run()
 
