@@ -63,3 +63,21 @@ def test_old_outcome_names_resume_under_the_new_ones(tmp_path: Path):
     assert {r["outcome"] for r in rows} <= set(OUTCOMES) | {"invalid_start"}
     counts = json.dumps(summarize(sweep, rows, {}))
     assert "left_image" not in counts and "iteration_limit" not in counts and "target_lost" in counts
+
+
+def test_a_run_whose_target_passes_behind_the_camera_says_so_as_the_atlas_does():
+    """IBVS with L(s*) from a 180 deg roll, out-of-view points kept: the camera moves forward until a corner passes
+    behind it; vsp run and the atlas's runner both end with target_lost and the same reason."""
+    from vsp.atlas.runner import run_ideal, teach_goal
+    from vsp.pipeline.loop import ServoLoop
+    from vsp.scenario import load_scenario
+    from vsp.scenarios import resolve
+
+    s = load_scenario(resolve("default")).replace(
+        features="ideal", max_iterations=500, gain=0.5, tolerance_px=0.1, interaction="desired",
+        out_of_view="continue", pose={"initial": {"t": [0.0, 0.0, 0.5], "tu_deg": [0.0, 0.0, 180.0]},
+                                      "desired": {"t": [0.0, 0.0, 0.5], "tu_deg": [0.0, 0.0, 0.0]}})
+    summary = ServoLoop(s).run()
+    atlas = run_ideal(s, teach_goal(s), s.pose.initial.cMo)
+    assert summary.status == atlas.outcome == "target_lost"
+    assert summary.reason == atlas.reason == "a target point is behind the camera"

@@ -102,6 +102,15 @@ class ServoStep:
         self._occlusion: Occlusion | None = None if occlusion.empty else occlusion
         self._lost_since: float | None = None  # frame time of the first frame of the current loss of the target
 
+    def _why_lost(self, frame: Frame, left_view: bool) -> str:
+        """The ``reason`` of a lost target, in the atlas's words where they say more (a point behind the camera,
+        known from the ground-truth pose of a simulated frame)."""
+        if frame.cMo_true is not None:
+            cMo = frame.cMo_true
+            if np.any(self.target.points @ cMo[:3, :3].T[:, 2] + cMo[2, 3] <= 0.0):
+                return "a target point is behind the camera"
+        return "a tag left the image" if left_view else "fewer than 4 target points measured"
+
     def process(self, frame: Frame) -> StepResult:
         """Run tracker -> features -> law on one frame and decide what to send.
 
@@ -159,7 +168,7 @@ class ServoStep:
             if self._lost_since is None:
                 self._lost_since = frame.t
             waited = frame.t - self._lost_since
-            what = "a tag left the image" if left_view else "fewer than 4 target points measured"
+            what = self._why_lost(frame, left_view)
             if waited + 1e-9 >= s.occlusion.lost_timeout_s:
                 outcome = "target_lost"
                 reason = what if s.occlusion.lost_timeout_s == 0 else f"{what} for {waited:.3g} s"
