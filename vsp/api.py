@@ -134,7 +134,7 @@ def replay(path: str | Path, **options: Any) -> "ReplayResult":
     Returns
     -------
     ReplayResult
-        ``matches``, ``identical``, ``max_diff``, ``first_stop``, ... (``to_json()`` for the plain dict).
+        ``matches``, ``identical``, ``max_diff``, ``first_stop``, ... (``to_dict()``, ``to_json()``).
     """
     from vsp.replay.replay import replay as _replay
 
