@@ -212,7 +212,6 @@ SUMMARY = _obj(
     top=True,
 )
 
-_VEC6_OR_EMPTY = {"type": "array", "items": _NUM, "maxItems": 6}
 _INT_OR_NULL = {"type": ["integer", "null"]}
 #: What one pass over a recording could read (:class:`vsp.analysis.recording.ReadReport`, ``to_json``).
 READ_REPORT = _obj(
@@ -236,8 +235,16 @@ REPLAY_SUMMARY = _obj(
         "frames_replayed": _NAT,
         "commands_compared": _NAT,
         "identical": _BOOL,
-        "max_abs_diff": _VEC6_OR_EMPTY,
+        "matches": _BOOL,
+        "tolerance": _NUM,
+        "velocity_scale": _NUM,
+        "max_diff": _NUM_OR_NULL,
+        "max_diff_relative": _NUM_OR_NULL,
+        "max_diff_frame": _INT_OR_NULL,
+        "max_diff_component": {"type": ["string", "null"]},
+        "max_abs_diff": {"type": "array", "items": _NUM_OR_NULL, "maxItems": 6},
         "first_differing_frame": _INT_OR_NULL,
+        "first_frame_beyond_tolerance": _INT_OR_NULL,
         "features_compared": _NAT,
         "features_identical": _BOOL,
         "first_features_differing_frame": _INT_OR_NULL,
