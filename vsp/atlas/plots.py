@@ -8,10 +8,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.patches import Patch, Rectangle
+from matplotlib.ticker import FuncFormatter
 
 from vsp.atlas.outcome import CONVERGED, INVALID_START, OUTCOMES
 from vsp.atlas.results import MIN_STRAIGHT_LINE_M
 from vsp.atlas.sweep import Sweep
+
+#: How a success-rate cell without any run is drawn (and named in the legend).
+_NO_RUN_FACE, _NO_RUN_EDGE, _NO_RUN_HATCH = "0.88", "0.6", "///"
 
 _OUTCOME_COLOURS = {
     "converged": "#2a9d3f",
@@ -49,11 +54,21 @@ def _edges(sweep: Sweep, values: Sequence[float], name: str, n_random: int) -> n
 def success_rate_maps(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
     """Success rate over (rotation angle, distance): one panel per law, one row of panels per error model."""
     plt = _pyplot()
+    fig = success_rate_figure(sweep, rows)
+    out = Path(path)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def success_rate_figure(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> Any:
+    """The figure of :func:`success_rate_maps` (a cell without a valid start hatched, named in the legend)."""
+    plt = _pyplot()
     rows = [r for r in rows if r["outcome"] != INVALID_START]
     r_edges = _edges(sweep, [r["rotation_deg"] for r in rows], "rotation_deg", 12)
     d_edges = _edges(sweep, [r["distance_m"] for r in rows], "distance_m", 6)
     n_l, n_e = len(sweep.laws), len(sweep.errors)
-    fig, axes = plt.subplots(n_e, n_l, figsize=(2.6 * n_l + 1.2, 2.4 * n_e + 0.6), squeeze=False, sharex=True,
+    fig, axes = plt.subplots(n_e, n_l, figsize=(2.9 * n_l + 1.4, 2.7 * n_e + 1.1), squeeze=False, sharex=True,
                              sharey=True, constrained_layout=True)
     image = None
     for ei, err in enumerate(sweep.errors):
@@ -67,21 +82,28 @@ def success_rate_maps(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | 
             good, _, _ = np.histogram2d(dist, rot, bins=[d_edges, r_edges], weights=ok)
             with np.errstate(invalid="ignore", divide="ignore"):
                 rate = np.where(total > 0, good / total, np.nan)
-            image = ax.pcolormesh(r_edges, d_edges, rate, vmin=0.0, vmax=1.0, cmap="viridis", shading="flat")
+            # A cell without a run (no sampled start there was valid) shows the hatched background, not white.
+            ax.set_facecolor(_NO_RUN_FACE)
+            ax.add_patch(Rectangle((r_edges[0], d_edges[0]), r_edges[-1] - r_edges[0], d_edges[-1] - d_edges[0],
+                                   fill=False, hatch=_NO_RUN_HATCH, edgecolor=_NO_RUN_EDGE, lw=0, zorder=0))
+            image = ax.pcolormesh(r_edges, d_edges, rate, vmin=0.0, vmax=1.0, cmap="viridis", shading="flat",
+                                  zorder=1)
             if ei == 0:
-                ax.set_title(law.label, fontsize=9)
+                ax.set_title(law.label, fontsize=11)
             if li == 0:
-                ax.set_ylabel(f"{err.label}\ndistance (m)", fontsize=8)
+                ax.set_ylabel(f"{err.label}\ndistance (m)", fontsize=10)
             if ei == n_e - 1:
-                ax.set_xlabel("rotation (deg)", fontsize=8)
-            ax.tick_params(labelsize=7)
+                ax.set_xlabel("rotation (deg)", fontsize=10)
+            ax.tick_params(labelsize=9)
     if image is not None:
-        fig.colorbar(image, ax=axes, shrink=0.8, label="success rate")
-    fig.suptitle(f"{sweep.name}: converged fraction", fontsize=10)
-    out = Path(path)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+        bar = fig.colorbar(image, ax=axes, shrink=0.8)
+        bar.set_label("success rate (converged / valid starts)", fontsize=10)
+        bar.ax.tick_params(labelsize=9)
+    no_run = Patch(facecolor=_NO_RUN_FACE, edgecolor=_NO_RUN_EDGE, hatch=_NO_RUN_HATCH,
+                   label="no valid start in the cell (no run)")
+    fig.legend(handles=[no_run], loc="outside lower center", fontsize=10, frameon=False)
+    fig.suptitle(f"{sweep.name}: converged fraction", fontsize=12)
+    return fig
 
 
 def outcome_bars(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path) -> Path:
@@ -103,12 +125,13 @@ def outcome_bars(sweep: Sweep, rows: Sequence[dict[str, Any]], path: str | Path)
         ax.bar(x, f[:, j], bottom=bottom, color=_OUTCOME_COLOURS[o], label=o.replace("_", " "), width=0.75)
         bottom += f[:, j]
     ax.set_xticks(x)
-    ax.set_xticklabels(labels, fontsize=7, rotation=45 if len(labels) > 6 else 0,
+    ax.set_xticklabels(labels, fontsize=9, rotation=45 if len(labels) > 6 else 0,
                        ha="right" if len(labels) > 6 else "center")
-    ax.set_ylabel("fraction of runs")
+    ax.set_ylabel("fraction of runs", fontsize=10)
     ax.set_ylim(0, 1)
-    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.25 if len(labels) > 6 else -0.12))
-    ax.set_title(f"{sweep.name}: outcome classes", fontsize=10)
+    ax.tick_params(axis="y", labelsize=9)
+    ax.legend(fontsize=9, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.25 if len(labels) > 6 else -0.12))
+    ax.set_title(f"{sweep.name}: outcome classes", fontsize=12)
     out = Path(path)
     fig.savefig(out, dpi=110)
     plt.close(fig)
@@ -135,12 +158,16 @@ def path_length_distribution(sweep: Sweep, rows: Sequence[dict[str, Any]], path:
                         linewidth=1.2)
         ax.set_xscale("log")
         ax.set_xlim(1.0, None)
-        ax.set_xlabel("camera path / straight line")
-        ax.set_title(err.label, fontsize=9)
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(FuncFormatter(lambda v, _pos: f"{v:g}" if f"{v:g}"[0] in "25" else ""))
+        ax.set_xlabel("camera path / straight line", fontsize=10)
+        ax.set_title(err.label, fontsize=11)
+        ax.tick_params(labelsize=9)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
-    axes[0][0].set_ylabel("fraction of converged runs")
-    fig.suptitle(f"{sweep.name}: camera path length (cumulative)", fontsize=10)
+        if ax.get_legend_handles_labels()[0]:  # no converged run: no curve to name
+            ax.legend(fontsize=9, loc="lower right")
+    axes[0][0].set_ylabel("fraction of converged runs", fontsize=10)
+    fig.suptitle(f"{sweep.name}: camera path length (cumulative)", fontsize=12)
     out = Path(path)
     fig.savefig(out, dpi=110)
     plt.close(fig)

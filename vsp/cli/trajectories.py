@@ -37,6 +37,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_main)
 
 
+def _replay_title(rec: Recording) -> str:
+    """The figure title of a what-if replay's side: the replayed law and changes, not the recorded run's."""
+    sc = rec.scenario or {}
+    meta = rec.header.metadata.get("replay", {})
+    status = (rec.header.summary or {}).get("status", "no summary")
+    changes = meta.get("overrides", "")
+    what = f" ({changes})" if changes and changes != "{}" else ""
+    of = meta.get("replay_of", "")
+    return (f"{sc.get('name', rec.path.stem)}: what-if replay{' of ' + Path(of).name if of else ''}, law "
+            f"{sc.get('law', '?')}{what}, {rec.n_frames} frames, {status}")
+
+
 def point_table(rec: Recording) -> str:
     """One line per target point: frames measured, first and last measured pixel, desired pixel, last error."""
     lines = [f"  {'tag':>4} {'corner':>6} {'frames':>6}  {'first (u, v) px':>18}  {'last (u, v) px':>18}  "
@@ -77,7 +89,7 @@ def _main(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from vsp.analysis.plots import save_plot  # matplotlib only when a figure is asked for
 
-        w, h = save_plot(rec, args.plot)
+        w, h = save_plot(rec, args.plot, title=_replay_title(rec) if args.source == "replay" else None)
         out["plot"] = {"path": str(args.plot), "width": w, "height": h}
     if args.json:
         json.dump(out, sys.stdout)

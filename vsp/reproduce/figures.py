@@ -3,6 +3,10 @@
 Panels take a matplotlib ``Axes`` and the data of a run: the image plane as the seeds draw it (start: hollow circle,
 end: filled square, desired: red cross, image border), time series against the iteration, camera paths in the
 target frame (3-D), and a figure writer. Kept apart from the measuring code, which never imports matplotlib.
+
+One palette, one meaning: feature points (and lines) are coloured by :func:`point_color`, laws and runs by
+:func:`law_color`, the x/y/z components of a velocity or an error in red/green/blue (:data:`AXIS_COLORS`, the
+translation solid, the rotation dashed). Quantities of different units get an axis each (:func:`two_axis_series`).
 """
 
 from __future__ import annotations
@@ -25,6 +29,33 @@ from vsp.reproduce.runs import RecordedRun
 Array = NDArray[np.float64]
 
 DPI = 100
+
+#: Feature points and lines (Dark2): point i is ``POINT_COLORS[i % 8]`` in every panel of every figure.
+POINT_COLORS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d", "#666666")
+#: Laws and runs (Okabe-Ito, black first).
+LAW_COLORS = ("#000000", "#0072b2", "#e69f00", "#009e73", "#cc79a7", "#56b4e9", "#d55e00", "#f0e442")
+#: x, y, z components (of v and w, of t and theta-u).
+AXIS_COLORS = ("tab:red", "tab:green", "tab:blue")
+
+
+def point_color(i: int) -> str:
+    """The colour of feature point (or line) ``i``."""
+    return POINT_COLORS[i % len(POINT_COLORS)]
+
+
+def law_color(j: int) -> str:
+    """The colour of the ``j``-th law (or run) of a panel."""
+    return LAW_COLORS[j % len(LAW_COLORS)]
+
+
+def plain_log_ticks(ax: Axes, which: str = "y") -> None:
+    """Log-axis tick labels as plain numbers (``0.5``, ``2``, ``10``), not ``5x10^-1`` or ``10^0``."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis = ax.yaxis if which == "y" else ax.xaxis
+    axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
 
 
 def new_figure(width_in: float, height_in: float) -> Figure:
@@ -71,7 +102,7 @@ def image_plane(
     for i in range(rec.n_points):
         uv = rec.uv[:, i]
         ok = np.isfinite(uv[:, 0])
-        color = f"C{i % 10}"
+        color = point_color(i)
         if planned is not None:
             pl = planned[:, i]
             okp = np.isfinite(pl[:, 0])
@@ -126,12 +157,15 @@ def series(
     xlabel: str = "iteration",
     logy: bool = False,
     styles: Sequence[str] | None = None,
+    colors: Sequence[str] | None = None,
 ) -> None:
-    """Curves ``ys`` (n, k) against ``x`` (n,), labelled in a small legend."""
+    """Curves ``ys`` (n, k) against ``x`` (n,), labelled in a small legend (``colors``: one per curve; default
+    the law palette)."""
     ys = np.asarray(ys, dtype=float).reshape(len(x), -1)
     for j in range(ys.shape[1]):
         style = styles[j] if styles is not None else "-"
-        ax.plot(x, ys[:, j], style, lw=1.1, color=f"C{j % 10}", label=labels[j] if labels else None)
+        color = colors[j] if colors is not None else law_color(j)
+        ax.plot(x, ys[:, j], style, lw=1.1, color=color, label=labels[j] if labels else None)
     if logy:
         ax.set_yscale("log")
     else:
@@ -144,11 +178,69 @@ def series(
         ax.legend(fontsize=7, ncol=min(len(labels), 4), loc="best", framealpha=0.8)
 
 
-def velocity_panel(ax: Axes, run: RecordedRun, title: str = "") -> None:
-    """Translational (m/s, solid) and rotational (rad/s, dashed) velocity of ``run`` against the iteration."""
+#: Curves whose values all stay below this (SI units) are rounding noise around 0: their axis spans
+#: +-ZERO_AXIS_SPAN instead of zooming into the noise.
+NUMERICAL_ZERO = 1e-9
+ZERO_AXIS_SPAN = 1e-3
+
+
+def _span(values: Array) -> tuple[float, float]:
+    """The range of the finite ``values`` with 0 in it (+-ZERO_AXIS_SPAN for rounding noise around 0)."""
+    finite = values[np.isfinite(values)]
+    if not finite.size or float(np.abs(finite).max()) < NUMERICAL_ZERO:
+        return -ZERO_AXIS_SPAN, ZERO_AXIS_SPAN
+    return min(float(finite.min()), 0.0), max(float(finite.max()), 0.0)
+
+
+def _common_zero(*axes_values: tuple[Axes, Array]) -> None:
+    """Limits for each axes that hold its values and put 0 at the same height on all of them (the zero line of a
+    twin-axis panel is then one line)."""
+    spans = [_span(v) for _, v in axes_values]
+    f = max(-lo / (hi - lo) for lo, hi in spans)  # where 0 sits, from the bottom: the lowest of them
+    f = min(max(f, 0.05), 0.95)
+    for (a, _), (lo, hi) in zip(axes_values, spans, strict=True):
+        r = 1.06 * max(-lo / f, hi / (1.0 - f))
+        a.set_ylim(-f * r, (1.0 - f) * r)
+
+
+def two_axis_series(
+    ax: Axes,
+    x: NDArray[np.floating] | NDArray[np.integer],
+    left: Array,
+    right: Array,
+    labels: tuple[Sequence[str], Sequence[str]],
+    units: tuple[str, str],
+    title: str = "",
+    xlabel: str = "iteration",
+) -> Axes:
+    """Two groups of x/y/z curves of different units against ``x``: ``left`` (n, 3) solid on the left axis,
+    ``right`` (n, 3) dashed on a right axis of its own, both axes with their zero at the same height; one legend.
+    Returns the right axes."""
+    left = np.asarray(left, dtype=float).reshape(len(x), -1)
+    right = np.asarray(right, dtype=float).reshape(len(x), -1)
+    ax2 = ax.twinx()
+    lines = []
+    for j in range(left.shape[1]):
+        lines += ax.plot(x, left[:, j], "-", lw=1.2, color=AXIS_COLORS[j % 3], label=labels[0][j])
+    for j in range(right.shape[1]):
+        lines += ax2.plot(x, right[:, j], "--", lw=1.2, color=AXIS_COLORS[j % 3], label=labels[1][j])
+    _common_zero((ax, left), (ax2, right))
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_ylabel(units[0])
+    ax2.set_ylabel(units[1])
+    ax.set_xlabel(xlabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(handles=lines, fontsize=7, ncol=2, loc="best", framealpha=0.8)
+    return ax2
+
+
+def velocity_panel(ax: Axes, run: RecordedRun, title: str = "") -> Axes:
+    """Translational (m/s, solid, left axis) and rotational (rad/s, dashed, right axis) velocity of ``run``
+    against the iteration; returns the right axes."""
     v = run.rec.velocity
-    series(ax, run.rec.frame, v, ["vx", "vy", "vz", "wx", "wy", "wz"], title or "velocity (m/s, rad/s)",
-           "m/s | rad/s", styles=["-", "-", "-", "--", "--", "--"])
+    return two_axis_series(ax, run.rec.frame, v[:, :3], v[:, 3:], (("vx", "vy", "vz"), ("wx", "wy", "wz")),
+                           ("v (m/s): solid", "w (rad/s): dashed"), title or "velocity")
 
 
 def camera_in_target(cMo: Array) -> Array:
@@ -184,7 +276,7 @@ def camera_paths_3d(
         path = path[np.all(np.isfinite(path), axis=1)]
         if not len(path):
             continue
-        color = colors[j] if colors is not None else f"C{j % 10}"
+        color = colors[j] if colors is not None else law_color(j)
         ax.plot(path[:, 0], path[:, 1], path[:, 2], "-", color=color, lw=linewidth, label=label or None)
         ax.scatter([path[0, 0]], [path[0, 1]], [path[0, 2]], marker="o", s=20, color=color)
         pts.append(path)

@@ -35,9 +35,10 @@ def rotation180(runs: Mapping[str, RecordedRun], unbounded: RecordedRun, path: P
     d = cur.target_distance_after
     du = unbounded.target_distance_after
     ax.plot(np.arange(len(du)), du, "--", color="0.5", lw=1.0, label="safety distance lifted")
-    ax.plot(np.arange(len(d)), d, "-", color="C0", lw=1.6, label="as run")
+    ax.plot(np.arange(len(d)), d, "-", color=F.law_color(1), lw=1.6, label="as run")
     ax.axhline(cur.scenario.safety.max_target_distance_m, color="red", lw=0.8, ls=":", label="safety distance")
     ax.set_yscale("log")
+    F.plain_log_ticks(ax)
     ax.set_title("L(s(t)): target distance (m)", fontsize=10)
     ax.set_xlabel("iteration")
     ax.set_ylabel("m")
@@ -46,7 +47,7 @@ def rotation180(runs: Mapping[str, RecordedRun], unbounded: RecordedRun, path: P
     des = runs["rotation180-ibvs-desired"]
     ax = fig.add_subplot(2, 4, 6)
     d = des.target_distance_after
-    ax.plot(np.arange(len(d)), d, "-", color="C0", lw=1.6)
+    ax.plot(np.arange(len(d)), d, "-", color=F.law_color(1), lw=1.6)
     ax.set_title("L(s*): target distance (m)", fontsize=10)
     ax.set_xlabel("iteration")
     ax.set_ylabel("m")
@@ -56,22 +57,25 @@ def rotation180(runs: Mapping[str, RecordedRun], unbounded: RecordedRun, path: P
     ax = fig.add_subplot(2, 4, 7)
     it = lines.rec.frame
     for k in range(theta.shape[1]):
-        ax.plot(it, theta[:, k], "-", color=f"C{k}", lw=1.2, label=f"theta{k} - theta{k}*")
+        ax.plot(it, theta[:, k], "-", color=F.point_color(k), lw=1.2, label=f"line {k}")
     ax.set_ylabel("theta error (deg)")
     ax.set_xlabel("iteration")
     ax2 = ax.twinx()
     for k in range(rho.shape[1]):
-        ax2.plot(it, rho[:, k], ":", color=f"C{k}", lw=1.2)
+        ax2.plot(it, rho[:, k], ":", color=F.point_color(k), lw=1.2)
     lim = max(1.0, float(np.nanmax(np.abs(rho))) * 1.2)
     ax2.set_ylim(-lim, lim)
-    ax2.set_ylabel("rho error (px, dotted)")
+    ax2.set_ylabel("rho - rho* (px, dotted)")
+    ax.set_ylabel("theta - theta* (deg, solid)")
     ax.set_title("lines: theta errors (solid), rho errors (dotted)", fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
-    F.velocity_panel(fig.add_subplot(2, 4, 8), runs["rotation180-hybrid"], "2 1/2 D: velocity (m/s, rad/s)")
+    F.velocity_panel(fig.add_subplot(2, 4, 8), runs["rotation180-hybrid"], "2 1/2 D: velocity")
     mode = cur.scenario.features
     fig.suptitle(f"Claim 1: 180 deg rotation about the optical axis ({mode} features)", fontsize=13)
-    fig.subplots_adjust(left=0.04, right=0.97, top=0.91, bottom=0.07, wspace=0.42, hspace=0.3)
+    # Room between the panels for the right-hand axes of the twin-axis panels (their labels must not reach the
+    # next panel).
+    fig.subplots_adjust(left=0.04, right=0.96, top=0.91, bottom=0.07, wspace=0.62, hspace=0.3)
     return F.save(fig, path)
 
 
@@ -88,8 +92,11 @@ def local_minimum(runs: Mapping[str, RecordedRun], equilibrium: Any, path: Path)
         F.image_plane(fig.add_subplot(gs[r, 0]), run, f"{label}: image plane (zoomed)", legend=(r == 0), zoom=True)
         err = run.rec.feature_error_px.reshape(run.rec.n_frames, -1)
         labels = [f"{c}{i}" for i in range(run.rec.n_points) for c in ("u", "v")]
-        F.series(fig.add_subplot(gs[r, 1]), run.rec.frame, err, labels, f"{label}: s - s* (px)", "px")
-        F.velocity_panel(fig.add_subplot(gs[r, 2]), run, f"{label}: velocity (m/s, rad/s)")
+        colors = [F.point_color(i) for i in range(run.rec.n_points) for _ in ("u", "v")]
+        styles = ["-", "--"] * run.rec.n_points
+        F.series(fig.add_subplot(gs[r, 1]), run.rec.frame, err, labels, f"{label}: s - s* (px; u solid, v dashed)",
+                 "px", colors=colors, styles=styles)
+        F.velocity_panel(fig.add_subplot(gs[r, 2]), run, f"{label}: velocity")
     ax = fig.add_subplot(gs[:, 3], projection="3d")
     paths = [(titles.get(n, n), F.run_camera_path(runs[n])) for n in names]
     first = runs[names[0]]
@@ -101,7 +108,7 @@ def local_minimum(runs: Mapping[str, RecordedRun], equilibrium: Any, path: Path)
     mode = first.scenario.features
     fig.suptitle(f"Claim 2: a local minimum of IBVS with L(s(t)), and L(s*) from the same start ({mode} features)",
                  fontsize=13)
-    fig.subplots_adjust(left=0.04, right=0.98, top=0.91, bottom=0.07, wspace=0.3, hspace=0.32)
+    fig.subplots_adjust(left=0.04, right=0.98, top=0.91, bottom=0.07, wspace=0.42, hspace=0.32)
     return F.save(fig, path)
 
 
@@ -118,8 +125,8 @@ def pbvs_noise(scenario: Any, paths: Mapping[str, Mapping[float, np.ndarray]], s
     for j, level in enumerate(levels):
         for r, (a, b, names) in enumerate(((0, 2, ("x (m)", "z (m)")), (1, 2, ("y (m)", "z (m)")))):
             ax = fig.add_subplot(gs[r, j])
-            for k, p in enumerate(paths["pbvs"][level]):
-                ax.plot(p[:, a], p[:, b], "-", lw=0.9, color=f"C{k % 10}", alpha=0.85)
+            for p in paths["pbvs"][level]:  # the seeded runs: one colour, each a thin line
+                ax.plot(p[:, a], p[:, b], "-", lw=0.9, color=F.law_color(1), alpha=0.5)
             ref = paths["pbvs"][levels[0]][0]
             ax.plot(ref[:, a], ref[:, b], "--", color="black", lw=1.0)
             ax.plot([cd[a]], [cd[b]], "*", color="red", ms=10)
@@ -129,20 +136,21 @@ def pbvs_noise(scenario: Any, paths: Mapping[str, Mapping[float, np.ndarray]], s
             ax.set_title(f"PBVS, noise {level:g} {unit}: camera paths", fontsize=9)
     ax = fig.add_subplot(gs[0, n])
     xs = list(levels[1:])
-    for law, style in (("pbvs", "o-"), ("ibvs", "s--")):
+    for j, (law, style) in enumerate((("pbvs", "o-"), ("ibvs", "s--"))):
         ref = paths[law][levels[0]][0]
         ys = [1e3 * float(scatter_from(ref, paths[law][lv]).max()) for lv in xs]
-        ax.plot(xs, ys, style, label=f"{law.upper()} camera-path scatter (max RMS)")
+        ax.plot(xs, ys, style, color=F.law_color(j + 1), label=f"{law.upper()} camera-path scatter (max RMS)")
     ax.set_xlabel(f"noise ({unit})")
     ax.set_ylabel("mm")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title("trajectory scatter", fontsize=10)
     ax = fig.add_subplot(gs[1, n])
-    ax.plot(xs, [statics[lv].translation_rms_mm for lv in xs], "o-", label="translation RMS (mm)")
-    ax.plot(xs, [statics[lv].rotation_rms_deg for lv in xs], "s-", label="rotation RMS (deg)")
-    ax.plot(xs, [statics[lv].rotation_max_deg for lv in xs], "^:", label="rotation max (deg)")
+    ax.plot(xs, [statics[lv].translation_rms_mm for lv in xs], "o-", color="black", label="translation RMS (mm)")
+    ax.plot(xs, [statics[lv].rotation_rms_deg for lv in xs], "s-", color="0.45", label="rotation RMS (deg)")
+    ax.plot(xs, [statics[lv].rotation_max_deg for lv in xs], "^:", color="0.45", label="rotation max (deg)")
     ax.set_yscale("log")
+    F.plain_log_ticks(ax)
     ax.set_xlabel(f"noise ({unit})")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
@@ -165,15 +173,20 @@ def calibration(runs: Mapping[str, RecordedRun], reference_path: Any, path: Path
         ref = reference_path(run)
         ax.plot(ref[:, 0], ref[:, 1], "-", color="black", lw=2.2)
         ax.plot([ref[0, 0], ref[-1, 0]], [ref[0, 1], ref[-1, 1]], ":", color="white", lw=1.0)
-        e = run.task_error
-        F.series(fig.add_subplot(2, len(names), len(names) + j + 1), run.rec.frame, e,
-                 ["x - x*", "y - y*", "log Z/Z*", "theta ux", "theta uy", "theta uz"], f"{run.label}: task error e",
-                 "normalized | rad", styles=["-", "-", "-", "--", "--", "--"])
+        e = np.asarray(run.task_error, dtype=float).reshape(run.rec.n_frames, -1)
+        F.two_axis_series(fig.add_subplot(2, len(names), len(names) + j + 1), run.rec.frame, e[:, :3], e[:, 3:],
+                          (("x - x*", "y - y*", "log Z/Z*"), ("theta ux", "theta uy", "theta uz")),
+                          ("x, y (normalized), log Z/Z*: solid", "theta-u (rad): dashed"),
+                          f"{run.label}: task error e")
     mode = runs[names[0]].scenario.features
     fig.suptitle(f"Claim 4: 2 1/2 D (homography; black: the reference point's image path) under calibration errors "
                  f"({mode} features)", fontsize=12)
-    fig.subplots_adjust(left=0.05, right=0.98, top=0.9, bottom=0.07, wspace=0.3, hspace=0.3)
+    fig.subplots_adjust(left=0.05, right=0.95, top=0.9, bottom=0.07, wspace=0.6, hspace=0.3)
     return F.save(fig, path)
+
+
+#: The estimated over the true depth of the reference plane, as seed 003 writes it.
+_D_RATIO = r"$\hat{d}^* / d^*$"
 
 
 def stability(res: Any, path: Path) -> Path:
@@ -185,14 +198,15 @@ def stability(res: Any, path: Path) -> Path:
     ax = fig.add_subplot(1, 2, 1)
     taus = np.linspace(0.0, 1.0, 201)
     bounds = np.array([d_star_ratio_interval(t) for t in taus])
-    ax.plot(taus, bounds[:, 1], "-", color="C0", label="upper bound of d^*/d*")
-    ax.plot(taus, bounds[:, 0], "-", color="C1", label="lower bound of d^*/d*")
-    ax.fill_between(taus, bounds[:, 0], bounds[:, 1], color="C2", alpha=0.12, label="stable (sufficient)")
+    ax.plot(taus, bounds[:, 1], "-", color="black", label=rf"upper bound of {_D_RATIO}")
+    ax.plot(taus, bounds[:, 0], "--", color="black", label=rf"lower bound of {_D_RATIO}")
+    ax.fill_between(taus, bounds[:, 0], bounds[:, 1], color="tab:green", alpha=0.12, label="stable (sufficient)")
     ax.plot([PAPER_TAU, PAPER_TAU], [x / PAPER_D_CM for x in PAPER_INTERVAL_CM], "k^", ms=7,
             label="seed 003's example (12, 211 cm at 50 cm)")
     ax.set_yscale("log")
-    ax.set_xlabel("tau = tan(vision half-angle)")
-    ax.set_ylabel("d^* / d*")
+    F.plain_log_ticks(ax)
+    ax.set_xlabel(r"$\tau$ = tan(vision half-angle)")
+    ax.set_ylabel(_D_RATIO)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("stability bounds for the estimated depth", fontsize=10)
@@ -202,21 +216,22 @@ def stability(res: Any, path: Path) -> Path:
         r = np.array([t[0] for t in table])
         conv = np.array([t[1] / max(t[3], 1) for t in table])
         view = np.array([t[2] / max(t[3], 1) for t in table])
-        ax.plot(r, 100 * conv, "o-", label="converged")
-        ax.plot(r, 100 * view, "s--", label="converged, target in view all along")
+        ax.plot(r, 100 * conv, "o-", color="black", label="converged")
+        ax.plot(r, 100 * view, "s--", color="0.45", label="converged, target in view all along")
     lo, hi = d_star_ratio_interval(PAPER_TAU)
-    ax.axvspan(lo, hi, color="C2", alpha=0.12, label=f"interval, tau = {PAPER_TAU}")
+    ax.axvspan(lo, hi, color="tab:green", alpha=0.12, label=rf"interval, $\tau$ = {PAPER_TAU}")
     tau_cam = float(res.value("camera_tau"))
     lo_c, hi_c = d_star_ratio_interval(tau_cam)
-    ax.axvspan(lo_c, hi_c, color="C0", alpha=0.12, label=f"interval, this camera (tau = {tau_cam:.3g})")
+    ax.axvspan(lo_c, hi_c, color="tab:blue", alpha=0.12, label=rf"interval, this camera ($\tau$ = {tau_cam:.3g})")
     ax.set_xscale("log")
-    ax.set_xlabel("d^* / d*")
+    F.plain_log_ticks(ax, "x")
+    ax.set_xlabel(_D_RATIO)
     ax.set_ylabel("% of runs")
     ax.set_ylim(-5, 105)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="lower center")
     ax.set_title("sweep: 2 1/2 D from random starts (ideal, out_of_view = continue)", fontsize=10)
-    fig.suptitle("Claim 5: d^* interval of global asymptotic stability (seed 003, eq. 37-38)", fontsize=12)
+    fig.suptitle(r"Claim 5: $\hat{d}^*$ interval of global asymptotic stability (seed 003, eq. 37-38)", fontsize=12)
     fig.subplots_adjust(left=0.06, right=0.98, top=0.88, bottom=0.1, wspace=0.22)
     return F.save(fig, path)
 
@@ -262,7 +277,7 @@ def straight_path(runs: Mapping[str, RecordedRun], path: Path) -> Path:
         F.image_plane(fig.add_subplot(gs[0, j]), run, f"{titles.get(name, name)}: {run.summary.status}",
                       legend=(j == 0))
     nb = runs["nearest-border"]
-    F.velocity_panel(fig.add_subplot(gs[1, 0:2]), nb, "hybrid-t, nearest border: velocity (m/s, rad/s)")
+    F.velocity_panel(fig.add_subplot(gs[1, 0:2]), nb, "hybrid-t, nearest border: velocity")
     from vsp.reproduce.straight_path import nearest_border_corners
 
     ax = fig.add_subplot(gs[1, 2])
@@ -276,5 +291,5 @@ def straight_path(runs: Mapping[str, RecordedRun], path: Path) -> Path:
     paths = [(titles.get(n, n), F.camera_in_target(r.cMo)) for n, r in runs.items()]
     F.camera_paths_3d(ax3, paths, nb.scenario.target.model.points, nb.scenario.pose.desired.cMo)
     fig.suptitle(f"Claim 7: 2 1/2 D second form (t, x, y, theta-u_z) ({nb.scenario.features} features)", fontsize=12)
-    fig.subplots_adjust(left=0.04, right=0.98, top=0.92, bottom=0.07, wspace=0.3, hspace=0.3)
+    fig.subplots_adjust(left=0.04, right=0.98, top=0.92, bottom=0.07, wspace=0.42, hspace=0.3)
     return F.save(fig, path)
