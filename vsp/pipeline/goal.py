@@ -4,24 +4,26 @@ from __future__ import annotations
 
 import numpy as np
 
-from vsp._core import estimate_pose
 from vsp.control.base import Goal, desired_depth_estimates
 from vsp.features.points import project_points
 from vsp.scenario import Scenario
 from vsp.source.frame import Frame
 from vsp.source.synthetic import SyntheticCamera
 from vsp.target import TargetModel
-from vsp.tracker.apriltag import TagTracker
-from vsp.tracker.ideal import IdealTracker
+from vsp.tracker.base import Tracker
 
 
 class TargetLost(ValueError):
     """The desired image shows no usable target (a scenario problem: the message says what the view shows)."""
 
 
+class GoalImageRefused(ValueError):
+    """A goal image given where the features are not measured in images (ideal features)."""
+
+
 def teach_goal(
     scenario: Scenario,
-    tracker: TagTracker | IdealTracker,
+    tracker: Tracker,
     camera: SyntheticCamera | None,
     goal_image: np.ndarray | None = None,
     *,
@@ -38,18 +40,24 @@ def teach_goal(
     ------
     TargetLost
         The desired view does not show every tag of the target.
+    GoalImageRefused
+        ``goal_image`` with ideal features (the ideal tracker reads no image).
     """
     target = target if target is not None else scenario.target.model
     cdMo = scenario.pose.desired.cMo
     if goal_image is not None:
-        detections = tracker.process(np.ascontiguousarray(goal_image))  # type: ignore[arg-type]
+        if scenario.features != "rendered":
+            raise GoalImageRefused(
+                'a goal image was given, but features = "ideal" reads no image: the goal is the exact projection '
+                "of pose.desired (give no goal image, or use a rendered scenario or recording)"
+            )
+        detections = tracker.process(Frame(-1, 0.0, np.ascontiguousarray(goal_image), None))
         tracker.reset()
     elif camera is not None:
-        frame = Frame(-1, 0.0, camera.render(cdMo), cdMo)
-        detections = tracker.process(frame.image)  # type: ignore[arg-type]
+        detections = tracker.process(Frame(-1, 0.0, camera.render(cdMo), cdMo))
         tracker.reset()
     else:
-        detections = tracker.process(Frame(-1, 0.0, None, cdMo))  # type: ignore[arg-type]
+        detections = tracker.process(Frame(-1, 0.0, None, cdMo))
     indices, uv = detections.model_points(target)
     if len(indices) != len(target.points):
         seen = sorted({int(i) for i in detections.ids} & set(target.ids))
@@ -58,6 +66,8 @@ def teach_goal(
             f"(seen: {seen or 'none'}){_desired_view_hint(scenario, goal_image is not None)}"
         )
     cam = scenario.camera.intrinsics.scaled(scenario.errors.intrinsics_factor)
+    from vsp._core import estimate_pose  # native (vpPose), loaded at first use
+
     cdMo_est, _ = estimate_pose(target.points, uv, cam.px, cam.py, cam.u0, cam.v0)
     Z_star, d_star = desired_depth_estimates(cdMo, target, scenario.errors.depth_factor)
     return Goal(

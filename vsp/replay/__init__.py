@@ -8,7 +8,8 @@ import sys
 import types
 from typing import Any
 
-from vsp.replay.replay import ReplayResult, replay, replay_scenario
+from vsp.replay.replay import ReplayResult, replay
+from vsp.replay.whatif import replay_scenario
 
 __all__ = ["ReplayResult", "replay", "replay_scenario"]
 
