@@ -60,7 +60,8 @@ def describe_type(tp: Any, meta: Mapping[str, Any]) -> str:
     if tp is bool:
         return "true | false"
     if tp is str:
-        return "string"
+        choices = meta.get("choices")  # a name from a registry (the laws, interaction matrices, depth sources)
+        return " | ".join(json.dumps(c) for c in choices) if choices else "string"
     if tp is int:
         return _range_text("integer", meta)
     if tp is float:
