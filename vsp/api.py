@@ -78,7 +78,8 @@ def run(
     realtime:
         Pace the frames by the wall clock at ``camera.rate_hz`` (default: batch, deterministic).
     force:
-        Replace an existing file at ``out``; without it an existing file is refused and left as it is.
+        Replace an existing file at ``out`` (once the new recording has its first frame; a run refused before
+        leaves it as it is); without it an existing file is refused at once and left as it is.
     stop:
         A :class:`vsp.StopRequest`: ``stop.request("why")`` from another thread (or a signal handler) ends the run
         before its next frame, with status ``"interrupted"`` (the recording is finished).
@@ -103,7 +104,7 @@ def run(
     out_path = Path(out) if out is not None else None
     if out_path is not None and out_path.exists() and not force:
         raise FileExistsError(f"{out_path}: the file exists (force=True replaces it)")
-    return run_scenario(s, out_path, realtime=realtime, stop_request=stop, **options)
+    return run_scenario(s, out_path, realtime=realtime, stop_request=stop, force=force, **options)
 
 
 def load_recording(path: str | Path) -> "Recording":

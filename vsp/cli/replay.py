@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from vsp.analysis.recording import ReadReport
 from vsp.cli.options import add_set_option, assignment
 from vsp.control.registry import INTERACTIONS
 from vsp.overrides import nest
@@ -31,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--out", type=Path, default=None, metavar="NEW.mcap",
                    help="write the recorded messages plus the replayed features/error/command on /replay/*")
+    p.add_argument("--force", action="store_true", help="replace the file at --out if it exists")
     p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE, metavar="REL",
                    help="commands match when every component is within REL times the run's largest recorded |v| "
                    f"component (default {DEFAULT_TOLERANCE:g}: rounding of another build; 0: bit for bit)")
@@ -48,6 +50,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="what-if: an [errors] setting of the controller, e.g. pixel_noise_std=0.5 (repeatable)")
     add_set_option(p, "what-if: any other replayable scenario key, dotted, e.g. safety.max_condition_number=1e4 "
                    "(repeatable; values are TOML)")
+    p.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
+                   help="instead of replaying: stream the recording to Foxglove at its own rate (a Foxglove "
+                   "WebSocket server, default 127.0.0.1:8765); a what-if written with --out streams the same way")
+    p.add_argument("--rate", type=float, default=1.0, metavar="R",
+                   help="with --live: R times the recording's own speed (default 1)")
     p.set_defaults(func=_main)
 
 
@@ -114,17 +121,47 @@ def _goal_image(path: Path | None) -> Any:
 
 
 def _main(args: argparse.Namespace) -> int:
+    if args.live is not None:
+        return _stream(args)
     if not (args.tolerance >= 0.0 and args.tolerance < float("inf")):
         raise ValueError(f"--tolerance: must be a finite number >= 0, got {args.tolerance}")
     result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image),
-                    tolerance=args.tolerance)
+                    tolerance=args.tolerance, force=args.force)
     if args.json:
         sys.stdout.write(result.to_json() + "\n")
     else:
         print(format_result(result))
-    if not result.complete:
-        print(f"vsp replay: recording incomplete: {result.read.get('error', '')}", file=sys.stderr)
+    read = ReadReport.from_json(result.read)
+    if not result.complete or not read.intact:
+        print(f"vsp replay: {read.note()}", file=sys.stderr)
         return 1
     if not result.what_if and not result.matches:
         return 1
+    return 0
+
+
+def _stream(args: argparse.Namespace) -> int:
+    """``--live``: stream the recording as it is (no replay)."""
+    from vsp.live.replay import recording_channels, stream_recording
+    from vsp.live.server import LiveServer, parse_address
+
+    if overrides_from_args(args) or args.out is not None or args.goal_image is not None:
+        raise ValueError("--live streams the recording as it is: write a what-if with --out first, then stream "
+                         "that file with --live")
+    if not (args.rate > 0 and args.rate < float("inf")):
+        raise ValueError(f"--rate must be > 0, got {args.rate}")
+    recording_channels(args.recording)  # refuse a damaged or non-vsp file before listening
+    host, port = parse_address(args.live)
+    with LiveServer(host, port) as server:
+        print(f"vsp replay: streaming {args.recording} at {args.rate:g}x on {server.url}", file=sys.stderr,
+              flush=True)
+        result = stream_recording(args.recording, server, rate=args.rate)
+    summary = {"recording": str(args.recording), "url": server.url, "rate": args.rate, "messages": result.counts,
+               "span_s": result.span_s, "seconds": result.seconds}
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(f"streamed {sum(result.counts.values())} messages on {len(result.counts)} topics "
+              f"({result.span_s:.2f} s of recording in {result.seconds:.2f} s)")
     return 0

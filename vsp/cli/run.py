@@ -18,16 +18,21 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from vsp.cli.options import add_set_option
 from vsp.cli.status import StatusLine, run_status
 from vsp.overrides import nest, override_scenario
-from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
+from vsp.pipeline.loop import RunSummary, SetupError, StopRequest, TargetLost, run_scenario
+from vsp.recorder.output import check_output, default_output
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.camera import CameraSource
 from vsp.source.video import ImageFolderSource, VideoFileSource
+
+if TYPE_CHECKING:
+    from vsp.live.server import LiveServer
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,6 +45,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", help="scenario file (TOML) or built-in scenario name")
     p.add_argument(
         "--out", type=Path, default=None, help="recording to write (default: out/<scenario name>.mcap)"
+    )
+    p.add_argument(
+        "--force", action="store_true",
+        help="replace the recording at --out if it exists (it stays intact until the new one has its first frame)",
     )
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
     add_set_option(p, "change a scenario key, dotted, e.g. gain=1.2, camera.rate_hz=60, "
@@ -62,6 +71,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--max-duration", type=float, metavar="SECONDS", default=None, help="stop the run after this many seconds"
+    )
+    p.add_argument(
+        "--live", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
+        help="stream every recorded message to Foxglove while the run goes (a Foxglove WebSocket server; default "
+        "127.0.0.1:8765; open ws://HOST:PORT in the Foxglove app with docs/foxglove-layout.json)",
     )
     p.set_defaults(func=_main)
 
@@ -154,10 +168,30 @@ def stop_on_signals(stop: StopRequest) -> Iterator[dict[str, int]]:
 def _main(args: argparse.Namespace) -> int:
     path = resolve(args.scenario)
     scenario = override_scenario(load_scenario(path), nest(args.settings), f"{path} with --set")
-    out = args.out if args.out is not None else Path("out") / f"{scenario.name}.mcap"
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = args.out if args.out is not None else default_output(scenario.name)
+    check_output(out, force=args.force)  # refused now, before any work: nothing is created or changed
     if args.max_duration is not None and not args.max_duration > 0:
         raise ValueError(f"--max-duration must be > 0 s, got {args.max_duration}")
+    live = _start_live(args.live)
+    try:
+        return _run(args, path, scenario, out, live)
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _start_live(address: str | None) -> LiveServer | None:
+    if address is None:
+        return None
+    from vsp.live.server import start_for_run
+
+    live = start_for_run(address)
+    print(f"vsp run: live view at {live.url} (Foxglove: Open connection, Foxglove WebSocket)", file=sys.stderr,
+          flush=True)
+    return live
+
+
+def _run(args: argparse.Namespace, path: Path, scenario: Scenario, out: Path, live: LiveServer | None) -> int:
     source = _frame_source(args, scenario)
     stop = StopRequest()
     line = StatusLine(sys.stderr, enabled=not args.quiet)
@@ -167,12 +201,13 @@ def _main(args: argparse.Namespace) -> int:
             try:
                 summary = run_scenario(
                     scenario, out, realtime=args.realtime, stop_request=stop, source=source,
-                    max_duration_s=args.max_duration,
+                    max_duration_s=args.max_duration, sink=live, force=args.force,
                     progress=(lambda p: line.update(run_status(p, verbose))) if line.enabled else None,
                 )
             except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
-                out.unlink(missing_ok=True)
                 raise TargetLost(f"{path}: pose.desired: {e}") from None
+            except SetupError as e:  # a law or a stage refused the scenario's settings
+                raise SetupError(f"{path}: {e}") from None
     finally:
         if source is not None:
             source.close()

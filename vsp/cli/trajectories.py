@@ -105,7 +105,7 @@ def _main(args: argparse.Namespace) -> int:
             if rec.n_frames:
                 print(point_table(rec))
             print(f"  {_HINT}")
-    if rec.report.lost:
-        print(f"vsp trajectories: recording incomplete: {rec.report.error}", file=sys.stderr)
+    if not rec.report.intact:
+        print(f"vsp trajectories: {rec.report.note()}", file=sys.stderr)
         return 1
     return 0
