@@ -124,7 +124,8 @@ def test_common_options_are_accepted_before_or_after_the_subcommand(argv, capsys
     assert "default" in capsys.readouterr().out
 
 
-def test_debug_after_the_subcommand_shows_the_traceback():
-    with pytest.raises(FileNotFoundError):
-        main(["run", "no-such-scenario", "--debug"])
+def test_debug_after_the_subcommand_shows_the_traceback(capsys):
+    assert main(["run", "no-such-scenario", "--debug"]) == 2
+    assert "Traceback" in capsys.readouterr().err
     assert main(["run", "no-such-scenario"]) == 2
+    assert "Traceback" not in capsys.readouterr().err

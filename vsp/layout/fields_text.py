@@ -84,6 +84,11 @@ _READ = {
     "read.last_t": "its time (s)",
     "read.incomplete_frames": "frames that lack some of their messages (cut by the end of the readable data)",
     "read.warning": "damage that lost no message (e.g. a truncated summary section)",
+    "read.damages": "every damaged region: `{kind, offset, resumed_at, reason}` (`resumed_at` null: nothing read "
+                    "after it; layout 1.2)",
+    "read.messages_lost": "messages the damage lost, from the summary's statistics (null: unknown; layout 1.2)",
+    "read.frames_lost": "frames the damage lost, from the gaps in the frame numbers and the run summary's count "
+                        "(null: unknown; layout 1.2)",
 }
 
 #: Per schema: field -> meaning.
