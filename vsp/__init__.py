@@ -2,10 +2,16 @@
 
 Data flow: ``source`` (frames) -> ``tracker`` (AprilTag corners) -> ``features`` -> ``control`` (laws) -> ``robot``,
 with ``recorder`` tapping each stage and ``pipeline`` running the loop at camera rate.
+
+The Python API (:mod:`vsp.api`): ``vsp.load_scenario(name_or_path, **overrides)``, ``vsp.run(scenario, out=None,
+realtime=False, force=False, stop=None)``, ``vsp.load_recording(path)``, ``vsp.replay(path, **options)``; with
+``vsp.Scenario``, ``vsp.RunSummary``, ``vsp.StopRequest``. They, and the native module's functions, are imported
+on first use (module ``__getattr__``), so ``import vsp`` is cheap.
 """
 
 from __future__ import annotations
 
+import importlib
 from importlib import metadata as _metadata
 from typing import Any
 
@@ -32,16 +38,43 @@ _NATIVE = frozenset({
     "visp_version",
 })
 
+#: The Python API, name -> module, imported on first access. ``vsp.replay`` is the replay package, which is callable
+#: as :func:`vsp.api.replay` (a function of that name here would be replaced by the package once it is imported).
+_API = {
+    "load_scenario": "vsp.api",
+    "run": "vsp.api",
+    "load_recording": "vsp.api",
+    "Scenario": "vsp.scenario",
+    "ScenarioError": "vsp.scenario",
+    "RunSummary": "vsp.pipeline.summary",
+    "StopRequest": "vsp.pipeline.driver",
+}
+
 
 def __getattr__(name: str) -> Any:
     if name in _NATIVE:
         from vsp import _core
 
         return getattr(_core, name)
-    raise AttributeError(f"module 'vsp' has no attribute {name!r}")
+    if name == "replay":
+        return importlib.import_module("vsp.replay")
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module 'vsp' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
 
 
 __all__ = [
+    "load_scenario",
+    "run",
+    "load_recording",
+    "replay",
+    "Scenario",
+    "ScenarioError",
+    "RunSummary",
+    "StopRequest",
     "AprilTagDetector",
     "apriltag_families",
     "decompose_homography",

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp.atlas.outcome import CONVERGED, DIVERGED, ITERATION_LIMIT, LEFT_IMAGE, LOCAL_MINIMUM, SINGULAR
+from vsp.atlas.outcome import CONVERGED, DIVERGED, LOCAL_MINIMUM, MAX_ITERATIONS, SINGULAR, TARGET_LOST
 from vsp.control.base import ControlLaw, Goal
 from vsp.control.task import BatchCommand, BatchedLaw, empty_command
 from vsp.features.observation import BatchObservation, Observation
@@ -213,7 +213,7 @@ def run_batch(
             done = lost.copy()
             outcome = np.full(n, "", dtype=object)
             reason = np.full(n, "", dtype=object)
-            outcome[lost] = LEFT_IMAGE
+            outcome[lost] = TARGET_LOST
             reason[lost & ~in_front] = "a target point is behind the camera"
             reason[lost & in_front] = "a target point left the image"
             go = np.flatnonzero(~lost)
@@ -281,7 +281,7 @@ def run_batch(
                     done[move[far]] = True
             state.k = state.k + 1
             limit = ~done & (state.k >= max_iterations)
-            outcome[limit] = ITERATION_LIMIT
+            outcome[limit] = MAX_ITERATIONS
             done |= limit
             if done.any():
                 retire(done, outcome, list(reason), iterations)

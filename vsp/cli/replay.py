@@ -6,28 +6,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from vsp.analysis.recording import ReadReport
+from vsp.cli.options import add_set_option, assignment
 from vsp.control.registry import INTERACTIONS
-from vsp.replay.replay import ReplayResult, replay
-
-
-def _value(text: str) -> Any:
-    """A TOML value (number, boolean, string, array); bare words are strings."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def _assignment(text: str) -> tuple[str, Any]:
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    return key.strip(), _value(value.strip())
+from vsp.overrides import nest
+from vsp.replay.replay import DEFAULT_TOLERANCE, ReplayResult, replay
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,17 +21,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         "replay",
         help="re-run the pipeline on a recording's frames and compare with the recorded commands",
         description="Replay a recording open loop: every recorded frame goes through tracker -> features -> law "
-        "again (the live loop's code), and each recomputed velocity is compared bit for bit with the recorded one. "
+        "again (the live loop's code), and each recomputed velocity is compared with the recorded one: within "
+        "--tolerance of the run's largest |v| component (rounding), and bit for bit (reported separately). "
         "With what-if options (--law, --interaction, --depth, --gain, --tracker, --errors, --set) the same frames "
         "go through another configuration; --out writes the recorded messages and the replayed ones (/replay/*) "
-        "to a new MCAP. Exit status: 0 when the replay matches (or a what-if ran) on a complete recording, 1 when "
-        "a plain replay differs or the recording is truncated/corrupted, 2 on bad input.",
+        "to a new MCAP. Exit status: 0 when the replay matches within the tolerance (or a what-if ran) on a complete "
+        "recording, 1 when a plain replay differs beyond it or the recording is truncated/corrupted, 2 on bad input.",
     )
     p.add_argument("recording", type=Path, help="the recording (MCAP) to replay")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     p.add_argument("--out", type=Path, default=None, metavar="NEW.mcap",
                    help="write the recorded messages plus the replayed features/error/command on /replay/*")
     p.add_argument("--force", action="store_true", help="replace the file at --out if it exists")
+    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE, metavar="REL",
+                   help="commands match when every component is within REL times the run's largest recorded |v| "
+                   f"component (default {DEFAULT_TOLERANCE:g}: rounding of another build; 0: bit for bit)")
     p.add_argument("--goal-image", type=Path, default=None, metavar="IMAGE",
                    help="desired image to teach the goal from (recordings of a camera or video source; default: "
                    "the rendered desired view, as simulated runs do)")
@@ -54,12 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="what-if: the interaction matrix the law inverts")
     p.add_argument("--depth", default=None, help="what-if: depth source (true, pose, homography, desired)")
     p.add_argument("--gain", type=float, default=None, help="what-if: the law's gain lambda")
-    p.add_argument("--tracker", type=_assignment, action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--tracker", type=assignment, action="append", default=[], metavar="KEY=VALUE",
                    help="what-if: a [tracker] setting, e.g. quad_decimate=2 (repeatable)")
-    p.add_argument("--errors", type=_assignment, action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--errors", type=assignment, action="append", default=[], metavar="KEY=VALUE",
                    help="what-if: an [errors] setting of the controller, e.g. pixel_noise_std=0.5 (repeatable)")
-    p.add_argument("--set", type=_assignment, action="append", default=[], metavar="KEY=VALUE", dest="settings",
-                   help="what-if: any other replayable scenario key, dotted, e.g. safety.max_condition_number=1e4")
+    add_set_option(p, "what-if: any other replayable scenario key, dotted, e.g. safety.max_condition_number=1e4 "
+                   "(repeatable; values are TOML)")
     p.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None, metavar="[HOST:]PORT",
                    help="instead of replaying: stream the recording to Foxglove at its own rate (a Foxglove "
                    "WebSocket server, default 127.0.0.1:8765); a what-if written with --out streams the same way")
@@ -75,15 +65,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         value = getattr(args, key)
         if value is not None:
             out[key] = value
-    for section, pairs in (("tracker", args.tracker), ("errors", args.errors)):
-        for k, v in pairs:
-            out.setdefault(section, {})[k] = v
-    for k, v in args.settings:
-        node = out
-        parts = k.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = v
+    pairs = [(f"tracker.{k}", v) for k, v in args.tracker] + [(f"errors.{k}", v) for k, v in args.errors]
+    out.update(nest(pairs + list(args.settings)))
     return out
 
 
@@ -91,16 +74,26 @@ def format_result(r: ReplayResult) -> str:
     """The readable report."""
     names = ("vx", "vy", "vz", "wx", "wy", "wz")
     kind = "what-if replay" if r.what_if else "replay"
+    bound = f"{r.tolerance:g} x max |v| = {r.tolerance * r.velocity_scale:.3g}"
     lines = [f"{kind} of {r.recording} (law {r.law}): {r.frames_replayed} frames replayed, "
              f"{r.commands_compared} commands compared"]
     if r.what_if:
         lines.append(f"  overrides             {json.dumps(r.overrides)}")
-    if r.identical:
-        lines.append("  commands              identical to the recorded ones, bit for bit")
+    if r.commands_compared == 0:
+        lines.append("  commands              none recorded to compare with")
+    elif r.matches:
+        lines.append(f"  commands              match the recorded ones (within {bound})")
     else:
-        lines.append(f"  commands              differ; first at frame {r.first_differing_frame}")
-    lines.append("  max |replayed - rec.| " + "  ".join(f"{n} {d:.3g}" for n, d in zip(names, r.max_abs_diff,
-                                                                                       strict=False)))
+        lines.append(f"  commands              differ beyond {bound}; first at frame {r.first_frame_beyond_tolerance}")
+    if r.commands_compared:
+        bits = ("identical" if r.identical else f"not identical; first difference at frame {r.first_differing_frame}")
+        lines.append(f"  bit for bit           {bits}")
+    if r.max_diff > 0:
+        rel = f" = {r.max_diff_relative:.3g} x max |v|" if r.max_diff_relative is not None else ""
+        where = f"{r.max_diff_component}, frame {r.max_diff_frame}"
+        lines.append(f"  largest difference    {r.max_diff:.3g}{rel} ({where})")
+    per_component = "  ".join(f"{n} {d:.3g}" for n, d in zip(names, r.max_abs_diff, strict=True))
+    lines.append(f"  max |replayed - rec.| {per_component}")
     lines.append("  features              " + ("identical" if r.features_identical
                                                 else f"differ; first at frame {r.first_features_differing_frame}"))
     if r.first_stop is not None:
@@ -130,18 +123,19 @@ def _goal_image(path: Path | None) -> Any:
 def _main(args: argparse.Namespace) -> int:
     if args.live is not None:
         return _stream(args)
+    if not (args.tolerance >= 0.0 and args.tolerance < float("inf")):
+        raise ValueError(f"--tolerance: must be a finite number >= 0, got {args.tolerance}")
     result = replay(args.recording, overrides_from_args(args), out=args.out, goal_image=_goal_image(args.goal_image),
-                    force=args.force)
+                    tolerance=args.tolerance, force=args.force)
     if args.json:
-        json.dump(result.to_json(), sys.stdout)
-        sys.stdout.write("\n")
+        sys.stdout.write(result.to_json() + "\n")
     else:
         print(format_result(result))
     read = ReadReport.from_json(result.read)
     if not result.complete or not read.intact:
         print(f"vsp replay: {read.note()}", file=sys.stderr)
         return 1
-    if not result.what_if and not result.identical:
+    if not result.what_if and not result.matches:
         return 1
     return 0
 

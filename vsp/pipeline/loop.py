@@ -18,7 +18,7 @@ from vsp.camera import CameraIntrinsics
 from vsp.control.base import Command, ControlLaw, Goal
 from vsp.features.observation import Observation
 from vsp.pipeline.compose import build_camera, build_stages, build_tracker
-from vsp.pipeline.driver import STAGES, Driver, StopRequest
+from vsp.pipeline.driver import STAGES, Driver, Progress, ProgressHook, StopRequest
 from vsp.pipeline.goal import TargetLost, teach_goal
 from vsp.pipeline.memory import check_fits
 from vsp.pipeline.step import ServoStep, StepResult
@@ -33,7 +33,8 @@ from vsp.source.frame import Frame
 from vsp.tracker.base import Tracker
 
 __all__ = [
-    "STAGES", "RunSummary", "ServoLoop", "SetupError", "StepResult", "StopRequest", "TargetLost", "percentiles",
+    "STAGES", "Progress", "RunSummary", "ServoLoop", "SetupError", "StepResult", "StopRequest", "TargetLost",
+    "percentiles",
     "run_scenario",
 ]
 
@@ -72,6 +73,9 @@ class ServoLoop:
         When its :meth:`StopRequest.request` is called (e.g. by a signal handler), the loop ends before its next
         frame with status ``"interrupted"``, finishing the run as on any other ending (robot stopped, everything
         processed so far recorded, the summary written).
+    progress:
+        Called after each frame with a :class:`~vsp.pipeline.driver.Progress` (frame, error, drops, ...), off the
+        latency path; e.g. ``vsp run``'s status line. It should return quickly (it runs on the loop's thread).
     """
 
     def __init__(
@@ -89,8 +93,10 @@ class ServoLoop:
         queue_bytes: int = 256 << 20,
         clock: FrameClock | None = None,
         stop_request: StopRequest | None = None,
+        progress: ProgressHook | None = None,
     ) -> None:
         self.scenario = scenario
+        self.progress = progress
         self.recorder = recorder
         self.realtime = bool(realtime)
         if max_duration_s is not None and not max_duration_s > 0:
@@ -153,7 +159,7 @@ class ServoLoop:
         driver = Driver(
             self.scenario, self.process, self.source, self.robot, target=self.target, now=self._now,
             paced=self.paced, owns_source=self._owns_source, tap=tap, max_duration_s=self.max_duration_s,
-            stop_request=self.stop_request,
+            stop_request=self.stop_request, progress=self.progress,
         )
         return driver.run()
 

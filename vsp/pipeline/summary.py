@@ -3,6 +3,7 @@ the run metadata of a recording."""
 
 from __future__ import annotations
 
+import json
 import math
 import platform
 from dataclasses import asdict, dataclass, field
@@ -58,8 +59,13 @@ class RunSummary:
     stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
     recorder: dict[str, Any] | None = None
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data, JSON-ready (a non-finite number is None): what ``/vsp/summary`` holds."""
         return finite_or_none(asdict(self))
+
+    def to_json(self) -> str:
+        """The JSON text of :meth:`to_dict` (what ``vsp run --json`` prints)."""
+        return json.dumps(self.to_dict(), allow_nan=False)
 
 
 def nan_to_none(x: float) -> float | None:

@@ -130,7 +130,7 @@ class RecordingTap:
 
     def write_summary(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
         """The summary message and the ``recorder`` metadata record (after the writer thread has finished)."""
-        self.recorder.write_json(topics.SUMMARY, t_ns, summary.to_json())
+        self.recorder.write_json(topics.SUMMARY, t_ns, summary.to_dict())
         if writer_stats is not None:
             self.recorder.metadata("recorder", {k: json.dumps(v) for k, v in writer_stats.to_json().items()})
 
