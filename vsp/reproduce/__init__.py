@@ -34,6 +34,8 @@ CLAIM_MODULES: dict[int, str] = {
     5: "vsp.reproduce.stability",
     6: "vsp.reproduce.path_planning",
     7: "vsp.reproduce.straight_path",
+    # claims not covered before (issue 21), numbered from 11
+    11: "vsp.reproduce.below180",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]

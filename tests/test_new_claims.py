@@ -1,0 +1,40 @@
+"""The claims of the seed papers not covered before issue 21 (``vsp.reproduce`` claims 11 and up, ideal features).
+
+Each claim is reproduced once per module with its quick settings; the tests assert the measured property with
+margins, so a change of behaviour of a law shows up here and in docs/reproductions.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from vsp.reproduce import reproduce_claim
+from vsp.reproduce.below180 import predicted_retreat_m
+from vsp.reproduce.result import ClaimResult
+
+_CACHE: dict[int, ClaimResult] = {}
+
+
+def claim(n: int) -> ClaimResult:
+    """Claim ``n`` reproduced once (ideal features, quick settings, in this process)."""
+    if n not in _CACHE:
+        _CACHE[n] = reproduce_claim(n, "ideal", figures=None, quick=True, workers=1)
+    return _CACHE[n]
+
+
+def test_retreat_formula_is_z_star_over_cos_half_angle() -> None:
+    assert predicted_retreat_m(0.5, 0.0) == pytest.approx(0.5)
+    assert predicted_retreat_m(0.5, 120.0) == pytest.approx(1.0)
+    assert predicted_retreat_m(0.5, 180.0) == math.inf
+
+
+def test_below_180_ibvs_retreats_and_comes_back_as_derived() -> None:
+    r = claim(11)
+    assert r.value("shipped_status") == "converged"
+    assert 3.0 < float(r.value("shipped_max_distance")) < 10.0
+    # the sampled loop at 300 Hz follows the continuous-time Z*/cos(alpha/2) and lambda tan(alpha/2)
+    assert float(r.value("retreat_fine_170")) == pytest.approx(1.0, abs=0.02)
+    assert float(r.value("peak_wz_fine_170")) == pytest.approx(1.0, abs=0.03)
+    assert r.holds, [c for c in r.checks if not c.holds]
