@@ -38,3 +38,13 @@ def test_below_180_ibvs_retreats_and_comes_back_as_derived() -> None:
     assert float(r.value("retreat_fine_170")) == pytest.approx(1.0, abs=0.02)
     assert float(r.value("peak_wz_fine_170")) == pytest.approx(1.0, abs=0.03)
     assert r.holds, [c for c in r.checks if not c.holds]
+
+
+def test_the_local_minimum_residual_lies_in_ker_LT_and_no_screw_reduces_it() -> None:
+    r = claim(12)
+    assert r.value("kernel_dim") == 2
+    assert float(r.value("range_fraction")) < 1e-6
+    assert float(r.value("error_px")) > 0.3
+    assert float(r.value("min_change_0.001")) >= 0.0
+    assert float(r.value("control_min_change")) < 0.0
+    assert r.holds, [c for c in r.checks if not c.holds]

@@ -36,6 +36,7 @@ CLAIM_MODULES: dict[int, str] = {
     7: "vsp.reproduce.straight_path",
     # claims not covered before (issue 21), numbered from 11
     11: "vsp.reproduce.below180",
+    12: "vsp.reproduce.unrealizable",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]
