@@ -48,3 +48,22 @@ def test_the_local_minimum_residual_lies_in_ker_LT_and_no_screw_reduces_it() -> 
     assert float(r.value("min_change_0.001")) >= 0.0
     assert float(r.value("control_min_change")) < 0.0
     assert r.holds, [c for c in r.checks if not c.holds]
+
+
+def test_planning_without_repulsion_follows_a_straight_path_in_Y_and_leaves_the_image() -> None:
+    import numpy as np
+
+    from vsp.reproduce.runs import paper_scenario, trace_run
+
+    s = paper_scenario("planning-no-repulsion", "ideal")
+    assert s.planning.repulsive is False and paper_scenario("planning-planned").planning.repulsive is True
+    plan = trace_run(s.replace(max_iterations=2)).loop.law.plan  # type: ignore[attr-defined]
+    Y = plan.Y / np.linalg.norm(plan.Y[0])
+    along = Y @ Y[0]
+    assert np.allclose(Y, np.outer(along, Y[0]), atol=1e-9)  # the attractive force alone: a straight path in Y
+    r = claim(13)
+    assert float(r.value("ablation_plan_margin")) < -20.0
+    assert float(r.value("full_plan_margin")) >= s.planning.margin_px
+    assert int(r.value("ablation_repulsive_steps")) == 0
+    assert str(r.value("ablation_status")).startswith("target_lost")
+    assert r.holds, [c for c in r.checks if not c.holds]

@@ -178,7 +178,8 @@ class PlanningSection:
     attractive potential (the repulsive one has weight 1); ``step``: planner step eps in Y; ``max_steps``: planner
     gives up after this many steps; ``duration_s``: time the planned trajectories take; ``final_gain``: gain of
     the servo on the final s* once the plan has ended; ``feed_forward``: ds*/dt by the seed's backward difference
-    (s*_k - s*_{k-1})/dt or by the forward one (s*_{k+1} - s*_k)/dt.
+    (s*_k - s*_{k-1})/dt or by the forward one (s*_{k+1} - s*_k)/dt; ``repulsive``: false switches the image-border
+    potential off (seed 002's Fig. 4c ablation: planned points may leave the image).
     """
 
     target: Literal["known", "planar"] = "known"
@@ -190,6 +191,7 @@ class PlanningSection:
     duration_s: float = field(default=10.0, metadata=positive())
     final_gain: float = field(default=0.3, metadata=positive())
     feed_forward: Literal["backward", "forward"] = "backward"
+    repulsive: bool = True
 
 
 @dataclass(frozen=True)

@@ -293,7 +293,8 @@ def _make(scenario: Any, goal: Goal) -> ControlLaw:
         scenario.gain,
         scenario.dt,
         PlannerSettings(
-            alpha=p.alpha, step=p.step, max_steps=p.max_steps, margin_px=p.margin_px, influence_px=p.influence_px
+            alpha=p.alpha, step=p.step, max_steps=p.max_steps, margin_px=p.margin_px, influence_px=p.influence_px,
+            repulsive=p.repulsive,
         ),
         duration_s=p.duration_s,
         final_gain=p.final_gain,

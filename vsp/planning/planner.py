@@ -235,6 +235,9 @@ class PlannerSettings:
         so that Y = 0 stays the minimum of V_a + V_r).
     max_turn_deg:
         A step is shortened while the force at its end turns by more than this from its direction.
+    repulsive:
+        False: the ablation of seed 002's Fig. 4c, the attractive force alone (F = -alpha Y, a straight path in Y)
+        and no barrier: planned points may leave the image (the initial and desired images are still checked).
     """
 
     alpha: float = 100.0
@@ -243,6 +246,7 @@ class PlannerSettings:
     margin_px: float = 10.0
     influence_px: float = 80.0
     max_turn_deg: float = 5.0
+    repulsive: bool = True
 
     def __post_init__(self) -> None:
         for name in ("alpha", "step", "influence_px", "max_turn_deg"):
@@ -363,9 +367,14 @@ def plan_path(
         if not (Z.min() > 0.0 and np.isfinite(xy).all()):
             return None
         uv = xy * focal + centre  # intrinsics.to_pixels, without its per-call overhead
-        if not potential.admissible(uv):
+        if settings.repulsive and not potential.admissible(uv):
             return None
         return xy, Z, uv
+
+    def force(Yk: Array, uv: Array, image: tuple[Array, Array]) -> tuple[Array, bool]:
+        if not settings.repulsive:
+            return attractive_force(Yk, settings.alpha), False
+        return planning_force(scene, Yk, uv, intrinsics, potential, settings.alpha, image)
 
     first = sample(Y)
     if first is None:
@@ -379,7 +388,7 @@ def plan_path(
     eps = settings.step
     min_length = eps / 1024.0
     cos_max_turn = math.cos(math.radians(settings.max_turn_deg))
-    F, repulsive = planning_force(scene, Y, first[2], intrinsics, potential, settings.alpha, (first[0], first[1]))
+    F, repulsive = force(Y, first[2], (first[0], first[1]))
     repulsive_steps = 0
     reached = False
     length = eps
@@ -401,9 +410,7 @@ def plan_path(
             candidate = Y + length * direction
             nxt = sample(candidate)
             if nxt is not None:
-                F_next, rep_next = planning_force(
-                    scene, candidate, nxt[2], intrinsics, potential, settings.alpha, (nxt[0], nxt[1])
-                )
+                F_next, rep_next = force(candidate, nxt[2], (nxt[0], nxt[1]))
                 n_next = math.sqrt(float(F_next @ F_next))
                 turn_ok = n_next > 0.0 and float(F_next @ direction) >= cos_max_turn * n_next
                 if turn_ok or length <= min_length:

@@ -37,6 +37,7 @@ CLAIM_MODULES: dict[int, str] = {
     # claims not covered before (issue 21), numbered from 11
     11: "vsp.reproduce.below180",
     12: "vsp.reproduce.unrealizable",
+    13: "vsp.reproduce.no_repulsion",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]
