@@ -19,11 +19,15 @@ Scenarios: ``paper:planning-planned``, ``paper:planning-no-repulsion``.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vsp.reproduce.result import ClaimResult
 from vsp.reproduce.runs import RecordedRun, paper_scenario, record_run
+
+if TYPE_CHECKING:
+    from matplotlib.patches import Rectangle
 
 SEEDS = "[002]"
 CLAIM = (
@@ -82,7 +86,7 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     res.check("without repulsion the plan takes points out of the image (beyond 20 px)", float(m_abl.min()) < -20.0,
               f"{m_abl.min():.3g} px")
     res.check("the switch removes the repulsion and nothing else: no repulsive step, same start and goal",
-              abl.plan is not None and int(abl.plan["repulsive_steps"]) == 0 and
+              abl.plan is not None and full.plan is not None and int(abl.plan["repulsive_steps"]) == 0 and
               bool(np.allclose(np.asarray(abl.plan["uv"])[[0, -1]], np.asarray(full.plan["uv"])[[0, -1]], atol=1e-6)),
               "")
     res.check("with repulsion the run converges; without it the pipeline loses the target",
@@ -130,7 +134,7 @@ def _figure(full: RecordedRun, abl: RecordedRun, path: Path) -> Path:
     return F.save(fig, path)
 
 
-def _rect(width: int, height: int) -> object:
+def _rect(width: int, height: int) -> Rectangle:
     from matplotlib.patches import Rectangle
 
     return Rectangle((0.0, 0.0), width, height, fill=False, color="k", lw=1.0)

@@ -81,9 +81,10 @@ def refine_equilibrium(field: ErrorField, cMo: Array, iterations: int = 30) -> A
         if float(np.linalg.norm(r)) < 1e-15:
             break
         h = 1e-7
-        J = np.column_stack([(g(moved(cMo, h * np.eye(6)[i])) - g(moved(cMo, -h * np.eye(6)[i]))) / (2 * h)
-                             for i in range(6)])
-        cMo = moved(cMo, -np.linalg.lstsq(J, r, rcond=None)[0])
+        eye: Array = h * np.eye(6)
+        J = np.column_stack([(g(moved(cMo, eye[i])) - g(moved(cMo, -eye[i]))) / (2 * h) for i in range(6)])
+        step = np.asarray(np.linalg.lstsq(J, r, rcond=None)[0], dtype=np.float64)
+        cMo = moved(cMo, -step)
     return cMo
 
 
