@@ -12,6 +12,7 @@ import pytest
 
 from vsp.reproduce import reproduce_claim
 from vsp.reproduce.below180 import predicted_retreat_m
+from vsp.reproduce.issue21 import verdicts_of
 from vsp.reproduce.result import ClaimResult
 
 _CACHE: dict[int, ClaimResult] = {}
@@ -38,6 +39,7 @@ def test_below_180_ibvs_retreats_and_comes_back_as_derived() -> None:
     assert float(r.value("retreat_fine_170")) == pytest.approx(1.0, abs=0.02)
     assert float(r.value("peak_wz_fine_170")) == pytest.approx(1.0, abs=0.03)
     assert r.holds, [c for c in r.checks if not c.holds]
+    assert verdicts_of(r) == ["reproduced"]
 
 
 def test_the_local_minimum_residual_lies_in_ker_LT_and_no_screw_reduces_it() -> None:
@@ -48,6 +50,7 @@ def test_the_local_minimum_residual_lies_in_ker_LT_and_no_screw_reduces_it() -> 
     assert float(r.value("min_change_0.001")) >= 0.0
     assert float(r.value("control_min_change")) < 0.0
     assert r.holds, [c for c in r.checks if not c.holds]
+    assert verdicts_of(r) == ["reproduced"]
 
 
 def test_planning_without_repulsion_follows_a_straight_path_in_Y_and_leaves_the_image() -> None:
@@ -67,3 +70,17 @@ def test_planning_without_repulsion_follows_a_straight_path_in_Y_and_leaves_the_
     assert int(r.value("ablation_repulsive_steps")) == 0
     assert str(r.value("ablation_status")).startswith("target_lost")
     assert r.holds, [c for c in r.checks if not c.holds]
+    assert verdicts_of(r) == ["reproduced"]
+
+
+def test_homography_decomposition_under_wrong_intrinsics_has_no_defect_but_changes_the_angle() -> None:
+    r = claim(14)
+    for key in ("coarse", "bad", "coarse, t = 0"):
+        assert float(r.value(f"{key}_eq7")) < 1e-9  # H^ = dA H dA^-1 (seed 003, eq. 7)
+        assert float(r.value(f"{key}_decomposition")) < 1e-9  # R^ + t^ n^T = H^
+        assert float(r.value(f"{key}_M_angle")) == pytest.approx(float(r.value("true_angle")), abs=1e-6)
+    a = r.data["analyses"]
+    assert a["exact"].estimated_angles[0] == pytest.approx(a["exact"].true_angle, abs=1e-6)
+    assert a["bad"].estimated_angles[0] - a["bad"].true_angle > 5.0  # the decomposition's angle moves (eq. 9 fails)
+    assert a["bad, t = 0"].eigen_angle == pytest.approx(a["bad"].true_angle, abs=1e-6)
+    assert verdicts_of(r) == ["contradicts", "contradicts"]

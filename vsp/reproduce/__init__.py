@@ -38,6 +38,7 @@ CLAIM_MODULES: dict[int, str] = {
     11: "vsp.reproduce.below180",
     12: "vsp.reproduce.unrealizable",
     13: "vsp.reproduce.no_repulsion",
+    14: "vsp.reproduce.homography_invariance",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]

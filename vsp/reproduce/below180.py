@@ -33,9 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vsp.reproduce.issue21 import SUMMARY_SECTION, add_verdict
 from vsp.reproduce.result import ClaimResult
 from vsp.reproduce.runs import TracedRun, paper_scenario, record_run, trace_run
 from vsp.scenario import PoseSection, PoseSpec, Scenario
+
+__all__ = ["SUMMARY_SECTION", "predicted_retreat_m", "reproduce"]
 
 SEEDS = "[001]"
 CLAIM = (
@@ -166,6 +169,14 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     wz_ratio = [p.peak_wz / (base.gain * math.tan(math.radians(p.angle_deg) / 2)) for p in fine_170]
     res.check(f"at {FINE_RATE_HZ:g} Hz the peak rotation rate is lambda tan(alpha/2) (within 3 % up to 175 deg)",
               all(abs(r - 1.0) < 0.03 for r in wz_ratio), ", ".join(f"{r:.3g}" for r in wz_ratio))
+    n_ok = sum(c.holds for c in res.checks)
+    add_verdict(res, "below 180 deg the camera nears the singularity and moves away from it again (no number; the "
+                "issue: several metres at 170 deg)",
+                f"170 deg: retreats to {float(d.max()):.3g} m, {s.status}; every angle up to "
+                f"{res.value('largest_converging_angle'):g} deg converges; largest distance Z*/cos(alpha/2) (derived; "
+                f"{100 * worst_fine:.2g} % at {FINE_RATE_HZ:g} Hz)",
+                f"{n_ok}/{len(res.checks)} checks (runs against the derivation)",
+                "reproduced" if res.holds else ("partly" if n_ok else "not reproduced"))
     if mode == "ideal":
         _notes(res, coarse, fine, base)
     if figures is not None:

@@ -23,11 +23,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vsp.reproduce.issue21 import SUMMARY_SECTION, add_verdict
 from vsp.reproduce.result import ClaimResult
 from vsp.reproduce.runs import RecordedRun, paper_scenario, record_run
 
 if TYPE_CHECKING:
     from matplotlib.patches import Rectangle
+
+__all__ = ["SUMMARY_SECTION", "plan_margins", "reproduce"]
 
 SEEDS = "[002]"
 CLAIM = (
@@ -61,50 +64,106 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     abl = record_run(paper_scenario(ABLATION, mode), label="without repulsion")
     runs = {"full": full, "ablation": abl}
     if mode == "ideal":
-        runs["ablation_continue"] = record_run(paper_scenario(ABLATION, "ideal", out_of_view="continue"),
-                                               label="without repulsion, points measured out of the image")
+        runs["ablation_continue"] = record_run(
+            paper_scenario(ABLATION, "ideal", out_of_view="continue"),
+            label="without repulsion, points measured out of the image",
+        )
     res.data["runs"] = runs
     m_full, m_abl = plan_margins(full), plan_margins(abl)
     outside = float(np.mean(m_abl < 0.0))
     margin = full.scenario.planning.margin_px
-    res.add("full_plan_margin", "with repulsion: smallest planned distance to the image border", float(m_full.min()),
-            "px", f">= margin ({margin:g} px)")
-    res.add("ablation_plan_margin", "without repulsion: smallest planned distance to the border (negative: outside)",
-            float(m_abl.min()), "px", "largely out of the field of view")
-    res.add("ablation_outside_share", "without repulsion: share of the plan with a point outside the image",
-            100.0 * outside, "%")
-    res.add("full_repulsive_steps", "with repulsion: planner steps where the repulsive force acted",
-            int(full.plan["repulsive_steps"]) if full.plan else -1)
-    res.add("ablation_repulsive_steps", "without repulsion: planner steps where the repulsive force acted",
-            int(abl.plan["repulsive_steps"]) if abl.plan else -1, paper="0")
+    res.add(
+        "full_plan_margin",
+        "with repulsion: smallest planned distance to the image border",
+        float(m_full.min()),
+        "px",
+        f">= margin ({margin:g} px)",
+    )
+    res.add(
+        "ablation_plan_margin",
+        "without repulsion: smallest planned distance to the border (negative: outside)",
+        float(m_abl.min()),
+        "px",
+        "largely out of the field of view",
+    )
+    res.add(
+        "ablation_outside_share",
+        "without repulsion: share of the plan with a point outside the image",
+        100.0 * outside,
+        "%",
+    )
+    res.add(
+        "full_repulsive_steps",
+        "with repulsion: planner steps where the repulsive force acted",
+        int(full.plan["repulsive_steps"]) if full.plan else -1,
+    )
+    res.add(
+        "ablation_repulsive_steps",
+        "without repulsion: planner steps where the repulsive force acted",
+        int(abl.plan["repulsive_steps"]) if abl.plan else -1,
+        paper="0",
+    )
     res.add("full_status", "with repulsion: how the run ends", _status(full), paper="converges")
     res.add("ablation_status", "without repulsion: how the run ends", _status(abl))
-    res.add("full_min_margin", "with repulsion: smallest measured distance to the border",
-            float(full.summary.min_border_margin_px or np.nan), "px")
-    res.check(f"with repulsion every planned point stays at least margin_px = {margin:g} px inside the image",
-              float(m_full.min()) >= margin, f"{m_full.min():.3g} px")
-    res.check("without repulsion the plan takes points out of the image (beyond 20 px)", float(m_abl.min()) < -20.0,
-              f"{m_abl.min():.3g} px")
-    res.check("the switch removes the repulsion and nothing else: no repulsive step, same start and goal",
-              abl.plan is not None and full.plan is not None and int(abl.plan["repulsive_steps"]) == 0 and
-              bool(np.allclose(np.asarray(abl.plan["uv"])[[0, -1]], np.asarray(full.plan["uv"])[[0, -1]], atol=1e-6)),
-              "")
-    res.check("with repulsion the run converges; without it the pipeline loses the target",
-              full.summary.status == "converged" and abl.summary.status == "target_lost",
-              f"{full.summary.status} / {abl.summary.status}")
+    res.add(
+        "full_min_margin",
+        "with repulsion: smallest measured distance to the border",
+        float(full.summary.min_border_margin_px or np.nan),
+        "px",
+    )
+    res.check(
+        f"with repulsion every planned point stays at least margin_px = {margin:g} px inside the image",
+        float(m_full.min()) >= margin,
+        f"{m_full.min():.3g} px",
+    )
+    res.check(
+        "without repulsion the plan takes points out of the image (beyond 20 px)",
+        float(m_abl.min()) < -20.0,
+        f"{m_abl.min():.3g} px",
+    )
+    res.check(
+        "the switch removes the repulsion and nothing else: no repulsive step, same start and goal",
+        abl.plan is not None
+        and full.plan is not None
+        and int(abl.plan["repulsive_steps"]) == 0
+        and bool(np.allclose(np.asarray(abl.plan["uv"])[[0, -1]], np.asarray(full.plan["uv"])[[0, -1]], atol=1e-6)),
+        "",
+    )
+    res.check(
+        "with repulsion the run converges; without it the pipeline loses the target",
+        full.summary.status == "converged" and abl.summary.status == "target_lost",
+        f"{full.summary.status} / {abl.summary.status}",
+    )
+    n_ok = sum(c.holds for c in res.checks)
+    add_verdict(
+        res,
+        "without the repulsive potential the features get largely out of the field of view (Fig. 4c)",
+        f"plan without repulsion: {m_abl.min():.3g} px from the border ({100 * outside:.2g} % of the plan with "
+        f"a point outside), run {abl.summary.status}; with it: {m_full.min():.3g} px, {full.summary.status}",
+        f"{n_ok}/{len(res.checks)} checks",
+        "reproduced" if res.holds else ("partly" if n_ok else "not reproduced"),
+    )
     if "ablation_continue" in runs:
         c = runs["ablation_continue"]
-        res.add("ablation_continue_status", "without repulsion, points measured out of the image: how the run ends",
-                _status(c))
-        res.add("ablation_continue_min_margin", "... smallest measured distance to the border",
-                float(c.summary.min_border_margin_px or np.nan), "px")
+        res.add(
+            "ablation_continue_status",
+            "without repulsion, points measured out of the image: how the run ends",
+            _status(c),
+        )
+        res.add(
+            "ablation_continue_min_margin",
+            "... smallest measured distance to the border",
+            float(c.summary.min_border_margin_px or np.nan),
+            "px",
+        )
         res.notes.append(
             f"Without the repulsive term the plan is the straight path in Y = (c*tc / d*, theta-u): the points leave "
             f"the image by up to {-m_abl.min():.3g} px ({100 * outside:.2g} % of the plan's duration with a point "
             f"outside), and the run, which stops when a tag leaves the image, loses the target after "
             f"{abl.summary.iterations} iterations. If the points could still be measured outside the image the same "
             f"plan would be tracked to the goal ({_status(c)}): the repulsive potential is what keeps the features in "
-            "view, not what makes the servo converge.")
+            "view, not what makes the servo converge."
+        )
     if figures is not None:
         suffix = "" if mode == "ideal" else "-" + mode
         res.figures.append(_figure(full, abl, figures / f"claim{NUMBER}-{SLUG}{suffix}.png"))

@@ -123,44 +123,14 @@ def render(records: list[dict[str, Any]]) -> str:
         "| claim | seeds | ideal | rendered |",
         "|---|---|---|---|",
     ]
-    first = [r for r in records if r["number"] < NEW_CLAIMS_FROM]
-    new = [r for r in records if r["number"] >= NEW_CLAIMS_FROM]
-    for r in first:
-        lines.append(_summary_row(r))
-    lines.append("")
-    for r in first:
-        lines += _section(r)
-    if new:
-        lines += _new_claims(new)
-    return "\n".join(lines).rstrip() + "\n"
-
-
-NEW_CLAIMS_FROM = 11
-"""Claims numbered from here on are the ones issue 21 added; they get their own part of the document."""
-
-
-def _summary_row(r: dict[str, Any]) -> str:
-    modes = r["modes"]
-    return (f"| [{r['number']}. {_cell(r['title'])}](#claim-{r['number']}) | {r['seeds']} | "
-            f"{_verdict(modes.get('ideal'))} | {_verdict(modes.get('rendered'))} |")
-
-
-def _new_claims(records: list[dict[str, Any]]) -> list[str]:
-    """The part of the document for the claims not covered before (issue 21): summary table, then sections."""
-    out = [
-        "# Claims not covered before (issue 21)",
-        "",
-        "Claims the seeds make that the sections above do not test, each on its own `paper:` scenario (or family),",
-        "with the same layout. Where the seed gives no number, the number compared is derived in the section's",
-        "method and the derivation is checked against the runs.",
-        "",
-        "| claim | seeds | ideal | rendered |",
-        "|---|---|---|---|",
-    ]
-    out += [_summary_row(r) for r in records] + [""]
     for r in records:
-        out += _section(r)
-    return out
+        modes = r["modes"]
+        lines.append(f"| [{r['number']}. {_cell(r['title'])}](#claim-{r['number']}) | {r['seeds']} | "
+                     f"{_verdict(modes.get('ideal'))} | {_verdict(modes.get('rendered'))} |")
+    lines.append("")
+    for r in records:
+        lines += _section(r)
+    return "\n".join(lines).rstrip() + "\n"
 
 
 def _section(r: dict[str, Any]) -> list[str]:

@@ -29,11 +29,14 @@ from numpy.typing import NDArray
 
 from vsp.features.points import point_interaction_matrix, project_points
 from vsp.geometry import exp_se3, inverse, pose_error
+from vsp.reproduce.issue21 import SUMMARY_SECTION, add_verdict
 from vsp.reproduce.result import ClaimResult
 from vsp.reproduce.runs import paper_scenario, record_run
 from vsp.scenario import Scenario
 
 Array = NDArray[np.float64]
+
+__all__ = ["SUMMARY_SECTION", "kernel_analysis", "reproduce"]
 
 SEEDS = "[001, 000]"
 CLAIM = (
@@ -209,6 +212,12 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
               f"{control:.2e}")
     res.check("the Hessian of 1/2 |e|^2 is positive definite: a strict local minimum of the image error",
               bool(eig.min() > 0.0), f"eigenvalues {eig.min():.3g} .. {eig.max():.3g}")
+    n_ok = sum(c.holds for c in res.checks)
+    add_verdict(res, "local minima lie where e is in Ker L^T (dim 2 for 4 points): motions that cannot be realized",
+                f"dim Ker L^T = {at_eq.kernel_dim}; range part of e {at_eq.range_fraction:.1e}; smallest change of "
+                f"|e|^2 over {len(screws)} screws >= {min(worst.values()) / e2:.1e}; Hessian eigenvalues > "
+                f"{eig.min():.2g}", f"{n_ok}/{len(res.checks)} checks (finite differences, with a control)",
+                "reproduced" if res.holds else ("partly" if n_ok else "not reproduced"))
     if mode == "ideal":
         res.notes.append(
             f"The run ends (after its {run.summary.iterations} iterations) {1e3 * moved_m:.2g} mm and {moved_deg:.2g} "
