@@ -84,3 +84,23 @@ def test_homography_decomposition_under_wrong_intrinsics_has_no_defect_but_chang
     assert a["bad"].estimated_angles[0] - a["bad"].true_angle > 5.0  # the decomposition's angle moves (eq. 9 fails)
     assert a["bad, t = 0"].eigen_angle == pytest.approx(a["bad"].true_angle, abs=1e-6)
     assert verdicts_of(r) == ["contradicts", "contradicts"]
+
+
+def test_eigenvalues_of_the_2_1_2_d_closed_loop_under_calibration_errors() -> None:
+    import numpy as np
+
+    from vsp.reproduce.local_stability import closed_loop_jacobian, linearity_defect
+    from vsp.reproduce.runs import paper_scenario
+
+    def eig(name: str) -> tuple[np.ndarray, float]:
+        s = paper_scenario(f"hybrid-calibration-{name}", "ideal")
+        A = closed_loop_jacobian(s)
+        return np.sort(np.linalg.eigvals(-A / s.gain).real), linearity_defect(s, A, count=5)
+
+    exact, exact_defect = eig("exact")
+    assert np.allclose(exact, 1.0, atol=1e-6) and exact_defect < 1e-3
+    rough, _ = eig("rough-depth")  # d^* = 2 d*: the translational eigenvalues are d^*/d*
+    assert np.allclose(rough, [1, 1, 1, 2, 2, 2], atol=1e-6)
+    bad, bad_defect = eig("bad")
+    assert 0.0 < bad.min() < 0.9 and bad.max() > 1.1  # Theorem 1's condition holds, the spread is real
+    assert bad_defect > 0.01  # not differentiable at the goal under calibration errors (homography normalization)

@@ -39,6 +39,7 @@ CLAIM_MODULES: dict[int, str] = {
     12: "vsp.reproduce.unrealizable",
     13: "vsp.reproduce.no_repulsion",
     14: "vsp.reproduce.homography_invariance",
+    15: "vsp.reproduce.local_stability",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]
