@@ -153,7 +153,7 @@ class Case:
 
     name: str
     factors: str
-    eigenvalues: Array
+    eigenvalues: NDArray[np.complex128]
     status: str
     iterations: int
     measured_rate: float
