@@ -170,7 +170,7 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     for c in CASES:
         s = paper_scenario(f"hybrid-calibration-{c}", "ideal")
         A = closed_loop_jacobian(s)
-        eig = np.linalg.eigvals(-A / s.gain)
+        eig = np.asarray(np.linalg.eigvals(-A / s.gain), dtype=np.complex128)
         eig = eig[np.argsort(eig.real)]
         run = trace_run(s.replace(tolerance_px=1e-6, max_iterations=4000), label=c)
         rate = decay_rate(run.cMo, s.pose.desired.cMo, s.dt)
