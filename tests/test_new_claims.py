@@ -104,3 +104,10 @@ def test_eigenvalues_of_the_2_1_2_d_closed_loop_under_calibration_errors() -> No
     bad, bad_defect = eig("bad")
     assert 0.0 < bad.min() < 0.9 and bad.max() > 1.1  # Theorem 1's condition holds, the spread is real
     assert bad_defect > 0.01  # not differentiable at the goal under calibration errors (homography normalization)
+
+
+def test_2_1_2_d_from_the_homography_strays_more_under_noise_than_ibvs() -> None:
+    r = claim(16)
+    assert float(r.value("hybrid-homography_1_trajectory")) > 2.0 * float(r.value("ibvs_1_trajectory"))
+    assert float(r.value("hybrid-homography_1_trajectory")) > float(r.value("hybrid-pose_1_trajectory"))
+    assert r.checks[0].holds  # every run ends normally, the noise-free ones at the goal

@@ -40,6 +40,7 @@ CLAIM_MODULES: dict[int, str] = {
     13: "vsp.reproduce.no_repulsion",
     14: "vsp.reproduce.homography_invariance",
     15: "vsp.reproduce.local_stability",
+    16: "vsp.reproduce.noise_hybrid",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]
