@@ -111,3 +111,12 @@ def test_2_1_2_d_from_the_homography_strays_more_under_noise_than_ibvs() -> None
     assert float(r.value("hybrid-homography_1_trajectory")) > 2.0 * float(r.value("ibvs_1_trajectory"))
     assert float(r.value("hybrid-homography_1_trajectory")) > float(r.value("hybrid-pose_1_trajectory"))
     assert r.checks[0].holds  # every run ends normally, the noise-free ones at the goal
+
+
+def test_ibvs_on_three_points_converges_to_a_wrong_pose_with_the_same_image() -> None:
+    r = claim(17)
+    assert r.value("poses_found") == 4
+    assert float(r.value("servo_image_error")) < 1e-5
+    assert float(r.value("fourth_corner_px")) > 5.0  # the fourth corner shows the pose is wrong
+    assert r.holds, [c for c in r.checks if not c.holds]
+    assert verdicts_of(r) == ["reproduced"]

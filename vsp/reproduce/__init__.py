@@ -41,6 +41,7 @@ CLAIM_MODULES: dict[int, str] = {
     14: "vsp.reproduce.homography_invariance",
     15: "vsp.reproduce.local_stability",
     16: "vsp.reproduce.noise_hybrid",
+    17: "vsp.reproduce.three_points",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]
