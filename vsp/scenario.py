@@ -115,7 +115,10 @@ class ErrorsSection:
 
     ``intrinsics_factor``: the controller's (px, py, u0, v0) are the true ones times these; ``depth_factor``: the
     controller's d^* (or Z^*) is the true one times this; ``pixel_noise_std``: Gaussian noise (px) on measured
-    features; ``image_noise_std`` and ``blur_sigma``: on rendered frames (grey levels, pixels); ``seed``.
+    features; ``image_noise_std`` and ``blur_sigma``: on rendered frames (grey levels, pixels); ``seed``;
+    ``robot_rotation_deg`` and ``robot_scale``: the simulated robot executes robot_scale (dR v, dR w) for the
+    commanded screw (v, w), dR the rotation of theta-u ``robot_rotation_deg`` (a wrong hand-eye rotation, a wrong
+    velocity scale: errors in the robot Jacobian).
     """
 
     intrinsics_factor: tuple[float, float, float, float] = field(
@@ -126,6 +129,8 @@ class ErrorsSection:
     image_noise_std: float = field(default=0.0, metadata=non_negative())
     blur_sigma: float = field(default=0.0, metadata=non_negative())
     seed: int = field(default=0, metadata=non_negative())
+    robot_rotation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    robot_scale: float = field(default=1.0, metadata=positive())
 
 
 @dataclass(frozen=True)

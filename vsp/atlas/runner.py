@@ -27,6 +27,7 @@ from vsp.camera import CameraIntrinsics
 from vsp.control.base import Goal, make_law
 from vsp.features.observation import Observation
 from vsp.geometry import pose_error
+from vsp.robot.actuation import actuation_matrix
 from vsp.scenario import Scenario
 from vsp.target import TargetModel
 
@@ -102,6 +103,7 @@ def run_ideal(
     rng = np.random.default_rng(scenario.errors.seed)
     stop_out_of_view = scenario.out_of_view == "stop"
     law = make_law(scenario, goal)
+    actuation = actuation_matrix(scenario.errors.robot_rotation_deg, scenario.errors.robot_scale)
     gain = float(scenario.gain)
     classify = OutcomeClassifier(
         scenario.tolerance_px,
@@ -174,7 +176,7 @@ def run_ideal(
         if not (math.isfinite(speed)):
             outcome, reason = DIVERGED, "velocity command is not finite"
             break
-        R, t, step = _advance(R, t, v, dt)
+        R, t, step = _advance(R, t, v if actuation is None else actuation @ v, dt)
         path += step
         target_dist = math.sqrt(float(t @ t))
         decided = classify.after_motion(target_dist)

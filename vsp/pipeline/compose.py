@@ -15,6 +15,7 @@ import numpy as np
 
 from vsp.pipeline.goal import teach_goal
 from vsp.pipeline.step import ServoStep
+from vsp.robot.actuation import ActuatedRobot, actuation_matrix
 from vsp.robot.base import Robot
 from vsp.robot.null import NullRobot
 from vsp.robot.simulated import SimulatedRobot
@@ -135,7 +136,8 @@ def build_stages(
             source = RenderedSource(sim, camera, scenario.camera.rate_hz, clock)
         else:
             source = IdealSource(sim, scenario.camera.rate_hz, clock)
-        robot = sim
+        M = actuation_matrix(scenario.errors.robot_rotation_deg, scenario.errors.robot_scale)
+        robot = sim if M is None else ActuatedRobot(sim, M)  # errors in the robot Jacobian (simulated robot only)
     else:
         robot = robot if robot is not None else NullRobot()
         clock = clock if clock is not None else getattr(source, "clock", None)
