@@ -120,3 +120,50 @@ def test_ibvs_on_three_points_converges_to_a_wrong_pose_with_the_same_image() ->
     assert float(r.value("fourth_corner_px")) > 5.0  # the fourth corner shows the pose is wrong
     assert r.holds, [c for c in r.checks if not c.holds]
     assert verdicts_of(r) == ["reproduced"]
+
+
+def test_the_robot_executes_the_commanded_screw_rotated_and_scaled() -> None:
+    import numpy as np
+
+    from vsp.robot.actuation import ActuatedRobot, actuation_matrix
+    from vsp.robot.simulated import SimulatedRobot
+
+    assert actuation_matrix((0.0, 0.0, 0.0), 1.0) is None
+    M = actuation_matrix((0.0, 0.0, 90.0), 0.5)
+    assert M is not None
+    v = np.array([0.1, 0.0, 0.0, 0.0, 0.2, 0.0])
+    assert np.allclose(M @ v, [0.0, 0.05, 0.0, -0.1, 0.0, 0.0])
+    cMo = np.eye(4)
+    cMo[2, 3] = 0.5
+    plain, actuated = SimulatedRobot(cMo), ActuatedRobot(SimulatedRobot(cMo), M)
+    plain.send_velocity(M @ v, 0.1)
+    actuated.send_velocity(v, 0.1)
+    assert np.allclose(actuated.target_pose(), plain.target_pose())
+    assert np.allclose(actuated.wMc, plain.wMc) and actuated.path_length_m == plain.path_length_m
+    with pytest.raises(ValueError, match="robot_scale"):
+        actuation_matrix((0.0, 0.0, 0.0), 0.0)
+
+
+def test_robot_errors_distort_what_the_robot_executes_not_what_the_law_commands() -> None:
+    import dataclasses
+
+    import numpy as np
+
+    from vsp.reproduce.runs import paper_scenario, trace_run
+    from vsp.robot.actuation import actuation_matrix
+
+    s = paper_scenario("hybrid-robot-errors", "ideal").replace(max_iterations=1)
+    clean = s.replace(errors=dataclasses.replace(s.errors, robot_rotation_deg=(0.0, 0.0, 0.0), robot_scale=1.0))
+    executed, commanded = trace_run(s).velocity[0], trace_run(clean).velocity[0]  # the same first frame
+    M = actuation_matrix(s.errors.robot_rotation_deg, s.errors.robot_scale)
+    assert M is not None and np.allclose(executed, M @ commanded) and not np.allclose(executed, commanded)
+
+
+def test_2_1_2_d_under_robot_errors_is_locally_stable_iff_the_hand_eye_error_is_below_90_deg() -> None:
+    from vsp.atlas.runner import run_ideal, teach_goal
+    from vsp.reproduce.runs import paper_scenario
+
+    r = claim(18)
+    assert r.holds, [c for c in r.checks if not c.holds]
+    s = paper_scenario("hybrid-robot-errors", "ideal")
+    assert run_ideal(s, teach_goal(s), s.pose.initial.cMo).outcome == "converged"  # the atlas runner models it too

@@ -42,6 +42,7 @@ CLAIM_MODULES: dict[int, str] = {
     15: "vsp.reproduce.local_stability",
     16: "vsp.reproduce.noise_hybrid",
     17: "vsp.reproduce.three_points",
+    18: "vsp.reproduce.robot_errors",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]

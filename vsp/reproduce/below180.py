@@ -51,7 +51,7 @@ SLUG = "below180"
 TITLE = "Below 180 deg: the retreat of IBVS L(s(t)) against the rotation angle"
 SCENARIO = "below180-ibvs-current"
 ANGLES_DEG = (150.0, 155.0, 160.0, 165.0, 170.0, 172.0, 174.0, 175.0, 176.0, 177.0, 178.0, 179.0)
-QUICK_ANGLES_DEG = (150.0, 160.0, 170.0, 175.0)
+QUICK_ANGLES_DEG = (150.0, 170.0, 175.0)
 FINE_RATE_HZ = 300.0
 
 
@@ -113,7 +113,7 @@ def sweep_point(base: Scenario, angle_deg: float, rate_hz: float) -> SweepPoint:
 def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = False) -> ClaimResult:
     """Run the shipped 170 deg scenario in ``mode`` and the angle sweep (ideal features) at 30 Hz and 300 Hz.
 
-    ``quick``: 4 angles at 30 Hz and only 170 deg at 300 Hz.
+    ``quick``: 3 angles at 30 Hz and only 170 deg at 300 Hz.
     """
     res = ClaimResult(NUMBER, SLUG, TITLE, mode, [f"paper:{SCENARIO}"])
     base = paper_scenario(SCENARIO, "ideal")

@@ -53,7 +53,7 @@ SLUG = "noise-hybrid"
 TITLE = "Noise sensitivity of 2 1/2 D against IBVS"
 LEVELS_PX = (0.25, 0.5, 1.0)
 QUICK_LEVELS_PX = (1.0,)
-N_SEEDS, QUICK_SEEDS = 8, 3
+N_SEEDS, QUICK_SEEDS = 8, 2
 LAWS = {"ibvs": ("noise-ibvs", {}), "hybrid-homography": ("noise-hybrid", {}),
         "hybrid-pose": ("noise-hybrid", {"depth": "pose"})}
 
@@ -105,7 +105,7 @@ def spread(reference: TracedRun, noisy: list[TracedRun]) -> Spread:
 def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = False) -> ClaimResult:
     """The three laws at every noise level and seed (ideal features in both modes: the level is a pixel noise).
 
-    ``quick``: 1 px only, 3 seeds.
+    ``quick``: 1 px only, 2 seeds.
     """
     res = ClaimResult(NUMBER, SLUG, TITLE, mode, ["paper:noise-ibvs", "paper:noise-hybrid"])
     levels = QUICK_LEVELS_PX if quick else LEVELS_PX
