@@ -167,3 +167,38 @@ def test_2_1_2_d_under_robot_errors_is_locally_stable_iff_the_hand_eye_error_is_
     assert r.holds, [c for c in r.checks if not c.holds]
     s = paper_scenario("hybrid-robot-errors", "ideal")
     assert run_ideal(s, teach_goal(s), s.pose.initial.cMo).outcome == "converged"  # the atlas runner models it too
+
+
+def test_broyden_update_with_alpha_1_satisfies_the_secant_condition() -> None:
+    import numpy as np
+
+    from vsp.features.observation import Observation
+    from vsp.features.points import project_points
+    from vsp.geometry import exp_se3, inverse
+    from vsp.pipeline.loop import ServoLoop
+    from vsp.reproduce.runs import paper_scenario
+
+    s = paper_scenario("broyden-ibvs", "ideal").replace(broyden={"alpha": 1.0, "min_motion": 1e-6})
+    loop = ServoLoop(s)
+    law, goal, cam = loop.law, loop.goal, s.camera.intrinsics
+    idx = np.arange(4, dtype=np.int64)
+
+    def obs(cMo: np.ndarray) -> Observation:
+        return Observation(idx, cam.to_pixels(project_points(cMo, goal.target.points)[0]), goal.intrinsics,
+                           goal.target, cMo_true=cMo)
+
+    c0 = s.pose.initial.cMo
+    o0 = obs(c0)
+    v = law.compute(o0, 0.0).velocity
+    c1 = inverse(exp_se3(v, s.dt)) @ c0
+    o1 = obs(c1)
+    law.compute(o1, s.dt)
+    ds = (o1.xy - o0.xy).reshape(-1)
+    assert law.updates == 1  # type: ignore[attr-defined]
+    assert np.allclose(law.L @ (v * s.dt), ds, atol=1e-12)  # type: ignore[attr-defined]
+
+
+def test_online_estimated_interaction_matrix_converges_without_noise_and_stalls_with_it() -> None:
+    r = claim(19)
+    assert r.holds, [c for c in r.checks if not c.holds]
+    assert float(r.value("criterion_agreement")) >= 95.0

@@ -200,6 +200,18 @@ class PlanningSection:
 
 
 @dataclass(frozen=True)
+class BroydenSection:
+    """``[broyden]``: law ``ibvs-broyden``, IBVS with the interaction matrix estimated online (seed 001).
+
+    ``alpha``: update rate in (0, 1] of the rank-one rule L += alpha (ds - L dq) dq^T / |dq|^2; ``min_motion``: no
+    update while the commanded displacement |dq| (m and rad together) is below this.
+    """
+
+    alpha: float = field(default=0.1, metadata=_range(0.0, 1.0, lo_open=True))
+    min_motion: float = field(default=1e-6, metadata=non_negative())
+
+
+@dataclass(frozen=True)
 class OccluderSection:
     """One entry of ``occlusion.occluders``: a rectangle ``rect = [u, v, width, height]`` (pixels, top-left corner
     and size) painted over every frame captured in ``[start_s, end_s)``."""
@@ -238,7 +250,7 @@ class Scenario:
     """A whole run. See ``docs/scenario.md`` for every key."""
 
     name: str = field(default="unnamed", metadata=REQUIRED)
-    law: Literal["ibvs", "ibvs-lines", "pbvs", "hybrid", "hybrid-t", "planned"] = field(
+    law: Literal["ibvs", "ibvs-lines", "pbvs", "hybrid", "hybrid-t", "planned", "ibvs-broyden"] = field(
         default="ibvs", metadata=REQUIRED
     )
     gain: float = field(default=0.5, metadata=positive(required=True))
@@ -259,6 +271,7 @@ class Scenario:
     safety: SafetySection = SafetySection()
     planning: PlanningSection = PlanningSection()
     occlusion: OcclusionSection = OcclusionSection()
+    broyden: BroydenSection = BroydenSection()
 
     @property
     def dt(self) -> float:

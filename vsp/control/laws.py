@@ -1,6 +1,7 @@
 """Imports every law module so that each registers itself with :func:`vsp.control.base.register_law`."""
 
 from vsp.control import (  # noqa: F401
+    broyden,
     hybrid,
     hybrid_t,
     ibvs,

@@ -43,6 +43,7 @@ CLAIM_MODULES: dict[int, str] = {
     16: "vsp.reproduce.noise_hybrid",
     17: "vsp.reproduce.three_points",
     18: "vsp.reproduce.robot_errors",
+    19: "vsp.reproduce.broyden_claim",
 }
 
 __all__ = ["CLAIM_MODULES", "Check", "ClaimResult", "Quantity", "claim_module", "reproduce_claim"]
