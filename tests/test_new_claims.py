@@ -202,3 +202,14 @@ def test_online_estimated_interaction_matrix_converges_without_noise_and_stalls_
     r = claim(19)
     assert r.holds, [c for c in r.checks if not c.holds]
     assert float(r.value("criterion_agreement")) >= 95.0
+
+
+def test_a_run_with_robot_errors_replays_identically(tmp_path) -> None:
+    from vsp.pipeline.loop import run_scenario
+    from vsp.replay import replay
+    from vsp.reproduce.runs import paper_scenario
+
+    s = paper_scenario("hybrid-robot-errors", "ideal").replace(max_iterations=40)
+    run_scenario(s, out=tmp_path / "r.mcap")
+    r = replay(tmp_path / "r.mcap")
+    assert r.identical and r.features_identical  # the re-simulated world executes the distorted screws too

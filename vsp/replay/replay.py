@@ -43,6 +43,7 @@ from vsp.layout.payloads import CommandRecord, FeaturesRecord
 from vsp.pipeline.compose import build_step
 from vsp.pipeline.step import ServoStep, StepResult
 from vsp.recorder import Recorder
+from vsp.robot.actuation import actuation_matrix
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario, ScenarioError, scenario_from_dict
 from vsp.source.frame import Frame
@@ -255,8 +256,10 @@ class _GroundTruth:
 
     TOLERANCE = 1e-9  # m and rotation-matrix entries: rounding is ~1e-16, a wrong re-simulation is far larger
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, recorded_errors: dict[str, Any] | None = None) -> None:
         self.robot = SimulatedRobot(scenario.pose.initial.cMo)
+        e = recorded_errors or {}  # the recorded run's robot errors moved the world, whatever the what-if changes
+        self.actuation = actuation_matrix(e.get("robot_rotation_deg", (0.0, 0.0, 0.0)), e.get("robot_scale", 1.0))
         self.dt = scenario.dt
         self.enabled = True
         self.note = ""
@@ -279,7 +282,8 @@ class _GroundTruth:
 
     def after(self, fr: RecordedFrame) -> None:
         if self.enabled and fr.command is not None:
-            self.robot.send_velocity(CommandRecord.read(fr.command).velocity, self.dt)
+            v = CommandRecord.read(fr.command).velocity
+            self.robot.send_velocity(v if self.actuation is None else self.actuation @ v, self.dt)
 
 
 def _bits_equal(a: np.ndarray, b: np.ndarray) -> bool:
@@ -343,7 +347,7 @@ def replay(
             last_t_ns = fr.t_ns
             if servo is None:
                 scenario, servo, result = _start(p, header, fr, overrides, goal_image)
-                truth = _GroundTruth(scenario)
+                truth = _GroundTruth(scenario, (header.scenario or {}).get("errors"))
                 if out_path is not None:
                     writer = _open_output(out_path)
                     for raw in header.pre_frame_messages:
