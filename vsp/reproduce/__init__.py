@@ -14,7 +14,18 @@ claim     module                          what
 5         :mod:`.stability`               the d^* stability interval (function, brute-force check, sweep)
 6         :mod:`.path_planning`           image path planning on seed 002's displacement
 7         :mod:`.straight_path`           2 1/2 D second form: straight camera path, target kept in view
+11        :mod:`.below180`                below 180 deg: the retreat of IBVS L(s(t)) against the angle
+12        :mod:`.unrealizable`            the local minimum's residual lies in Ker L^T; no camera motion reduces it
+13        :mod:`.no_repulsion`            planning without the repulsive potential (seed 002, Fig. 4c)
+14        :mod:`.homography_invariance`   Malis eq. (9)-(10): the homography's angle and r under calibration errors
+15        :mod:`.local_stability`         Malis Theorem 1: eigenvalues of L L^-1 under calibration errors, the runs
+16        :mod:`.noise_hybrid`            noise sensitivity of 2 1/2 D against IBVS
+17        :mod:`.three_points`            three points, four poses: IBVS converges to a wrong one
+18        :mod:`.robot_errors`            2 1/2 D under errors in the robot Jacobian
+19        :mod:`.broyden_claim`           IBVS with the interaction matrix estimated online (Broyden)
 ========  ==============================  ====================================================================
+
+Claims 11 and up are issue 21's (``SUMMARY_SECTION`` of their modules, :mod:`.issue21`).
 """
 
 from __future__ import annotations

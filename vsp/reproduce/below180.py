@@ -179,7 +179,7 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
                 "reproduced" if res.holds else ("partly" if n_ok else "not reproduced"))
     if mode == "ideal":
         _notes(res, coarse, fine, base)
-    if figures is not None:
+    if figures is not None and mode == "ideal":  # the sweep is the same in both modes
         res.figures.append(_figure(coarse, fine, z_star, figures / f"claim{NUMBER}-{SLUG}"
                                    f"{'' if mode == 'ideal' else '-' + mode}.png"))
     return res

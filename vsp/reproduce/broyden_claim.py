@@ -201,7 +201,7 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             "gives whether |e| decreases at the next frame.")
     else:
         res.notes.append("The runs use ideal features (pixel noise on the corners) in both modes.")
-    if figures is not None:
+    if figures is not None and mode == "ideal":  # the sweep is the same in both modes
         res.figures.append(_figure(grid, fixed, figures / f"claim{NUMBER}-{SLUG}"
                                    f"{'' if mode == 'ideal' else '-' + mode}.png"))
     return res

@@ -250,9 +250,10 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         all(a.decomposition_residual < 1e-9 for a in out.values()),
         f"worst {max(a.decomposition_residual for a in out.values()):.1e}",
     )
+    angle_tol = 0.01 if mode == "ideal" else 0.1  # rendered: the detector's corner noise
     res.check(
-        "no defect: with the true intrinsics the decomposition's angle is the true one (0.01 deg)",
-        abs(exact.estimated_angles[0] - exact.true_angle) < 0.01,
+        f"no defect: with the true intrinsics the decomposition's angle is the true one ({angle_tol:g} deg)",
+        abs(exact.estimated_angles[0] - exact.true_angle) < angle_tol,
         f"{exact.estimated_angles[0]:.5g} vs {exact.true_angle:.5g}",
     )
     res.check(
@@ -320,4 +321,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             "Table 1 has 106.9 and 106.0 deg; the extracted text gives no numbers for its coarse and bad "
             "calibrations (vsp's factors are its own), so that closeness cannot be recomputed here."
         )
+    if mode != "ideal":
+        res.notes.append(
+            "The three calibrations use the corners the detector finds in the rendered initial and desired frames; "
+            "the t = 0 rows have no rendered scene (the camera rotated about its centre) and use projected corners.")
     return res

@@ -2,8 +2,8 @@
 
 The report groups claims by their module's ``SUMMARY_SECTION``; each claim states its verdicts (the seed's
 statement, vsp's number, the check, one of reproduced / partly / contradicts / not reproduced) through
-:func:`add_verdict`, which uses :meth:`ClaimResult.verdict` where the result type has it and otherwise keeps the
-rows in ``ClaimResult.data["verdicts"]``.
+:func:`add_verdict`, which writes each as a note of the claim's section and uses :meth:`ClaimResult.verdict` (a
+summary row) where the result type has it, else keeps the rows in ``ClaimResult.data["verdicts"]``.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ def add_verdict(res: ClaimResult, seed: str, measured: str, check: str, verdict:
     """Append one summary row to ``res`` (ValueError for a verdict not in :data:`VERDICTS`)."""
     if verdict not in VERDICTS:
         raise ValueError(f"verdict must be one of {', '.join(VERDICTS)}, got {verdict!r}")
+    res.notes.append(f"Verdict: **{verdict}**. The seed: {seed}. vsp: {measured}. Check: {check}.")
     method = getattr(res, "verdict", None)
     if callable(method):
         method(seed, measured, check, verdict)

@@ -168,7 +168,7 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         "final accuracy.")
     if mode != "ideal":
         res.notes.append("The noise is a pixel noise on the corners; the runs use ideal features in both modes.")
-    if figures is not None and len(levels) > 1:
+    if figures is not None and mode == "ideal" and len(levels) > 1:  # the same runs in both modes
         res.figures.append(_figure(table, levels, figures / f"claim{NUMBER}-{SLUG}"
                                    f"{'' if mode == 'ideal' else '-' + mode}.png"))
     return res

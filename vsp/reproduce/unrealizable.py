@@ -226,6 +226,11 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             f"L^T e vanishes to {at_eq.gradient_cosine:.1e} and the residual of {at_eq.error_px:.2g} px is a vector of "
             "Ker L^T. The smallest Hessian eigenvalue sets how little some screws raise the error: a strict but "
             "shallow minimum (the sampled screws' smallest increase grows as h^2).")
+    if mode != "ideal":
+        res.notes.append(
+            f"The rendered run stops where the *measured* error (detector noise on the corners) is in the kernel of "
+            f"the law's L^T; the true error there still has {at_end.range_fraction:.2g} of its norm in the range of "
+            "L, and the exact equilibrium (refined on the true geometry) is the ideal one.")
     if figures is not None:
         res.figures.append(_figure(field, eq, screws, e2, figures / f"claim{NUMBER}-{SLUG}"
                                    f"{'' if mode == 'ideal' else '-' + mode}.png"))
