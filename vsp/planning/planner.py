@@ -237,7 +237,7 @@ class PlannerSettings:
         A step is shortened while the force at its end turns by more than this from its direction.
     repulsive:
         False: the ablation of seed 002's Fig. 4c, the attractive force alone (F = -alpha Y, a straight path in Y)
-        and no barrier: planned points may leave the image (the initial and desired images are still checked).
+        and no barrier: planned points may leave the image (the desired image is still checked against the margin).
     """
 
     alpha: float = 100.0
