@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, register_law, servo_command
+from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, servo_command
 from vsp.control.ibvs import IBVSPoints
 from vsp.features.observation import Observation
 from vsp.features.partial_pose import DegenerateGeometry
@@ -115,8 +115,8 @@ class BroydenIBVS(ControlLaw):
         return cmd
 
 
-@register_law("ibvs-broyden")
-def _make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> ControlLaw:
+    """The law of a scenario with ``law = "ibvs-broyden"`` (:mod:`vsp.control.registry`)."""
     b = scenario.broyden
     return BroydenIBVS(goal, ServoSettings.from_scenario(scenario), alpha=b.alpha, min_motion=b.min_motion,
                        interaction=scenario.interaction, depth=scenario.depth)

@@ -97,11 +97,17 @@ class SweepPoint:
         return self.max_distance_m / self.predicted_m
 
 
+def target_distances(cMo: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """(n,) distance from the camera to the target's centroid for each pose ``cMo`` (n, 4, 4), m."""
+    c = scenario.target.model.centroid
+    return np.linalg.norm(cMo[:, :3, :3] @ c + cMo[:, :3, 3], axis=1)
+
+
 def sweep_point(base: Scenario, angle_deg: float, rate_hz: float) -> SweepPoint:
     """Run ``base`` at ``angle_deg`` and ``rate_hz`` (ideal features, safety lifted) and measure the retreat."""
     s = at_angle(base, angle_deg, rate_hz)
     run: TracedRun = trace_run(s, label=f"{angle_deg:g} deg, {rate_hz:g} Hz")
-    d = run.target_distance
+    d = target_distances(run.cMo, base)
     z_star = float(np.linalg.norm(base.pose.desired.cMo[:3, 3]))
     cond = run.summary.condition_number_max
     wz = float(np.abs(run.velocity[:, 5]).max()) if len(run.velocity) else math.nan

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsp.atlas.runner import teach_goal
-from vsp.control.base import make_law
+from vsp.control.registry import make_law
 from vsp.features.observation import Observation
 from vsp.features.points import point_interaction_matrix, project_points
 from vsp.geometry import exp_se3, inverse, pose_error

@@ -36,7 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vsp.atlas.runner import teach_goal
-from vsp.control.base import ControlLaw, Goal, make_law
+from vsp.control.base import ControlLaw, Goal
+from vsp.control.registry import make_law
 from vsp.features.homography import HomographyDecomposition
 from vsp.features.observation import Observation
 from vsp.features.points import project_points

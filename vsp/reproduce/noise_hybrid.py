@@ -88,10 +88,10 @@ def spread(reference: TracedRun, noisy: list[TracedRun]) -> Spread:
     """The scatter of ``noisy`` runs around the noise-free ``reference``."""
     desired = reference.scenario.pose.desired.cMo
     finals = np.array([pose_error(r.cMo[-1], desired) for r in noisy])
-    ref = reference.camera_positions
+    ref = reference.wMc[:, :3, 3]  # camera centres, world = initial camera frame
     dist = []
     for r in noisy:
-        p = r.camera_positions
+        p = r.wMc[:, :3, 3]
         n = min(len(p), len(ref))
         d = np.full(len(ref), np.nan)
         d[:n] = np.linalg.norm(p[:n] - ref[:n], axis=1)
