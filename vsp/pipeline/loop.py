@@ -24,6 +24,7 @@ from vsp.pipeline.step import ServoStep, StepResult
 from vsp.pipeline.summary import RunSummary, percentiles
 from vsp.pipeline.tap import RecordingTap, chunk_size
 from vsp.recorder import Recorder
+from vsp.recorder.mcap_recorder import Sink
 from vsp.robot.base import Robot
 from vsp.scenario import Scenario
 from vsp.source.base import FrameClock, FrameSource
@@ -156,15 +157,19 @@ class ServoLoop:
 
 
 def run_scenario(
-    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, **loop_options: Any
+    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, sink: Sink | None = None,
+    **loop_options: Any
 ) -> RunSummary:
     """Run ``scenario`` on the simulated camera and robot, recording to ``out`` (an MCAP path) when given.
 
     ``realtime``: pace the synthetic camera by the wall clock at ``camera.rate_hz`` (default: batch, as fast as
-    possible, deterministic). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
+    possible, deterministic). ``sink``: also gets every recorded message (:mod:`vsp.recorder.sink`, e.g. the live
+    view). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
     file) whatever ends the run.
     """
     recorder = Recorder(out, chunk_size=chunk_size(scenario)) if out is not None else None
+    if recorder is not None and sink is not None:
+        recorder.sinks.append(sink)
     try:
         return ServoLoop(scenario, recorder, realtime=realtime, **loop_options).run()
     finally:
