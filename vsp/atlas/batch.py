@@ -30,6 +30,7 @@ from vsp.control.base import ControlLaw, Goal
 from vsp.control.task import BatchCommand, BatchedLaw, empty_command
 from vsp.features.observation import BatchObservation, Observation
 from vsp.geometry import move_target, pose_error
+from vsp.robot.actuation import actuation_matrix
 from vsp.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -155,6 +156,8 @@ def run_batch(
     max_iterations = s0.max_iterations
     centroid_o = points.mean(axis=0)
     patience = int(local_minimum_patience)
+    # errors in the robot Jacobian (errors.robot_*): the screw the robot executes, shared by the batch's runs
+    actuation = actuation_matrix(s0.errors.robot_rotation_deg, s0.errors.robot_scale)
     law0 = make_law(s0, goal)
     batch_law = law0 if isinstance(law0, BatchedLaw) and law0.batchable else None
     batched = batch_law is not None
@@ -269,7 +272,7 @@ def run_batch(
                 done[go] = singular | converged | local_min | not_finite
                 move = go[~done[go]]
                 if len(move):
-                    v_move = v[~done[go]]
+                    v_move = v[~done[go]] if actuation is None else v[~done[go]] @ actuation.T
                     state.cMo[move], M = move_target(state.cMo[move], v_move, dt)
                     state.path[move] += np.sqrt(np.einsum("ij,ij->i", M[:, :3, 3], M[:, :3, 3]))
                     tm = state.cMo[move, :3, 3]
