@@ -159,13 +159,16 @@ class SafetySection:
 
     ``max_condition_number``: an interaction matrix worse conditioned stops the run ("singular");
     ``max_target_distance_m``: a target farther than this stops the run ("diverged");
-    ``max_linear_velocity``, ``max_angular_velocity``: saturation of the command (m/s, rad/s; 0 = none).
+    ``max_linear_velocity``, ``max_angular_velocity``: saturation of the command (m/s, rad/s; 0 = none);
+    ``watchdog_periods``: a robot that receives no fresh command for this many frame periods commands zero velocity
+    (the simulated world's watchdog in real time, and what a driver of a real arm should do).
     """
 
     max_condition_number: float = field(default=1e6, metadata=positive())
     max_target_distance_m: float = field(default=10.0, metadata=positive())
     max_linear_velocity: float = field(default=0.0, metadata=non_negative())
     max_angular_velocity: float = field(default=0.0, metadata=non_negative())
+    watchdog_periods: int = field(default=3, metadata=_range(1, 1000))
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,10 @@ class Frame:
         ``time.perf_counter()`` seconds at which the frame was captured (its exposure as the pacing clock
         schedules it, or when a live camera delivered it); the end-to-end latency is measured from here. None when
         the source does not know (the loop then uses the time it asked for the frame).
+    available_wall:
+        ``time.perf_counter()`` seconds at which the frame became available to the controller (a frame ring: when
+        the producer published it); the latency's first part (the camera's own delay) is capture to available.
+        None: when the source returned it.
     """
 
     index: int
@@ -35,3 +39,4 @@ class Frame:
     image: NDArray[np.uint8] | None
     cMo_true: NDArray[np.float64] | None = None
     capture_wall: float | None = None
+    available_wall: float | None = None

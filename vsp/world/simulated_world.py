@@ -1,0 +1,287 @@
+"""The simulated world: the simulated robot and the synthetic camera it carries, as a robot cell runs them.
+
+:class:`World` is the cell's loop. It integrates the newest velocity command of the
+:class:`~vsp.ipc.mailbox.CommandMailbox` (applied from the moment it is read, polled at least every millisecond),
+renders frame ``j`` at its capture time ``t0 + j / rate`` and publishes it into the
+:class:`~vsp.ipc.ring.FrameRing` with its capture time and its ground-truth pose; a frame whose time passed while
+the world could not run (a stalled machine) is never rendered: the consumer sees the gap in the frame indices, as
+with a camera. It holds a watchdog: no fresh command for ``watchdog_periods`` frame periods and the robot is
+commanded zero velocity until the next fresh command. It ends when the controller asks (``stop`` in the mailbox),
+when its parent process is gone (the robot stopped first), or after ``max_frames``.
+
+``lockstep`` (batch): frame ``j + 1`` is rendered after the command answering frame ``j`` was applied for exactly
+one period, as the in-process batch loop does (deterministic, no clock, no watchdog).
+
+The same code runs in-process for tests (a simulated clock and sleep) and as its own process
+(:func:`run_world`, started by :class:`~vsp.world.process.WorldProcess`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import os
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from vsp.ipc.mailbox import CommandMailbox
+from vsp.ipc.ring import RUNNING, STARTING, STOPPED, FrameRing, RingSpec
+from vsp.ipc.shm import Signal
+from vsp.robot.simulated import SimulatedRobot
+from vsp.scenario import Scenario, scenario_from_dict
+from vsp.source.synthetic import SyntheticCamera
+
+log = logging.getLogger(__name__)
+
+_POLL_S = 1e-3  # the mailbox is read at least this often while waiting for the next frame
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldConfig:
+    """Everything the world process needs (picklable).
+
+    Attributes
+    ----------
+    scenario:
+        The scenario as plain data (:meth:`Scenario.to_dict`).
+    ring, mailbox, frame_signal, command_signal:
+        Names of the shared frame ring, the command mailbox, the semaphore the world posts after each frame and
+        the one the controller posts after each command (lockstep).
+    supersample:
+        Samples per pixel and axis of the synthetic camera.
+    lockstep:
+        Batch: render the next frame only after the command answering the last one.
+    t0:
+        ``time.perf_counter()`` time of frame 0's capture (paced); nan: when the world starts.
+    parent_pid:
+        The controller's process: when it is gone, the world stops the robot and ends.
+    max_frames:
+        End after this many frames (None: when told).
+    """
+
+    scenario: dict[str, Any]
+    ring: RingSpec
+    mailbox: str
+    frame_signal: str
+    command_signal: str
+    supersample: int = 4
+    lockstep: bool = False
+    t0: float = math.nan
+    parent_pid: int = 0
+    max_frames: int | None = None
+
+
+def make_camera(scenario: Scenario, supersample: int) -> SyntheticCamera | None:
+    """The scenario's synthetic camera (None for ideal features: no image)."""
+    if scenario.features != "rendered":
+        return None
+    return SyntheticCamera(
+        scenario.camera.intrinsics, scenario.target.model, supersample=supersample,
+        image_noise_std=scenario.errors.image_noise_std, blur_sigma=scenario.errors.blur_sigma,
+        seed=scenario.errors.seed + 1,
+    )
+
+
+class World:
+    """The cell's loop (see the module docstring).
+
+    Parameters
+    ----------
+    scenario, ring, mailbox:
+        The run, where frames go, where commands come from.
+    frame_signal, command_signal:
+        Posted after each frame; waited for after each frame in lockstep (None: poll).
+    camera:
+        The renderer (None: frames without an image, for ideal features).
+    lockstep, t0, parent_pid, max_frames:
+        As in :class:`WorldConfig`.
+    clock, sleep:
+        Time source and sleep (tests pass a simulated clock).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        ring: FrameRing,
+        mailbox: CommandMailbox,
+        camera: SyntheticCamera | None,
+        *,
+        frame_signal: Signal | None = None,
+        command_signal: Signal | None = None,
+        lockstep: bool = False,
+        t0: float = math.nan,
+        parent_pid: int = 0,
+        max_frames: int | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.scenario = scenario
+        self.ring, self.mailbox, self.camera = ring, mailbox, camera
+        self.frame_signal, self.command_signal = frame_signal, command_signal
+        self.rate_hz = scenario.camera.rate_hz
+        self.period = 1.0 / self.rate_hz
+        self.watchdog_s = scenario.safety.watchdog_periods * self.period
+        self.lockstep = lockstep
+        self.t0 = t0
+        self.parent_pid = parent_pid
+        self.max_frames = max_frames
+        self.clock, self.sleep = clock, sleep
+        self.robot = SimulatedRobot(scenario.pose.initial.cMo)
+        self.velocity = np.zeros(6)  # the command being executed
+        self.applied = 0  # count of the last command read
+        self.last_fresh: float = math.nan  # clock time the last fresh command was read
+        self.watchdog_trips = 0
+        self.watchdog_engaged = False
+        self.frames = 0
+        self.skipped = 0  # frame times that passed while the world could not run (never rendered)
+        self.stop_reason = ""
+
+    # -- commands --------------------------------------------------------------------------------------------------
+    def _sim_time(self, now: float) -> float:
+        return max(self.robot.time, now - self.t0)
+
+    def poll(self, now: float) -> bool:
+        """Read the mailbox and run the watchdog; False when the world must end (asked to, or orphaned)."""
+        count = self.mailbox.command_count()
+        if count != self.applied:
+            cmd = self.mailbox.command()
+            self.robot.advance_to(self._sim_time(now))  # the previous command ran until now
+            self.applied = cmd.count
+            self.last_fresh = now
+            if cmd.stop:
+                self._set_velocity(np.zeros(6))
+                self.stop_reason = "the controller ended the run"
+                return False
+            self._set_velocity(cmd.velocity)
+            self.watchdog_engaged = False
+        elif (
+            not self.watchdog_engaged and math.isfinite(self.last_fresh) and now - self.last_fresh > self.watchdog_s
+        ):
+            self.robot.advance_to(self._sim_time(now))
+            self._set_velocity(np.zeros(6))
+            self.watchdog_engaged = True
+            self.watchdog_trips += 1
+            log.warning(
+                "world: no fresh command for %.1f ms (%d periods): robot commanded to zero velocity",
+                (now - self.last_fresh) * 1e3, self.scenario.safety.watchdog_periods,
+            )
+        if self.parent_pid and os.getppid() != self.parent_pid:
+            self.robot.advance_to(self._sim_time(now))
+            self._set_velocity(np.zeros(6))
+            self.stop_reason = "the controller process is gone"
+            return False
+        return True
+
+    def _set_velocity(self, v: np.ndarray) -> None:
+        self.velocity = np.array(v, dtype=float)
+        self.robot.send_velocity(self.velocity, 0.0)  # held from now on
+        self._publish_state()
+
+    def _publish_state(self) -> None:
+        self.mailbox.publish_state(
+            self.applied, self.velocity, self.watchdog_trips, self.watchdog_engaged, self.robot.time,
+            self.robot.target_pose(), self.robot.wMc, self.robot.path_length_m,
+        )
+
+    # -- frames ----------------------------------------------------------------------------------------------------
+    def _render(self, index: int, capture: float) -> None:
+        t = index * self.period
+        self.robot.advance_to(t)
+        cMo = self.robot.target_pose()
+        k = self.ring.begin_write()
+        if k is None:  # every slot held: the recorder is a whole ring behind (the controller ends such a run)
+            self.skipped += 1
+            return
+        if self.camera is not None:
+            np.copyto(self.ring.pixels(k), self.camera.render(cMo))
+        self.ring.publish(k, index, t, capture, cMo, self.robot.wMc)
+        self.frames += 1
+        self._publish_state()
+        if self.frame_signal is not None:
+            self.frame_signal.post()
+
+    def run(self) -> str:
+        """Run until told to stop; returns why it stopped."""
+        if not math.isfinite(self.t0):
+            self.t0 = self.clock()
+        self.ring.set_producer(RUNNING, self.rate_hz, self.t0)
+        self._publish_state()
+        try:
+            if self.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_paced()
+        finally:
+            self.robot.stop()
+            self.velocity = np.zeros(6)
+            self._publish_state()
+            self.ring.end_of_stream()
+            self.ring.set_producer(STOPPED)
+            if self.frame_signal is not None:
+                self.frame_signal.post()  # wake a waiting consumer: it sees the end
+        return self.stop_reason
+
+    def _run_paced(self) -> None:
+        index = 0
+        while self.max_frames is None or self.frames + self.skipped < self.max_frames:
+            due = self.t0 + index * self.period
+            now = self.clock()
+            while now < due:
+                if not self.poll(now):
+                    return
+                self.sleep(min(due - now, _POLL_S))
+                now = self.clock()
+            if not self.poll(now):
+                return
+            newest = int(math.floor((now - self.t0) * self.rate_hz + 1e-9))
+            if newest > index:  # woke late: the frames in between were never exposed
+                self.skipped += newest - index
+                index = newest
+                due = self.t0 + index * self.period
+            self._render(index, due)
+            self.ring.heartbeat()
+            index += 1
+        self.stop_reason = f"{self.max_frames} frames"
+
+    def _run_lockstep(self) -> None:
+        index = 0
+        while self.max_frames is None or self.frames < self.max_frames:
+            self._render(index, self.clock())
+            while True:  # wait for the command answering this frame
+                if self.command_signal is not None:
+                    self.command_signal.wait(0.1)
+                else:
+                    self.sleep(1e-4)
+                if self.parent_pid and os.getppid() != self.parent_pid:
+                    self.stop_reason = "the controller process is gone"
+                    return
+                if self.mailbox.command_count() != self.applied:
+                    break
+            cmd = self.mailbox.command()
+            self.applied = cmd.count
+            if cmd.stop:
+                self.stop_reason = "the controller ended the run"
+                return
+            self.robot.send_velocity(cmd.velocity, self.period)  # zero-order hold for one period, as in-process
+            self.velocity = cmd.velocity
+            index += 1
+        self.stop_reason = f"{self.max_frames} frames"
+
+
+def run_world(config: WorldConfig) -> None:
+    """Entry point of the world process."""
+    scenario = scenario_from_dict(config.scenario)
+    ring = FrameRing.attach(config.ring)
+    mailbox = CommandMailbox.attach(config.mailbox)
+    frame_signal, command_signal = Signal(config.frame_signal), Signal(config.command_signal)
+    ring.set_producer(STARTING)
+    camera = make_camera(scenario, config.supersample)
+    world = World(
+        scenario, ring, mailbox, camera, frame_signal=frame_signal, command_signal=command_signal,
+        lockstep=config.lockstep, t0=config.t0, parent_pid=config.parent_pid, max_frames=config.max_frames,
+    )
+    reason = world.run()
+    log.info("world: stopped (%s) after %d frames, %d skipped", reason, world.frames, world.skipped)
