@@ -108,12 +108,16 @@ class FrameRing:
         self._hi = block.array(np.int64, (_HEADER_BYTES // 16,), 0)
         self._hf = block.array(np.float64, (_HEADER_BYTES // 16,), _HEADER_BYTES // 2)
         offset = _HEADER_BYTES
-        for name in _INT_FIELDS:
-            setattr(self, "_" + name, block.array(np.int64, (n,), offset))
+        ints = []
+        for _ in _INT_FIELDS:
+            ints.append(block.array(np.int64, (n,), offset))
             offset += 8 * n
-        for name in _FLOAT_FIELDS:
-            setattr(self, "_" + name, block.array(np.float64, (n,), offset))
+        self._seq, self._gen, self._index, self._has_pose, self._claimed, self._released_c, self._released_r = ints
+        floats = []
+        for _ in _FLOAT_FIELDS:
+            floats.append(block.array(np.float64, (n,), offset))
             offset += 8 * n
+        self._t, self._capture_wall, self._available_wall = floats
         self._cMo = block.array(np.float64, (n, 4, 4), offset)
         offset += 128 * n
         self._wMc = block.array(np.float64, (n, 4, 4), offset)
@@ -162,8 +166,9 @@ class FrameRing:
         self.block.unlink()
 
     def close(self) -> None:
+        """Unmap (this process's views go first)."""
         for name in (*_INT_FIELDS, *_FLOAT_FIELDS, "cMo", "wMc", "pixels", "hi", "hf"):
-            setattr(self, "_" + name, None)
+            self.__dict__.pop("_" + name, None)
         self.block.close()
 
     # -- producer --------------------------------------------------------------------------------------------------

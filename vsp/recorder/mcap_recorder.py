@@ -11,7 +11,7 @@ import json
 import logging
 import math
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Callable
 
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
@@ -112,6 +112,36 @@ def _quaternion(R: np.ndarray) -> tuple[float, float, float, float]:
     return x / n, y / n, z / n, w / n
 
 
+_Style = tuple[tuple[float, float, float, float], float]
+_MEASURED_STYLE: _Style = ((0.1, 0.9, 0.2, 1.0), 6.0)
+_DESIRED_STYLE: _Style = ((0.95, 0.15, 0.1, 1.0), 6.0)
+_PLANNED_STYLE: _Style = ((0.2, 0.4, 1.0, 0.8), 1.5)
+
+
+def _timestamp_field(t_ns: int) -> bytes:
+    """``timestamp`` as field 1 of a message (its tag, its length, the google.protobuf.Timestamp)."""
+    msg = PointsAnnotation()
+    msg.timestamp.FromNanoseconds(t_ns)
+    return msg.SerializeToString()
+
+
+def _points_body(points: np.ndarray, kind: int, style: _Style) -> bytes:
+    """A PointsAnnotation without its timestamp (fields 2 onwards)."""
+    rgba, size = style
+    a = PointsAnnotation()
+    a.type = kind  # type: ignore[assignment]
+    a.thickness = size
+    a.outline_color.r, a.outline_color.g, a.outline_color.b, a.outline_color.a = rgba
+    for u, v in np.asarray(points, dtype=float).reshape(-1, 2):
+        p = a.points.add()
+        p.x, p.y = float(u), float(v)
+    return a.SerializeToString()
+
+
+#: A sink receives every message the recorder writes: (topic, schema name, message encoding, data, log_time ns).
+Sink = Callable[[str, str, str, bytes, int], None]
+
+
 class Recorder:
     """Writes one run into an MCAP file.
 
@@ -146,6 +176,10 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self.closed = False
         self._calibration_cache: tuple[CameraIntrinsics, bytes] | None = None
+        self._annotation_cache: dict[str, tuple[bytes, list[bytes]]] = {}
+        #: Called with every message written, after it is in the file (a live view's tap; see docs/realtime.md).
+        #: A sink that raises is removed (logged): a viewer never stops a recording.
+        self.sinks: list[Sink] = []
 
     # -- channels --------------------------------------------------------------------------------------------------
     def _channel(self, topic: str) -> int:
@@ -186,10 +220,29 @@ class Recorder:
         self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
         self._sequence[topic] = seq + 1
         self.counts[topic] = self.counts.get(topic, 0) + 1
+        if self.sinks:
+            schema, encoding = self.schema_of(topic)
+            for sink in list(self.sinks):
+                try:
+                    sink(topic, schema, encoding, data, t_ns)
+                except Exception as e:
+                    log.error("recording sink %r failed, removed: %s", sink, e)
+                    self.sinks.remove(sink)
+
+    @staticmethod
+    def schema_of(topic: str) -> tuple[str, str]:
+        """(schema name, message encoding) of a topic, e.g. ``("vsp.Command", "json")``."""
+        if topic in _JSON_TOPICS:
+            return _JSON_TOPICS[topic], "json"
+        return _PROTO_TOPICS[topic].DESCRIPTOR.full_name, "protobuf"
 
     def write_json(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
         """A vsp JSON message (validated by ``vsp check`` against its schema)."""
         self._write(topic, t_ns, json.dumps(message, allow_nan=False, separators=(",", ":")).encode())
+
+    def write_raw_json(self, topic: str, t_ns: int, text: str) -> None:
+        """A vsp JSON message already serialized (compact, finite: what :meth:`write_json` writes)."""
+        self._write(topic, t_ns, text.encode())
 
     def write_proto(self, topic: str, t_ns: int, message: Message) -> None:
         self._write(topic, t_ns, message.SerializeToString())
@@ -238,27 +291,33 @@ class Recorder:
         desired: np.ndarray | None,
         planned: list[np.ndarray] | None = None,
     ) -> None:
-        """Detected corners (green points), desired features (red points) and planned paths (blue lines)."""
-        msg = ImageAnnotations()
-        msg.timestamp.FromNanoseconds(t_ns)
+        """Detected corners (green points), desired features (red points) and planned paths (blue lines).
 
-        def add(points: np.ndarray, kind: int, rgba: tuple[float, float, float, float], size: float) -> None:
-            a = msg.points.add()
-            a.timestamp.FromNanoseconds(t_ns)
-            a.type = kind
-            a.thickness = size
-            a.outline_color.r, a.outline_color.g, a.outline_color.b, a.outline_color.a = rgba
-            for u, v in np.asarray(points, dtype=float).reshape(-1, 2):
-                p = a.points.add()
-                p.x, p.y = float(u), float(v)
-
+        A ``foxglove.ImageAnnotations`` serializes as its ``points`` entries (field 2) then its timestamp (field 5),
+        and each ``PointsAnnotation`` as its timestamp (field 1) then the rest: the rest of the desired points and of
+        the planned paths, the same every frame, is serialized once and reused (the bytes are those protobuf writes).
+        """
+        stamp = _timestamp_field(t_ns)
+        parts = []
         if measured is not None and len(measured):
-            add(measured, PointsAnnotation.POINTS, (0.1, 0.9, 0.2, 1.0), 6.0)
+            parts.append(_points_body(measured, PointsAnnotation.POINTS, _MEASURED_STYLE))
         if desired is not None and len(desired):
-            add(desired, PointsAnnotation.POINTS, (0.95, 0.15, 0.1, 1.0), 6.0)
-        for path in planned or []:
-            add(path, PointsAnnotation.LINE_STRIP, (0.2, 0.4, 1.0, 0.8), 1.5)
-        self.write_proto(topics.ANNOTATIONS, t_ns, msg)
+            parts.extend(self._cached_bodies("desired", [desired], PointsAnnotation.POINTS, _DESIRED_STYLE))
+        if planned:
+            parts.extend(self._cached_bodies("planned", planned, PointsAnnotation.LINE_STRIP, _PLANNED_STYLE))
+        out = []
+        for body in parts:
+            out += [b"\x12", _varint(len(stamp) + len(body)), stamp, body]
+        out += [b"\x2a", stamp[1:]]  # ImageAnnotations.timestamp is field 5: the same Time message, another tag
+        self._write(topics.ANNOTATIONS, t_ns, b"".join(out))
+
+    def _cached_bodies(self, kind: str, arrays: list[np.ndarray], shape: int, style: _Style) -> list[bytes]:
+        key = b"|".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in arrays)
+        cached = self._annotation_cache.get(kind)
+        if cached is None or cached[0] != key:
+            cached = (key, [_points_body(a, shape, style) for a in arrays])
+            self._annotation_cache[kind] = cached
+        return cached[1]
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         """An MCAP metadata record (string keys and values)."""

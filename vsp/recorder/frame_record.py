@@ -1,0 +1,186 @@
+"""One processed frame as plain data, and the messages the recording holds for it.
+
+The controller hands a :class:`FrameRecord` (small: features, command, timings; no pixels) to whoever records:
+the recording thread in-process, or the recorder process (:mod:`vsp.recorder.process`), which reads the pixels from
+the frame ring. :func:`frame_messages` writes the frame's messages through the :class:`~vsp.recorder.Recorder`, in
+the order and with the content the recording has always had (see docs/recording.md); everything that is the same
+every frame (the calibration, the desired features, the planned paths) is encoded once per run
+(:class:`RunConstants`), and the estimated target pose of ``/tf/target_estimated`` is computed here, off the
+control path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vsp.camera import CameraIntrinsics
+from vsp.features.observation import Observation
+from vsp.recorder import topics
+from vsp.recorder.mcap_recorder import Recorder
+from vsp.scenario import OcclusionSection
+from vsp.target import TargetModel
+
+log = logging.getLogger(__name__)
+
+
+def finite_or_none(x: Any) -> Any:
+    """JSON-ready copy: non-finite floats become None (JSON has no nan/inf)."""
+    if isinstance(x, dict):
+        return {k: finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [finite_or_none(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _nan_to_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+@dataclasses.dataclass
+class RunConstants:
+    """What every frame's messages share, set once per run (picklable).
+
+    Attributes
+    ----------
+    camera:
+        The true intrinsics (the calibration message).
+    intrinsics:
+        The controller's intrinsics (the estimated pose of ``/tf/target_estimated``).
+    target:
+        The target model.
+    uv_star:
+        The desired pixels.
+    law:
+        The law's name.
+    occlusion:
+        The scenario's ``[occlusion]`` section: the recorder paints the same occluders on the frames it reads from
+        the world's ring as the controller saw (None: nothing to paint, or the frames come already painted).
+    """
+
+    camera: CameraIntrinsics
+    intrinsics: CameraIntrinsics
+    target: TargetModel
+    uv_star: NDArray[np.float64]
+    law: str
+    occlusion: OcclusionSection | None = None
+
+    def __post_init__(self) -> None:
+        self._uv_star_json = json.dumps(self.uv_star.tolist(), separators=(",", ":"))
+
+
+@dataclasses.dataclass
+class FrameRecord:
+    """One processed frame, as the recorder needs it (no pixels: those come from the frame or the ring).
+
+    ``planned`` is the planned law's image paths when they changed since the previous record (None: unchanged or
+    none; the recorder keeps the last ones); ``timing`` is the ``/vsp/timing`` message without the recorder's own
+    fields (``writer_lag_ms``, ``writer_ms``), which the recorder adds.
+    """
+
+    t_ns: int
+    frame: int
+    t: float
+    wMc: NDArray[np.float64] | None
+    cMo_true: NDArray[np.float64] | None
+    indices: NDArray[np.int64]
+    uv: NDArray[np.float64]
+    tag_ids: list[int]
+    tracker_path: str
+    error: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    status: str
+    condition_number: float
+    error_px: float
+    plan: dict[str, Any] | None
+    tracking: dict[str, Any] | None
+    timing: dict[str, Any]
+    planned: list[NDArray[np.float64]] | None = None
+    planned_changed: bool = False
+
+
+class FrameWriter:
+    """Writes the messages of each :class:`FrameRecord` of one run (keeps the run's constants and the planned
+    paths between frames)."""
+
+    def __init__(self, rec: Recorder, constants: RunConstants) -> None:
+        self.rec = rec
+        self.c = constants
+        self._planned: list[NDArray[np.float64]] | None = None
+
+    def messages(self, r: FrameRecord, image: NDArray[np.uint8] | None) -> Iterator[None]:
+        """Write the frame's messages, yielding between groups (a cooperative writer may pause there)."""
+        rec, c, t_ns = self.rec, self.c, r.t_ns
+        if r.planned_changed:
+            self._planned = r.planned
+        if image is not None:
+            rec.image(t_ns, image)
+            yield
+        rec.calibration(t_ns, c.camera)
+        rec.annotations(t_ns, r.uv, c.uv_star, self._planned)
+        yield
+        if r.wMc is not None:
+            rec.transform(topics.TF_CAMERA, t_ns, topics.FRAME_WORLD, topics.FRAME_CAMERA, r.wMc)
+        if r.cMo_true is not None:
+            rec.transform(topics.TF_TARGET, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET, r.cMo_true)
+        if len(r.indices) >= 4:
+            try:
+                cMo_est = Observation(r.indices, r.uv, c.intrinsics, c.target).pose()
+            except Exception as e:  # a degenerate view: no estimate this frame
+                log.debug("frame %d: no pose estimate (%s)", r.frame, e)
+            else:
+                rec.transform(
+                    topics.TF_TARGET_ESTIMATED, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET_ESTIMATED, cMo_est
+                )
+        yield
+        head = json.dumps(
+            {"frame": r.frame, "t": r.t, "indices": r.indices.tolist(), "tag_ids": r.tag_ids, "uv": r.uv.tolist()},
+            allow_nan=False, separators=(",", ":"),
+        )
+        tail = json.dumps(r.tracker_path, allow_nan=False)
+        # The same bytes as json.dumps of the whole dict, with the desired features encoded once per run.
+        rec.write_raw_json(topics.FEATURES, t_ns, f'{head[:-1]},"uv_star":{c._uv_star_json},"tracker_path":{tail}}}')
+        yield
+        rec.write_json(
+            topics.ERROR,
+            t_ns,
+            {
+                "frame": r.frame,
+                "t": r.t,
+                "error": r.error.tolist(),
+                "norm": float(np.linalg.norm(r.error)) if r.error.size else 0.0,
+                "max_px": _nan_to_none(r.error_px),
+            },
+        )
+        if r.plan is not None:
+            rec.write_json(topics.PLAN, t_ns, r.plan)
+        if r.tracking is not None:
+            rec.write_json(topics.TRACKING, t_ns, {"frame": r.frame, "t": r.t, **r.tracking})
+        rec.write_json(
+            topics.COMMAND,
+            t_ns,
+            {
+                "frame": r.frame,
+                "t": r.t,
+                "velocity": [float(x) for x in r.velocity],
+                "status": r.status,
+                "condition_number": _nan_to_none(r.condition_number),
+                "law": c.law,
+            },
+        )
+
+    def timing(self, r: FrameRecord, writer_lag_ms: float, writer_ms: float) -> None:
+        """The frame's ``/vsp/timing`` message, with how the recorder kept up."""
+        timing = dict(r.timing)
+        timing["writer_lag_ms"] = writer_lag_ms
+        timing["writer_ms"] = writer_ms
+        self.rec.write_json(topics.TIMING, r.t_ns, finite_or_none(timing))
