@@ -25,7 +25,7 @@ import time
 from array import array
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -37,6 +37,7 @@ from vsp.features.observation import Observation
 from vsp.features.points import project_points
 from vsp.geometry import pose_error
 from vsp.recorder import Recorder, topics
+from vsp.recorder.frame_record import FrameRecord, FrameWriter, RunConstants
 from vsp.recorder.writer import BackgroundWriter, RecorderError, WriterStats
 from vsp.robot.base import Robot
 from vsp.robot.null import NullRobot
@@ -60,7 +61,9 @@ class RunSummary:
     Real-time fields: ``realtime`` (paced by the wall clock) and ``target_rate_hz``; ``achieved_rate_hz`` (processed
     frames per second between the first and the last command); ``frames`` processed and ``frames_captured`` by the
     source (``dropped_frames`` = captured but not processed: the loop was still busy when a newer one came);
-    ``latency_ms`` (frame capture to command: p50, p99, max); ``stages_ms`` (per stage: p50, p99, max, mean);
+    ``latency_ms`` (frame capture to command: p50, p99, max) and its two parts, ``latency_world_ms`` (capture to
+    the frame being available to the controller: the camera's own delay, the rendering in simulation; p50, p99, max,
+    mean) and ``latency_controller_ms`` (available to command); ``stages_ms`` (per stage: p50, p99, max, mean);
     ``recorder`` (how the writer thread kept up, see :class:`~vsp.recorder.writer.WriterStats`). ``lost_frames``:
     frames processed with the target lost (zero velocity sent, see ``occlusion.lost_timeout_s``).
     """
@@ -90,8 +93,11 @@ class RunSummary:
     dropped_frames: int = 0
     lost_frames: int = 0
     latency_ms: dict[str, float | None] = field(default_factory=dict)
+    latency_world_ms: dict[str, float | None] = field(default_factory=dict)
+    latency_controller_ms: dict[str, float | None] = field(default_factory=dict)
     stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
     recorder: dict[str, Any] | None = None
+    world: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         return _finite_or_none(asdict(self))
@@ -287,7 +293,7 @@ class ServoLoop:
                 tr.decode_sharpening,
             )
         else:
-            if source is not None:
+            if source is not None and not getattr(source, "simulated", False):
                 raise ValueError('features = "ideal" needs the simulated source (it projects the true pose)')
             self.tracker = IdealTracker(
                 self.true_intrinsics, self.target, keep_out_of_view=scenario.out_of_view == "continue"
@@ -320,6 +326,8 @@ class ServoLoop:
         self.law: ControlLaw = make_law(scenario, self.goal)
         self.stats = _Stats()
         self._plan_recorded = False  # law "planned": its plan goes into the recording once
+        self._planned_key: object = None  # the plan whose image paths were last handed to the recorder
+        self._frame_writer: FrameWriter | None = None
         occlusion = Occlusion(scenario.occlusion)
         self._occlusion: Occlusion | None = None if occlusion.empty else occlusion
         self._lost_since: float | None = None  # frame time of the first frame of the current loss of the target
@@ -482,25 +490,8 @@ class ServoLoop:
         """Drive the loop: acquire (paced in real time), :meth:`process`, send to the robot, record; until the run
         ends. The robot is stopped and everything recorded so far is written, whatever ends the run (an exception
         included, re-raised after the recording is finished)."""
-        s = self.scenario
         run = _RunState(time_base_ns=time.time_ns() if getattr(self.source, "live", False) else 0)
-        writer = None
-        if self.recorder is not None:
-            rec = self.recorder
-            rec.prepare(self._recorded_topics())
-            idle = getattr(self.source, "idle", None) or getattr(getattr(self.source, "clock", None), "idle", None)
-            idle = idle if self.paced else None
-            writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle)
-            scenario_msg = {"scenario": s.to_dict(), "vsp_version": __version__}
-            meta = self._run_metadata()
-            t0_ns = run.time_base_ns
-
-            def header() -> None:
-                rec.write_json(topics.SCENARIO, t0_ns, scenario_msg)
-                rec.metadata("scenario", {"toml_json": json.dumps(s.to_dict()), "vsp_version": __version__})
-                rec.metadata("vsp", meta)
-
-            writer.submit(header)
+        writer = self._open_writer(run)
         # The writer thread runs Python too: hand the GIL back and forth every 0.5 ms rather than every 5 ms, so the
         # loop thread (waking up for a frame, or back from a native call) does not wait for the writer's slice to end.
         switch_interval = sys.getswitchinterval()
@@ -514,18 +505,49 @@ class ServoLoop:
         try:
             self._loop(run, writer)
         except BaseException as e:
-            run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
-            run.reason = f"{type(e).__name__}: {e}"
-            try:
-                self._finish(run, writer, failing=True)
-            except BaseException as e2:  # the original error matters more
-                log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
-            raise
+            ending = self._ending(e)
+            if ending is None:
+                run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
+                run.reason = f"{type(e).__name__}: {e}"
+                try:
+                    self._finish(run, writer, failing=True)
+                except BaseException as e2:  # the original error matters more
+                    log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
+                raise
+            run.status, run.reason = ending
+            log.error("run ended: %s: %s", run.status, run.reason)
         finally:
             sys.setswitchinterval(switch_interval)
             if self.paced:
                 gc.unfreeze()
         return self._finish(run, writer, failing=False)
+
+    def _open_writer(self, run: "_RunState") -> Any:
+        """The recording thread, its header (scenario, metadata) queued; None when not recording."""
+        if self.recorder is None:
+            return None
+        s = self.scenario
+        rec = self.recorder
+        rec.prepare(self._recorded_topics())
+        idle = getattr(self.source, "idle", None) or getattr(getattr(self.source, "clock", None), "idle", None)
+        idle = idle if self.paced else None
+        writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle)
+        scenario_msg = {"scenario": s.to_dict(), "vsp_version": __version__}
+        meta = self._run_metadata()
+        t0_ns = run.time_base_ns
+
+        def header() -> None:
+            rec.write_json(topics.SCENARIO, t0_ns, scenario_msg)
+            rec.metadata("scenario", {"toml_json": json.dumps(s.to_dict()), "vsp_version": __version__})
+            rec.metadata("vsp", meta)
+
+        writer.submit(header)
+        return writer
+
+    def _ending(self, e: BaseException) -> tuple[str, str] | None:
+        """The status and reason of a run that ``e`` ends cleanly (a process of the run failing), or None: ``e``
+        is an error, re-raised (the in-process loop has none of the former)."""
+        return None
 
     def _recorded_topics(self) -> list[str]:
         """The topics this run writes (registered before the first frame)."""
@@ -593,6 +615,10 @@ class ServoLoop:
             else:
                 stages["record"] = 0.0
             run.latency_ms.append(latency_ms)
+            # The two parts: the camera's own delay (capture -> available), then the controller's (-> command).
+            available = frame.available_wall if frame.available_wall is not None else t_got
+            run.latency_world_ms.append((available - capture) * 1e3)
+            run.latency_controller_ms.append((t_cmd - available) * 1e3)
             for k in STAGES:
                 run.stages_ms[k].append(stages[k])
             if step.done:
@@ -654,6 +680,8 @@ class ServoLoop:
         captured = run.last_frame.index - run.first_index + 1 if run.last_frame is not None else 0
         latency = percentiles(run.latency_ms)
         latency.pop("mean")
+        latency_world = percentiles(run.latency_world_ms)
+        latency_controller = percentiles(run.latency_controller_ms)
         return RunSummary(
             status=run.status,
             iterations=run.iterations,
@@ -680,6 +708,8 @@ class ServoLoop:
             dropped_frames=run.dropped,
             lost_frames=run.lost,
             latency_ms=latency,
+            latency_world_ms=latency_world,
+            latency_controller_ms=latency_controller,
             stages_ms={k: percentiles(v) for k, v in run.stages_ms.items()},
             recorder=writer_stats.to_json() if writer_stats is not None else None,
         )
@@ -708,6 +738,55 @@ class ServoLoop:
         d = obs.uv - self.goal.uv_star[obs.indices]
         return float(np.max(np.abs(d)))
 
+    def frame_record(
+        self,
+        t_ns: int,
+        step: StepResult,
+        wMc: np.ndarray | None,
+        dropped_before: int,
+        dropped_total: int,
+        latency_ms: float,
+        stages: dict[str, float],
+        queue_frames: int,
+    ) -> FrameRecord:
+        """The frame's :class:`~vsp.recorder.frame_record.FrameRecord`: what the recorder writes for it."""
+        frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
+        law = self.law
+        planned_fn = getattr(law, "planned_image_paths", None)
+        planned, changed = None, False
+        if callable(planned_fn):
+            # The planned paths change only when the law (re)plans: handed over then, not every frame.
+            plan_key = getattr(law, "plan", None)
+            if plan_key is not self._planned_key:
+                self._planned_key = plan_key
+                planned, changed = planned_fn(), True
+        plan_fn = getattr(law, "plan_record", None)
+        plan_msg = plan_fn() if callable(plan_fn) and not self._plan_recorded else None
+        self._plan_recorded = self._plan_recorded or plan_msg is not None
+        return FrameRecord(
+            t_ns=t_ns, frame=frame.index, t=frame.t, wMc=wMc, cMo_true=frame.cMo_true, indices=obs.indices,
+            uv=obs.uv, tag_ids=[int(i) for i in detections.ids], tracker_path=detections.path, error=cmd.error,
+            velocity=step.velocity, status=cmd.status, condition_number=cmd.condition_number, error_px=step.error_px,
+            plan=plan_msg, tracking=cmd.extras.get("tracking"), planned=planned, planned_changed=changed,
+            timing={
+                "frame": frame.index,
+                "t": frame.t,
+                "stages_ms": stages,
+                "latency_ms": latency_ms,
+                "dropped_before": dropped_before,
+                "dropped_total": dropped_total,
+                "queue_frames": queue_frames,
+            },
+        )
+
+    def run_constants(self) -> RunConstants:
+        """What every frame's messages share (the recorder encodes it once)."""
+        occlusion = self.scenario.occlusion if self._occlusion is not None else None
+        return RunConstants(
+            camera=self.true_intrinsics, intrinsics=self.intrinsics, target=self.target, uv_star=self.goal.uv_star,
+            law=self.law.name, occlusion=occlusion,
+        )
+
     def _submit_frame(
         self,
         writer: BackgroundWriter,
@@ -721,102 +800,20 @@ class ServoLoop:
     ) -> float:
         """Hand the frame's messages to the writer thread; returns the milliseconds that took (the record stage)."""
         t0 = time.perf_counter()
-        rec = self.recorder
-        assert rec is not None
-        frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
-        cam, goal, law_name = self.true_intrinsics, self.goal, self.law.name
-        velocity, error_px = step.velocity, step.error_px
-        planned_fn = getattr(self.law, "planned_image_paths", None)
-        planned = planned_fn() if callable(planned_fn) else None
-        plan_fn = getattr(self.law, "plan_record", None)
-        plan_msg = plan_fn() if callable(plan_fn) and not self._plan_recorded else None
-        self._plan_recorded = self._plan_recorded or plan_msg is not None
-        tracking = cmd.extras.get("tracking")
-        queue_frames = writer.queued_frames()
-
-        def write_frame() -> Iterator[None]:
-            # A generator: the writer may pause at each yield while the loop is busy (see BackgroundWriter).
-            if frame.image is not None:
-                rec.image(t_ns, frame.image)
-                yield
-            rec.calibration(t_ns, cam)
-            rec.annotations(t_ns, obs.uv, goal.uv_star, planned)
-            yield
-            if wMc is not None:
-                rec.transform(topics.TF_CAMERA, t_ns, topics.FRAME_WORLD, topics.FRAME_CAMERA, wMc)
-            if frame.cMo_true is not None:
-                rec.transform(topics.TF_TARGET, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET, frame.cMo_true)
-            if len(obs.indices) >= 4:
-                try:
-                    cMo_est = obs.pose()
-                except Exception as e:  # a degenerate view: no estimate this frame
-                    log.debug("frame %d: no pose estimate (%s)", frame.index, e)
-                else:
-                    rec.transform(
-                        topics.TF_TARGET_ESTIMATED, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET_ESTIMATED, cMo_est
-                    )
-            yield
-            rec.write_json(
-                topics.FEATURES,
-                t_ns,
-                {
-                    "frame": frame.index,
-                    "t": frame.t,
-                    "indices": obs.indices.tolist(),
-                    "tag_ids": [int(i) for i in detections.ids],
-                    "uv": obs.uv.tolist(),
-                    "uv_star": goal.uv_star.tolist(),
-                    "tracker_path": detections.path,
-                },
-            )
-            yield
-            rec.write_json(
-                topics.ERROR,
-                t_ns,
-                {
-                    "frame": frame.index,
-                    "t": frame.t,
-                    "error": cmd.error.tolist(),
-                    "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
-                    "max_px": _nan_to_none(error_px),
-                },
-            )
-            if plan_msg is not None:
-                rec.write_json(topics.PLAN, t_ns, plan_msg)
-            if tracking is not None:
-                rec.write_json(topics.TRACKING, t_ns, {"frame": frame.index, "t": frame.t, **tracking})
-            rec.write_json(
-                topics.COMMAND,
-                t_ns,
-                {
-                    "frame": frame.index,
-                    "t": frame.t,
-                    "velocity": [float(x) for x in velocity],
-                    "status": cmd.status,
-                    "condition_number": _nan_to_none(cmd.condition_number),
-                    "law": law_name,
-                },
-            )
-
-        nbytes = frame.image.nbytes if frame.image is not None else 0
-        writer.submit(write_frame, nbytes=nbytes, frame=True)
+        if self._frame_writer is None:
+            assert self.recorder is not None
+            self._frame_writer = FrameWriter(self.recorder, self.run_constants())
+        frame_writer = self._frame_writer
+        record = self.frame_record(
+            t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, writer.queued_frames()
+        )
+        image = step.frame.image
+        # A generator: the writer may pause at each yield while the loop is busy (see BackgroundWriter).
+        writer.submit(lambda: frame_writer.messages(record, image), nbytes=image.nbytes if image is not None else 0,
+                      frame=True)
         record_ms = (time.perf_counter() - t0) * 1e3
-        timing = {
-            "frame": frame.index,
-            "t": frame.t,
-            "stages_ms": {**stages, "record": record_ms},
-            "latency_ms": latency_ms,
-            "dropped_before": dropped_before,
-            "dropped_total": dropped_total,
-            "queue_frames": queue_frames,
-        }
-
-        def write_timing() -> None:
-            timing["writer_lag_ms"] = writer.last_lag_ms
-            timing["writer_ms"] = writer.last_job_ms
-            rec.write_json(topics.TIMING, t_ns, _finite_or_none(timing))
-
-        writer.submit(write_timing)
+        record.timing["stages_ms"] = {**stages, "record": record_ms}
+        writer.submit(lambda: frame_writer.timing(record, writer.last_lag_ms, writer.last_job_ms))
         return record_ms
 
 
@@ -838,6 +835,8 @@ class _RunState:
     t_cmd_last: float | None = None
     # Per-frame timings as packed doubles (8 bytes a value, not a float object each: long runs stay small).
     latency_ms: array = field(default_factory=lambda: array("d"))
+    latency_world_ms: array = field(default_factory=lambda: array("d"))
+    latency_controller_ms: array = field(default_factory=lambda: array("d"))
     stages_ms: dict[str, array] = field(default_factory=lambda: {k: array("d") for k in STAGES})
 
 

@@ -28,6 +28,7 @@ import math
 import multiprocessing as mp
 import os
 import pickle
+import signal
 import time
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
@@ -77,6 +78,7 @@ def _load_sink(spec: str, scenario: dict[str, Any] | None) -> Sink:
 
 def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) -> None:
     """Entry point of the recorder process: write what arrives until told to close or the controller is gone."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the controller's to handle: it closes the recording
     rings = {key: FrameRing.attach(spec) for key, spec in config.rings.items()}
     rec = Recorder(config.path, compression=config.compression, chunk_size=config.chunk_size)
     for spec in config.sinks:

@@ -77,9 +77,8 @@ class MailboxRobot:
     def target_pose(self) -> NDArray[np.float64] | None:
         return self.mailbox.state().cMo
 
-    @property
-    def wMc(self) -> NDArray[np.float64] | None:
-        return self.mailbox.state().wMc
+    #: The camera pose at each frame's capture travels with the frame (the ring slot), not through the robot.
+    wMc = None
 
     @property
     def path_length_m(self) -> float:

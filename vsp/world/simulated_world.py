@@ -22,6 +22,7 @@ import dataclasses
 import logging
 import math
 import os
+import signal
 import time
 from typing import Any, Callable
 
@@ -205,10 +206,19 @@ class World:
 
     def run(self) -> str:
         """Run until told to stop; returns why it stopped."""
+        self.ring.set_producer(RUNNING, self.rate_hz)  # ready
+        self._publish_state()
+        if not self.lockstep and self.command_signal is not None and not math.isfinite(self.t0):
+            # Paced: the camera starts when the controller is ready for its first frame (it posts once).
+            while not self.command_signal.wait(0.1):
+                if self.parent_pid and os.getppid() != self.parent_pid:
+                    self.stop_reason = "the controller process is gone"
+                    self.ring.end_of_stream()
+                    self.ring.set_producer(STOPPED)
+                    return self.stop_reason
         if not math.isfinite(self.t0):
             self.t0 = self.clock()
         self.ring.set_producer(RUNNING, self.rate_hz, self.t0)
-        self._publish_state()
         try:
             if self.lockstep:
                 self._run_lockstep()
@@ -267,12 +277,14 @@ class World:
                 return
             self.robot.send_velocity(cmd.velocity, self.period)  # zero-order hold for one period, as in-process
             self.velocity = cmd.velocity
+            self._publish_state()
             index += 1
         self.stop_reason = f"{self.max_frames} frames"
 
 
 def run_world(config: WorldConfig) -> None:
     """Entry point of the world process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the controller's to handle: it stops the world
     scenario = scenario_from_dict(config.scenario)
     ring = FrameRing.attach(config.ring)
     mailbox = CommandMailbox.attach(config.mailbox)

@@ -1,0 +1,287 @@
+"""The servo loop with the simulated world and the recorder in their own processes (see docs/realtime.md).
+
+::
+
+    world process (robot + camera)  --frame ring-->  controller (this process)  --records (pipe)-->  recorder process
+      integrate the newest command  <--mailbox---     tracker -> features -> law    pixels from the ring    MCAP file
+
+:class:`ProcessServoLoop` is a :class:`~vsp.pipeline.loop.ServoLoop` whose frame source is the world's ring
+(:class:`~vsp.source.ring.RingSource`), whose robot is the command mailbox
+(:class:`~vsp.robot.mailbox.MailboxRobot`) and whose recording goes to a
+:class:`~vsp.recorder.process.RecorderProcess`. The per-frame step, the pacing, the drop count and the recorded
+messages are the loop's own. Another frame source (a video, a camera) keeps its place; its frames are copied once
+into a recording ring for the recorder. ``world_process=False`` keeps the world in this process (batch, lock-step in
+one process) with the recorder still in its own.
+
+A process of the run failing ends the run cleanly (the robot stopped, the summary says why, exit 1 from
+``vsp run``): the world dying, or sending no frame for a while (``world_failed``); the recorder dying
+(``recorder_failed``; its file is then incomplete); the recorder a whole recording queue behind in a paced run
+(``recorder_behind``: the file is valid and holds every frame processed before).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vsp.ipc.ring import FrameRing, slots_for_queue
+from vsp.pipeline.loop import RunSummary, ServoLoop, StepResult, _RunState
+from vsp.recorder import topics
+from vsp.recorder.process import RecorderBehind, RecorderFailed, RecorderProcess
+from vsp.robot.mailbox import MailboxRobot, RobotFailed
+from vsp.scenario import Scenario
+from vsp.source.base import FrameSource
+from vsp.source.frame import Frame
+from vsp.source.ring import RingSource, SourceFailed
+from vsp.world.process import WorldProcess
+
+log = logging.getLogger(__name__)
+
+_WORLD_KEY, _OWN_KEY = "world", "own"
+
+
+class ProcessServoLoop(ServoLoop):
+    """One run with the world and the recorder in their own processes.
+
+    Parameters
+    ----------
+    scenario:
+        The validated scenario.
+    out:
+        The MCAP file the recorder process writes (None: not recorded).
+    realtime:
+        Paced by the wall clock (the world renders frame j at t0 + j / rate); False: batch, lock-step.
+    source:
+        Frames from elsewhere (a video, a camera): no world process, the recorder still in its own.
+    world_process:
+        Run the simulated world in its own process (default); False: in this process (batch).
+    sinks:
+        Live-view taps loaded in the recorder process (``"module:function"``, see :mod:`vsp.recorder.process`).
+    chunk_size, compression:
+        Of the MCAP file.
+    loop_options:
+        The rest of :class:`~vsp.pipeline.loop.ServoLoop`'s options (``max_duration_s``, ``supersample``,
+        ``queue_frames``, ``queue_bytes``, ``stop_request``, ``goal_image``).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        out: str | Path | None = None,
+        *,
+        realtime: bool = False,
+        source: FrameSource | None = None,
+        world_process: bool = True,
+        sinks: tuple[str, ...] = (),
+        chunk_size: int | None = None,
+        compression: str = "zstd",
+        **loop_options: Any,
+    ) -> None:
+        self.out = Path(out) if out is not None else None
+        self.world: WorldProcess | None = None
+        self.recorder_process: RecorderProcess | None = None
+        self._own_ring: FrameRing | None = None
+        cam = scenario.camera
+        rendered = scenario.features == "rendered"
+        frame_bytes = cam.width * cam.height if rendered else 0
+        queue_frames = int(loop_options.get("queue_frames", 256))
+        n_slots = slots_for_queue(queue_frames, frame_bytes, loop_options.get("queue_bytes", 256 << 20))
+        robot = None
+        self._camera_name = "RenderedSource" if rendered else "IdealSource"
+        try:
+            if source is None and world_process:
+                self.world = WorldProcess(
+                    scenario, n_slots, supersample=int(loop_options.get("supersample", 4)), lockstep=not realtime
+                )
+                self.world.start()
+                world = self.world
+                source = RingSource(
+                    world.ring, world.frame_signal, lambda: None if world.alive else world.describe(), cam.rate_hz
+                )
+                robot = MailboxRobot(
+                    world.mailbox, world.command_signal, lockstep=not realtime,
+                    robot_failure=lambda: None if world.alive else world.describe(),
+                )
+            elif source is not None:
+                self._camera_name = type(source).__name__
+            if self.out is not None:
+                if self.world is not None:
+                    rings = {_WORLD_KEY: self.world.ring}
+                else:
+                    w, h = (cam.width, cam.height) if rendered else (0, 0)
+                    self._own_ring = FrameRing.create(n_slots, w, h)
+                    rings = {_OWN_KEY: self._own_ring}
+                if chunk_size is None:
+                    chunk_size = (1 << 20) if rendered else (64 << 10)
+                self.recorder_process = RecorderProcess(
+                    self.out, rings, queue_frames=queue_frames, chunk_size=chunk_size, compression=compression,
+                    sinks=sinks, scenario=scenario.to_dict(),
+                )
+            super().__init__(scenario, None, source=source, robot=robot, realtime=realtime, **loop_options)
+            if self.world is not None:
+                self.world.wait_running()
+            if self.recorder_process is not None:
+                self.recorder_process.wait_ready()
+            self._unlink()  # every process has attached: no name is left behind whatever ends next
+        except BaseException:
+            self._close_processes()
+            raise
+
+    # -- the loop's hooks ------------------------------------------------------------------------------------------
+    def _open_writer(self, run: _RunState) -> Any:
+        rp = self.recorder_process
+        if rp is not None:
+            s = self.scenario
+            rp.prepare(self._recorded_topics())
+            rp.write_json(topics.SCENARIO, run.time_base_ns, {"scenario": s.to_dict(), "vsp_version": _version()})
+            rp.metadata("scenario", {"toml_json": _json(s.to_dict()), "vsp_version": _version()})
+            rp.metadata("vsp", self._run_metadata())
+            constants = self.run_constants()
+            if self.world is None:
+                constants.occlusion = None  # the recording ring gets the frames as the controller saw them
+            rp.constants(constants)
+        if self.world is not None:
+            self.world.command_signal.post()  # go: the paced world starts its camera now
+        return rp
+
+    def _run_metadata(self) -> dict[str, str]:
+        meta = super()._run_metadata()
+        meta["source"] = self._camera_name
+        meta["processes"] = ", ".join(
+            p for p, on in (("world", self.world is not None), ("recorder", self.recorder_process is not None)) if on
+        )
+        return meta
+
+    def process(self, frame: Frame) -> StepResult:
+        rp = self.recorder_process
+        if rp is not None:
+            why = rp.failure
+            if why is not None:
+                raise RecorderFailed(f"the recorder process died ({why})")
+            rp.wait_for_room(self.paced)
+        if isinstance(self.robot, MailboxRobot):
+            self.robot.frame = frame.index
+        return super().process(frame)
+
+    def _submit_frame(
+        self,
+        writer: Any,
+        t_ns: int,
+        step: StepResult,
+        wMc: np.ndarray | None,
+        dropped_before: int,
+        dropped_total: int,
+        latency_ms: float,
+        stages: dict[str, float],
+    ) -> float:
+        """Hand the frame's record to the recorder process; its pixels stay in (or are copied once into) a ring."""
+        t0 = time.perf_counter()
+        rp: RecorderProcess = writer
+        record = self.frame_record(
+            t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, rp.in_flight()
+        )
+        key, slot, gen = None, -1, 0
+        if isinstance(self.source, RingSource):
+            held = self.source.take_slot()
+            if held is not None and step.frame.image is not None:
+                key, (slot, gen) = _WORLD_KEY, held
+                record.wMc = None  # the recorder takes the camera pose at capture from the ring slot
+            elif held is not None:  # no image (ideal features): the slot is not needed
+                self.source.ring.release(*held)
+        elif step.frame.image is not None:
+            key = _OWN_KEY
+            slot, gen = rp.copy_frame(_OWN_KEY, step.frame)
+        record_ms = (time.perf_counter() - t0) * 1e3
+        record.timing["stages_ms"] = {**stages, "record": record_ms}
+        rp.submit_frame(record, key, slot, gen)
+        return record_ms
+
+    def _ending(self, e: BaseException) -> tuple[str, str] | None:
+        if isinstance(e, (SourceFailed, RobotFailed)):
+            return "world_failed", f"{e}: the robot was stopped"
+        if isinstance(e, RecorderFailed):
+            return "recorder_failed", f"{e}: the robot was stopped; the recording is incomplete"
+        if isinstance(e, RecorderBehind):
+            return "recorder_behind", f"{e}; the robot was stopped, every frame processed before is recorded"
+        return None
+
+    def _finish(self, run: _RunState, writer: Any, failing: bool) -> RunSummary:
+        """Stop the robot and the world, then the summary into the recording, which the recorder closes."""
+        errors: list[BaseException] = []
+        try:
+            self.robot.stop()
+        except Exception as e:
+            log.error("robot.stop() failed: %s", e)
+            errors.append(e)
+        run.wall_end = self._now()
+        try:
+            self.source.close()
+        except Exception as e:
+            log.error("closing the frame source failed: %s", e)
+        if self.world is not None:
+            self.world.stop()
+        summary = self._summary(run, None)
+        summary.source = self._camera_name
+        summary.recording = str(self.out) if self.out is not None else None
+        if self.world is not None:
+            state = self.world.mailbox.state()
+            summary.world = {
+                "process": True, "lockstep": self.world.lockstep, "frames_published": self.world.ring.published,
+                "frames_skipped_ring_full": self.world.ring.skipped, "watchdog_trips": state.watchdog_trips,
+                "watchdog_periods": self.scenario.safety.watchdog_periods,
+            }
+        rp = self.recorder_process
+        if rp is not None:
+            if rp.failure is None and run.status != "recorder_failed":
+                t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
+                try:
+                    summary.recorder = rp.close(summary.to_json(), t_ns).to_json()
+                except RecorderFailed as e:
+                    errors.append(e)
+            else:
+                rp.kill()
+        self._close_processes()
+        if errors and not failing:
+            raise errors[0]
+        return summary
+
+    # -- processes -------------------------------------------------------------------------------------------------
+    def _unlink(self) -> None:
+        if self.world is not None:
+            self.world.unlink()
+        if self._own_ring is not None:
+            self._own_ring.unlink()
+
+    def _close_processes(self) -> None:
+        if self.recorder_process is not None and self.recorder_process.process.is_alive():
+            self.recorder_process.close()
+        if self.world is not None:
+            self.world.close()
+        if self._own_ring is not None:
+            self._own_ring.unlink()
+            self._own_ring.close()
+
+
+def _version() -> str:
+    from vsp import __version__
+
+    return __version__
+
+
+def _json(x: Any) -> str:
+    import json
+
+    return json.dumps(x)
+
+
+def run_in_processes(
+    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, **options: Any
+) -> RunSummary:
+    """Run ``scenario`` with the world and the recorder in their own processes (``options``: those of
+    :class:`ProcessServoLoop`). The recording is finished (a valid MCAP file) whatever ends the run, unless the
+    recorder itself died."""
+    return ProcessServoLoop(scenario, out, realtime=realtime, **options).run()
