@@ -65,6 +65,16 @@ class RobotState:
     path_length_m: float
 
 
+def _wait(deadline: float | None, timeout_s: float, what: str) -> float:
+    now = time.perf_counter()
+    if deadline is None:
+        return now + timeout_s
+    if now > deadline:
+        raise RuntimeError(f"command mailbox: {what} for {timeout_s:g} s")
+    time.sleep(0)
+    return deadline
+
+
 class CommandMailbox:
     """The mailbox (see the module docstring). :meth:`create` in the controller's process, :meth:`attach` by name
     in the robot's."""
@@ -117,11 +127,15 @@ class CommandMailbox:
         """Zero velocity and the end of the run."""
         return self.send(np.zeros(6), frame, 0.0, stop=True)
 
-    def state(self) -> RobotState:
+    def state(self, timeout_s: float = 2.0) -> RobotState:
+        """The robot's last published state (RuntimeError when no consistent read in ``timeout_s``: the robot side
+        stopped in the middle of writing it)."""
         i, f = self._i, self._f
-        for _ in range(10_000):
+        deadline = None
+        while True:
             s1 = int(i[_I_SSEQ])
-            if s1 & 1:
+            if s1 & 1:  # being written: let the writer finish (it may have been descheduled mid-write)
+                deadline = _wait(deadline, timeout_s, "the robot state kept changing while read")
                 continue
             has = int(i[_I_HAS_POSE])
             st = RobotState(
@@ -134,13 +148,14 @@ class CommandMailbox:
             )
             if int(i[_I_SSEQ]) == s1:
                 return st
-        raise RuntimeError("command mailbox: the robot state kept changing while read")
+            deadline = _wait(deadline, timeout_s, "the robot state kept changing while read")
 
     # -- robot side ------------------------------------------------------------------------------------------------
-    def command(self) -> MailboxCommand:
-        """The newest command (count 0: none yet)."""
+    def command(self, spins: int = 1000) -> MailboxCommand | None:
+        """The newest command (count 0: none yet); None when the controller is in the middle of writing one (a
+        controller stopped there must not stop the robot side: it reads again at its next poll)."""
         i, f = self._i, self._f
-        for _ in range(10_000):
+        for _ in range(spins):
             s1 = int(i[_I_CSEQ])
             if s1 & 1:
                 continue
@@ -150,7 +165,7 @@ class CommandMailbox:
             )
             if int(i[_I_CSEQ]) == s1:
                 return cmd
-        raise RuntimeError("command mailbox: the command kept changing while read")
+        return None
 
     def command_count(self) -> int:
         """Commands sent so far (cheap: one read; a new value means a fresh command)."""

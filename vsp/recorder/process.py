@@ -87,6 +87,7 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
     writer: FrameWriter | None = None
     occlusion: Occlusion | None = None
     lag_sum, error = 0.0, ""
+    summarized, last_t_ns, last_frame = False, 0, -1
     outbox.send(("ready", os.getpid()))
     try:
         while True:
@@ -122,6 +123,7 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
                     rings[ring_key].release_recorded(slot, gen)
                 job_ms = (time.perf_counter() - t_start) * 1e3
                 writer.timing(record, lag_ms, job_ms)
+                last_t_ns, last_frame = record.t_ns, record.frame
                 stats.frames += 1
                 stats.max_lag_ms = max(stats.max_lag_ms, lag_ms)
                 lag_sum += lag_ms
@@ -145,12 +147,24 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
                 summary["recorder"] = stats.to_json()
                 rec.write_json(topics.SUMMARY, t_ns, summary)
                 rec.metadata("recorder", {k: json.dumps(v) for k, v in stats.to_json().items()})
+                summarized = True
             elif kind == "close":
                 break
     except BaseException as e:
         error = f"{type(e).__name__}: {e}"
         log.error("recorder: %s", error)
     finally:
+        if not summarized and not error and writer is not None:
+            # The controller ended without closing the run (killed): the file still says what it holds.
+            stats.mean_lag_ms = lag_sum / stats.frames if stats.frames else 0.0
+            try:
+                rec.write_json(topics.SUMMARY, last_t_ns, {
+                    "status": "controller_lost", "iterations": stats.frames, "frames": stats.frames,
+                    "reason": f"the controller process ended without closing the run; last frame recorded: "
+                              f"{last_frame}", "recorder": stats.to_json(),
+                })
+            except Exception as e:
+                error = f"writing the summary failed: {e}"
         t0 = time.perf_counter()
         try:
             rec.close()

@@ -147,8 +147,8 @@ class World:
     def poll(self, now: float) -> bool:
         """Read the mailbox and run the watchdog; False when the world must end (asked to, or orphaned)."""
         count = self.mailbox.command_count()
-        if count != self.applied:
-            cmd = self.mailbox.command()
+        cmd = self.mailbox.command() if count != self.applied else None
+        if cmd is not None:
             self.robot.advance_to(self._sim_time(now))  # the previous command ran until now
             self.applied = cmd.count
             self.last_fresh = now
@@ -269,8 +269,9 @@ class World:
                     self.stop_reason = "the controller process is gone"
                     return
                 if self.mailbox.command_count() != self.applied:
-                    break
-            cmd = self.mailbox.command()
+                    cmd = self.mailbox.command()
+                    if cmd is not None:  # else the controller is writing it: read again
+                        break
             self.applied = cmd.count
             if cmd.stop:
                 self.stop_reason = "the controller ended the run"

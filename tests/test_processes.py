@@ -1,0 +1,217 @@
+"""The servo loop with the world and the recorder in their own processes: the same recording in batch, two-part
+latency, and every failure (a process killed with a real signal, a recorder too slow) ending cleanly and saying so."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from vsp.cli.bench import bench_scenario
+from vsp.pipeline import run_scenario
+from vsp.pipeline.processes import ProcessServoLoop, run_in_processes
+from vsp.recorder.validate import scan
+from vsp.scenario import Scenario
+
+
+def _scene(default_scenario: Scenario, rate_hz: float = 30.0) -> Scenario:
+    return bench_scenario(default_scenario, 320, 240, rate_hz, None)
+
+
+def _messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    with open(path, "rb") as f:
+        for _, channel, m in make_reader(f).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((m.log_time, m.data))
+    return out
+
+
+def _valid(path: Path) -> bool:
+    report = scan(path)
+    return report.finished and not report.problems
+
+
+def _at_frame(loop: ProcessServoLoop, n: int, action: Callable[[], None]) -> None:
+    """Do ``action`` once, when the loop is about to process its ``n``-th frame."""
+    process, seen = loop.process, []
+
+    def wrapped(frame: Any) -> Any:
+        seen.append(frame.index)
+        if len(seen) == n:
+            action()
+        return process(frame)
+
+    loop.process = wrapped  # type: ignore[method-assign]
+
+
+def test_batch_with_the_world_and_the_recorder_in_processes_records_the_same_messages(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    s = _scene(default_scenario, 240.0).replace(max_iterations=40)
+    a = run_in_processes(s, tmp_path / "processes.mcap", supersample=2)
+    b = run_scenario(s, tmp_path / "one.mcap", supersample=2)
+    assert (a.status, a.iterations, a.final_error_px) == (b.status, b.iterations, b.final_error_px)
+    ma, mb = _messages(tmp_path / "processes.mcap"), _messages(tmp_path / "one.mcap")
+    assert sorted(ma) == sorted(mb)
+    for topic in ma:
+        if topic not in ("/vsp/timing", "/vsp/summary"):  # timings differ from run to run
+            assert ma[topic] == mb[topic], topic
+    assert len(ma["/camera/image"]) == 40
+
+
+def test_a_paced_run_in_processes_reports_the_world_and_the_controller_latency(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    out = tmp_path / "paced.mcap"
+    summary = run_in_processes(_scene(default_scenario), out, realtime=True, supersample=2, max_duration_s=1.0)
+    assert summary.status == "max_duration" and summary.realtime
+    assert summary.frames > 5 and summary.frames + summary.dropped_frames == summary.frames_captured
+    world, controller = summary.latency_world_ms, summary.latency_controller_ms
+    assert world["p50"] is not None and controller["p50"] is not None
+    assert 0.0 <= world["p50"] <= summary.latency_ms["max"] and 0.0 <= controller["p50"] <= summary.latency_ms["max"]
+    # Per frame the parts add up to the total: so do their means.
+    timing = [__import__("json").loads(d) for _, d in _messages(out)["/vsp/timing"]]
+    total_mean = float(np.mean([t["latency_ms"] for t in timing]))
+    assert world["mean"] + controller["mean"] == pytest.approx(total_mean, rel=1e-6, abs=1e-6)
+    assert summary.world is not None and summary.world["process"] and summary.world["watchdog_periods"] == 3
+    assert _valid(out)
+
+
+def test_the_controller_stops_the_robot_and_says_so_when_the_world_is_killed(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    out = tmp_path / "world_killed.mcap"
+    loop = ProcessServoLoop(_scene(default_scenario), out, realtime=True, supersample=2, max_duration_s=20.0)
+    assert loop.world is not None
+    pid = loop.world.process.pid
+    assert pid is not None
+    _at_frame(loop, 10, lambda: os.kill(pid, signal.SIGKILL))
+    summary = loop.run()
+    assert summary.status == "world_failed"
+    assert "SIGKILL" in summary.reason and "robot was stopped" in summary.reason
+    assert 9 <= summary.frames <= 11
+    assert _valid(out)  # the recorder was not affected
+    assert len(_messages(out)["/camera/image"]) == summary.frames
+
+
+def test_the_controller_stops_the_robot_and_says_so_when_the_recorder_is_killed(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    loop = ProcessServoLoop(_scene(default_scenario), tmp_path / "x.mcap", realtime=True, supersample=2,
+                            max_duration_s=20.0)
+    assert loop.recorder_process is not None and loop.world is not None
+    pid = loop.recorder_process.process.pid
+    assert pid is not None
+    _at_frame(loop, 10, lambda: os.kill(pid, signal.SIGKILL))
+    world = loop.world
+    seen: dict[str, Any] = {}
+    stop = world.stop
+
+    def stop_and_look() -> None:
+        seen["command"] = world.mailbox.command()
+        stop()
+        seen["state"] = world.mailbox.state()
+        seen["exit"] = world.process.exitcode
+
+    world.stop = stop_and_look  # type: ignore[method-assign]
+    summary = loop.run()
+    assert summary.status == "recorder_failed"
+    assert "SIGKILL" in summary.reason and "robot was stopped" in summary.reason
+    assert summary.frames <= 12
+    assert seen["command"].stop  # the controller told the robot to stop...
+    assert np.all(seen["state"].velocity_now == 0.0) and seen["exit"] == 0  # ...and the world did, and ended
+
+
+def _controller_that_dies(scenario: Scenario, out: str, frames: int, pids: "mp.Queue[int]") -> None:
+    """A controller process that SIGKILLs itself as it is about to process frame ``frames`` + 1."""
+    loop = ProcessServoLoop(scenario, out, realtime=True, supersample=2, max_duration_s=30.0)
+    assert loop.recorder_process is not None and loop.world is not None
+    pids.put(loop.recorder_process.process.pid or 0)
+    pids.put(loop.world.process.pid or 0)
+    _at_frame(loop, frames + 1, lambda: os.kill(os.getpid(), signal.SIGKILL))
+    loop.run()
+
+
+def test_the_recorder_closes_a_valid_file_with_every_frame_it_received_when_the_controller_is_killed(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    out = tmp_path / "controller_killed.mcap"
+    ctx = mp.get_context("spawn")
+    pids: mp.Queue[int] = ctx.Queue()
+    controller = ctx.Process(target=_controller_that_dies, args=(_scene(default_scenario), str(out), 12, pids))
+    controller.start()
+    recorder_pid, world_pid = pids.get(timeout=120), pids.get(timeout=10)
+    controller.join(120)
+    assert controller.exitcode == -signal.SIGKILL
+    deadline = time.perf_counter() + 30
+    while any(_alive(p) for p in (recorder_pid, world_pid)) and time.perf_counter() < deadline:
+        time.sleep(0.05)
+    assert not _alive(recorder_pid) and not _alive(world_pid)  # both noticed and ended on their own
+    assert _valid(out)
+    messages = _messages(out)
+    assert len(messages["/camera/image"]) == 12 and len(messages["/vsp/command"]) == 12
+    summary = __import__("json").loads(messages["/vsp/summary"][0][1])  # the recorder wrote what it knows
+    assert summary["status"] == "controller_lost" and summary["frames"] == 12
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie (not reaped yet: its parent was the killed controller) counts as ended
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def slow_sink(scenario: dict[str, Any] | None) -> Callable[[str, str, str, bytes, int], None]:
+    """A live-view tap that takes 40 ms per image (loaded into the recorder process by name)."""
+
+    def sink(topic: str, schema: str, encoding: str, data: bytes, log_time: int) -> None:
+        if topic == "/camera/image":
+            time.sleep(0.04)
+
+    return sink
+
+
+def test_a_slow_recorder_never_delays_the_controller_in_a_paced_run(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    out = tmp_path / "slow.mcap"
+    summary = run_in_processes(
+        _scene(default_scenario, 60.0), out, realtime=True, supersample=2, max_duration_s=1.5,
+        sinks=(f"{__name__}:slow_sink",),
+    )
+    assert summary.status == "max_duration"
+    assert summary.recorder is not None
+    assert summary.recorder["max_lag_ms"] > 200  # the recorder fell far behind (40 ms a frame at 60 Hz)...
+    record = summary.stages_ms["record"]
+    assert record["max"] is not None and record["max"] < 5.0  # ...the controller never waited for it
+    assert summary.recorder["blocked_count"] == 0
+    assert _valid(out)
+    assert len(_messages(out)["/camera/image"]) == summary.frames  # and every frame is in the file
+
+
+def test_a_paced_run_ends_with_a_clear_error_and_a_valid_file_when_the_recorder_falls_a_queue_behind(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    out = tmp_path / "behind.mcap"
+    summary = run_in_processes(
+        _scene(default_scenario, 60.0), out, realtime=True, supersample=2, max_duration_s=10.0, queue_frames=4,
+        sinks=(f"{__name__}:slow_sink",),
+    )
+    assert summary.status == "recorder_behind"
+    assert "4 frames behind" in summary.reason
+    assert _valid(out)
+    messages = _messages(out)
+    assert len(messages["/camera/image"]) == summary.frames  # every frame processed is recorded
+    assert "/vsp/summary" in messages
