@@ -21,6 +21,7 @@ from pathlib import Path
 from types import FrameType
 
 from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
+from vsp.pipeline.processes import run_in_processes
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.base import FrameClock, FrameSource
@@ -44,7 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--realtime",
         action="store_true",
         help="pace the synthetic camera (or a video/image folder) by the wall clock at camera.rate_hz, newest frame "
-        "wins, dropped frames counted (default: batch, every frame, as fast as possible, deterministic)",
+        "wins, dropped frames counted; the simulated world and the recorder run in their own processes "
+        "(default: batch, every frame, as fast as possible, deterministic)",
     )
     frames = p.add_mutually_exclusive_group()
     frames.add_argument(
@@ -134,7 +136,10 @@ def _main(args: argparse.Namespace) -> int:
     try:
         with stop_on_signals(stop) as received:
             try:
-                summary = run_scenario(
+                # Real time: the simulated world (or the given frame source) and the recorder in their own
+                # processes (docs/realtime.md); batch: one process, deterministic (the faster here).
+                run = run_in_processes if args.realtime else run_scenario
+                summary = run(
                     scenario, out, realtime=args.realtime, stop_request=stop, source=source,
                     max_duration_s=args.max_duration,
                 )
