@@ -24,6 +24,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from vsp.pipeline.loop import ServoLoop
+from vsp.pipeline.processes import ProcessServoLoop
 from vsp.recorder import Recorder
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
@@ -79,6 +80,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--no-probe", action="store_true",
         help="skip the machine measurements of each real-time configuration: the empty paced loop run before it "
         "and the stall watch during it (which attributes drops and latency to the machine's stalls)",
+    )
+    p.add_argument(
+        "--in-process", action="store_true",
+        help="real time with the world and the recorder in this process (the loop thread renders, a thread "
+        "records), as before issue 15; default: each in its own process",
     )
     p.set_defaults(func=_main)
 
@@ -139,13 +145,18 @@ def _scheduler(fifo: int | None) -> Iterator[None]:
 
 
 def _cpu_seconds() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
+    """CPU seconds of this process and of its reaped children (the world and recorder processes of a run are
+    reaped when it ends; the stall watch after the measurement)."""
+    total = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        r = resource.getrusage(who)
+        total += r.ru_utime + r.ru_stime
+    return total
 
 
 def run_one(
     base: Scenario, width: int, height: int, rate_hz: float | None, seconds: float, supersample: int,
-    decimate: float | None, out_dir: Path, fifo: int | None = None, probe: bool = True,
+    decimate: float | None, out_dir: Path, fifo: int | None = None, probe: bool = True, in_process: bool = False,
 ) -> dict[str, Any]:
     """One configuration; returns its row.
 
@@ -165,11 +176,18 @@ def run_one(
     if not realtime:
         s = s.replace(max_iterations=max(200, int(round(seconds * 500))))
     path = out_dir / f"bench_{width}x{height}_{'batch' if not realtime else f'{rate_hz:g}hz'}.mcap"
-    recorder = Recorder(path)
+    processes = realtime and not in_process
+    recorder = None if processes else Recorder(path)
     try:
-        loop = ServoLoop(
-            s, recorder, realtime=realtime, max_duration_s=seconds if realtime else None, supersample=supersample
-        )
+        with _scheduler(fifo):  # the world and recorder processes inherit the scheduler
+            loop: ServoLoop = (
+                ProcessServoLoop(s, path, realtime=True, max_duration_s=seconds, supersample=supersample)
+                if processes
+                else ServoLoop(
+                    s, recorder, realtime=realtime, max_duration_s=seconds if realtime else None,
+                    supersample=supersample,
+                )
+            )
         times = FrameTimes.attach(loop)
         watch = StallWatch() if (realtime and probe) else None
         with _scheduler(fifo), (watch if watch is not None else contextlib.nullcontext()):
@@ -177,7 +195,8 @@ def run_one(
             summary = loop.run()
             wall, cpu = time.perf_counter() - wall0, _cpu_seconds() - cpu0
     finally:
-        recorder.close()
+        if recorder is not None:
+            recorder.close()
     in_stalls, p99_clear, hit = None, None, None
     index, captured, commanded = times.arrays()
     if watch is not None and len(index):
@@ -200,6 +219,12 @@ def run_one(
         "latency_p50_ms": lat.get("p50"),
         "latency_p99_ms": lat.get("p99"),
         "latency_max_ms": lat.get("max"),
+        "latency_world_p50_ms": summary.latency_world_ms.get("p50"),
+        "latency_world_p99_ms": summary.latency_world_ms.get("p99"),
+        "latency_controller_p50_ms": summary.latency_controller_ms.get("p50"),
+        "latency_controller_p99_ms": summary.latency_controller_ms.get("p99"),
+        "processes": "world, recorder" if processes else "one",
+        "watchdog_trips": (summary.world or {}).get("watchdog_trips"),
         "stages_ms": {k: v.get("mean") for k, v in st.items()},
         "stages_p99_ms": {k: v.get("p99") for k, v in st.items()},
         "cpu_percent": 100.0 * cpu / wall if wall > 0 else math.nan,
@@ -250,7 +275,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| size | target Hz | achieved Hz | processed | dropped (in machine stalls) | machine stalls: n, total / "
         "longest ms | empty loop: dropped, late p99 / max ms "
-        "| latency p50 / p99 / max ms | p99 ms of frames clear of stalls (frames hit) "
+        "| latency p50 / p99 / max ms | world / controller p99 ms | p99 ms of frames clear of stalls (frames hit) "
         "| acquire | detect | features | law | robot | record ms | CPU % | CPU ms/frame | rec MB/s | target | met |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
@@ -273,7 +298,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"| {r['size']} | {'batch' if r['target_hz'] is None else f(r['target_hz'], 0)} "
             f"| {f(r['achieved_hz'])} | {r['processed']} | {dropped} | {stalls} | {idle} "
-            f"| {f(r['latency_p50_ms'], 2)} / {f(r['latency_p99_ms'], 2)} / {f(r['latency_max_ms'], 2)} | {clear} "
+            f"| {f(r['latency_p50_ms'], 2)} / {f(r['latency_p99_ms'], 2)} / {f(r['latency_max_ms'], 2)} "
+            f"| {f(r.get('latency_world_p99_ms'), 2)} / {f(r.get('latency_controller_p99_ms'), 2)} | {clear} "
             f"| {f(st['acquire'], 2)} | {f(st['detect'], 2)} | {f(st['features'], 2)} | {f(st['law'], 2)} "
             f"| {f(st['robot'], 2)} | {f(st['record'], 2)} | {f(r['cpu_percent'], 0)} | {f(r['cpu_ms_per_frame'], 2)} "
             f"| {f(r['record_mb_s'], 1)} "
@@ -302,7 +328,7 @@ def _main(args: argparse.Namespace) -> int:
             if not args.json:
                 print(f"running {w}x{h} {'batch' if r is None else f'{r:g} Hz'} ...", file=sys.stderr, flush=True)
             rows.append(run_one(base, w, h, r, args.seconds, args.supersample, args.decimate, out_dir, args.fifo,
-                                  probe=not args.no_probe))
+                                  probe=not args.no_probe, in_process=args.in_process))
     if args.json:
         json.dump(_finite_or_none(rows), sys.stdout)
         sys.stdout.write("\n")
