@@ -3,6 +3,7 @@
     python3 bench/bench_realtime.py                  # the matrix of issue 5 (10 runs of 5 s), Markdown table
     python3 bench/bench_realtime.py --seconds 10 --fifo 50 --json
     python3 bench/bench_realtime.py --cpu-budget     # CPU time per frame of each part, per size (load-insensitive)
+    python3 bench/bench_realtime.py --controller-budget   # the controller's CPU per frame outside detection
 
 Without ``--cpu-budget`` this is ``vsp bench`` (every option is passed through; see ``vsp bench --help``). With it,
 each part of one loop iteration is timed on its own thread's CPU clock (``time.thread_time``, best of 5 x 100
@@ -14,6 +15,9 @@ thread's share is render + process + statistics; the writer thread's share is th
 from __future__ import annotations
 
 import io
+import math
+import os
+import pickle
 import sys
 import time
 from typing import Callable
@@ -22,7 +26,8 @@ import numpy as np
 
 from vsp.cli import main
 from vsp.cli.bench import MATRIX, bench_scenario
-from vsp.pipeline import ServoLoop
+from vsp.ipc.mailbox import CommandMailbox
+from vsp.pipeline import ServoLoop, StepResult
 from vsp.recorder import Recorder
 from vsp.scenario import load_scenario
 from vsp.scenarios import resolve
@@ -95,8 +100,65 @@ def cpu_budget(supersample: int = 2) -> str:
     return "\n".join(rows)
 
 
+def controller_budget(supersample: int = 2, frames: int = 200) -> str:
+    """Markdown table: the controller's CPU per frame outside detection, with the world and the recorder in their
+    own processes (issue 15's budget: features + law + writing the command + handing the frame's record over),
+    along a converging run of the default IBVS scenario at 640x480 (thread CPU time, best of 5 per frame)."""
+    base = load_scenario(resolve("default"))
+    s = bench_scenario(base, 640, 480, 240.0, None)
+    loop = ServoLoop(s, None, supersample=supersample)
+    box = CommandMailbox.create()
+    sink = os.open(os.devnull, os.O_WRONLY)
+    parts: dict[str, list[float]] = {"detect": [], "features + law": [], "command": [], "record hand-off": []}
+    try:
+        for _ in range(frames):
+            frame = loop.source.grab()
+            assert frame.image is not None
+            detect = _cpu_ms(lambda image=frame.image: loop.tracker.process(image), calls=1)
+            loop.tracker.reset()
+            loop.tracker.process(frame.image)  # the state the step sees (tracking from the previous frame)
+            best = math.inf
+            for _ in range(5):
+                t0 = time.thread_time()
+                step = loop.process(frame)
+                best = min(best, (time.thread_time() - t0) * 1e3)
+            command = _cpu_ms(lambda v=step.velocity, j=frame.index: box.send(v, j, 1 / 240.0), calls=20)
+            stages = {k: 0.0 for k in ("acquire", "detect", "features", "law", "robot", "record")}
+
+            def hand_off(step: StepResult = step, stages: dict[str, float] = stages) -> None:
+                record = loop.frame_record(0, step, None, 0, 0, 0.0, stages, 0)
+                os.write(sink, pickle.dumps(("frame", record, "world", 0, 1, 0.0), protocol=pickle.HIGHEST_PROTOCOL))
+
+            parts["detect"].append(detect)
+            parts["features + law"].append(max(0.0, best - detect))
+            parts["command"].append(command)
+            parts["record hand-off"].append(_cpu_ms(hand_off, calls=5))
+            if step.outcome != "continue":
+                break
+            loop.robot.send_velocity(step.velocity, s.dt)
+    finally:
+        os.close(sink)
+        box.unlink()
+        box.close()
+    rows = ["| part | mean ms | p90 ms |", "|---|---|---|"]
+    outside = np.zeros(len(parts["detect"]))
+    for name, values in parts.items():
+        a = np.asarray(values)
+        rows.append(f"| {name} | {a.mean():.3f} | {np.percentile(a, 90):.3f} |")
+        if name != "detect":
+            outside += a
+    rows.append(f"| **outside detection** (features + law + command + record hand-off) | **{outside.mean():.3f}** "
+                f"| {np.percentile(outside, 90):.3f} |")
+    return "\n".join(rows)
+
+
 if __name__ == "__main__":
     args = sys.argv[1:]
+    if "--controller-budget" in args:
+        print("controller CPU ms per frame, 640x480 default IBVS (thread CPU time; the world and the recorder in their"
+              " own processes)")
+        print(controller_budget())
+        sys.exit(0)
     if "--cpu-budget" in args:
         print("CPU ms per frame (thread CPU time, best of 5 x 100), synthetic camera supersample 2")
         print(cpu_budget())
