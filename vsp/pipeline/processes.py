@@ -105,6 +105,7 @@ class ProcessServoLoop(ServoLoop):
                 robot = MailboxRobot(
                     world.mailbox, world.command_signal, lockstep=not realtime,
                     robot_failure=lambda: None if world.alive else world.describe(),
+                    applied_signal=world.applied_signal,
                 )
             elif source is not None:
                 self._camera_name = type(source).__name__

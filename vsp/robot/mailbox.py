@@ -34,7 +34,8 @@ class MailboxRobot:
     signal:
         Posted after each command (the world waits on it in lockstep).
     lockstep:
-        Wait until the robot side has applied each command before returning (batch: deterministic).
+        Batch: the pose returned after a command is the one the command led to (the robot side has applied it for
+        one period); the robot side posts ``applied_signal`` once it has.
     robot_failure:
         Returns why the robot side is gone, or None while it runs.
     """
@@ -45,11 +46,13 @@ class MailboxRobot:
         signal: Signal | None = None,
         lockstep: bool = False,
         robot_failure: Callable[[], str | None] = lambda: None,
+        applied_signal: Signal | None = None,
     ) -> None:
         self.mailbox = mailbox
         self.signal = signal
         self.lockstep = lockstep
         self.robot_failure = robot_failure
+        self.applied_signal = applied_signal
         self.frame = -1  # index of the frame the next command answers (set by the driver)
         self._count = 0
         self._stopped = False
@@ -61,8 +64,6 @@ class MailboxRobot:
         self._count = self.mailbox.send(v, self.frame, dt)
         if self.signal is not None:
             self.signal.post()
-        if self.lockstep:
-            self._wait_applied()
 
     def _wait_applied(self, timeout_s: float = 10.0) -> None:
         deadline = time.perf_counter() + timeout_s
@@ -72,9 +73,14 @@ class MailboxRobot:
                 raise RobotFailed(f"the robot (world process) died ({why})")
             if time.perf_counter() > deadline:
                 raise RobotFailed(f"the robot (world process) did not apply a command within {timeout_s:g} s")
-            time.sleep(2e-5)
+            if self.applied_signal is not None:
+                self.applied_signal.wait(0.05)
+            else:
+                time.sleep(2e-5)
 
     def target_pose(self) -> NDArray[np.float64] | None:
+        if self.lockstep:
+            self._wait_applied()
         return self.mailbox.state().cMo
 
     #: The camera pose at each frame's capture travels with the frame (the ring slot), not through the robot.

@@ -71,10 +71,12 @@ class WorldProcess:
         self.mailbox = CommandMailbox.create()
         self.frame_signal = Signal(unique_name("vsp-frame"), create=True)
         self.command_signal = Signal(unique_name("vsp-command"), create=True)
+        self.applied_signal = Signal(unique_name("vsp-applied"), create=True)
         self.lockstep = lockstep
         self.config = WorldConfig(
             scenario=scenario.to_dict(), ring=self.ring.spec, mailbox=self.mailbox.name,
-            frame_signal=self.frame_signal.name, command_signal=self.command_signal.name, supersample=supersample,
+            frame_signal=self.frame_signal.name, command_signal=self.command_signal.name,
+            applied_signal=self.applied_signal.name, supersample=supersample,
             lockstep=lockstep, parent_pid=os.getpid(), max_frames=max_frames,
         )
         self.process: BaseProcess = mp.get_context("spawn").Process(
@@ -99,7 +101,7 @@ class WorldProcess:
 
     def unlink(self) -> None:
         """Remove the shared names (every process has attached: the memory lives while mapped)."""
-        for thing in (self.ring, self.mailbox, self.frame_signal, self.command_signal):
+        for thing in (self.ring, self.mailbox, self.frame_signal, self.command_signal, self.applied_signal):
             thing.unlink()
 
     @property
@@ -128,8 +130,8 @@ class WorldProcess:
             self.stop()
         finally:
             self.unlink()
-            self.frame_signal.close()
-            self.command_signal.close()
+            for sig in (self.frame_signal, self.command_signal, self.applied_signal):
+                sig.close()
             self.mailbox.close()
             self.ring.close()
 

@@ -48,9 +48,10 @@ class WorldConfig:
     ----------
     scenario:
         The scenario as plain data (:meth:`Scenario.to_dict`).
-    ring, mailbox, frame_signal, command_signal:
-        Names of the shared frame ring, the command mailbox, the semaphore the world posts after each frame and
-        the one the controller posts after each command (lockstep).
+    ring, mailbox, frame_signal, command_signal, applied_signal:
+        Names of the shared frame ring, the command mailbox, the semaphore the world posts after each frame, the
+        one the controller posts after each command and the one the world posts once it applied a command
+        (lockstep).
     supersample:
         Samples per pixel and axis of the synthetic camera.
     lockstep:
@@ -68,6 +69,7 @@ class WorldConfig:
     mailbox: str
     frame_signal: str
     command_signal: str
+    applied_signal: str = ""
     supersample: int = 4
     lockstep: bool = False
     t0: float = math.nan
@@ -93,8 +95,9 @@ class World:
     ----------
     scenario, ring, mailbox:
         The run, where frames go, where commands come from.
-    frame_signal, command_signal:
-        Posted after each frame; waited for after each frame in lockstep (None: poll).
+    frame_signal, command_signal, applied_signal:
+        Posted after each frame; waited for after each frame in lockstep (None: poll); posted after each command
+        applied in lockstep.
     camera:
         The renderer (None: frames without an image, for ideal features).
     lockstep, t0, parent_pid, max_frames:
@@ -112,6 +115,7 @@ class World:
         *,
         frame_signal: Signal | None = None,
         command_signal: Signal | None = None,
+        applied_signal: Signal | None = None,
         lockstep: bool = False,
         t0: float = math.nan,
         parent_pid: int = 0,
@@ -121,7 +125,7 @@ class World:
     ) -> None:
         self.scenario = scenario
         self.ring, self.mailbox, self.camera = ring, mailbox, camera
-        self.frame_signal, self.command_signal = frame_signal, command_signal
+        self.frame_signal, self.command_signal, self.applied_signal = frame_signal, command_signal, applied_signal
         self.rate_hz = scenario.camera.rate_hz
         self.period = 1.0 / self.rate_hz
         self.watchdog_s = scenario.safety.watchdog_periods * self.period
@@ -279,6 +283,8 @@ class World:
             self.robot.send_velocity(cmd.velocity, self.period)  # zero-order hold for one period, as in-process
             self.velocity = cmd.velocity
             self._publish_state()
+            if self.applied_signal is not None:
+                self.applied_signal.post()
             index += 1
         self.stop_reason = f"{self.max_frames} frames"
 
@@ -290,10 +296,12 @@ def run_world(config: WorldConfig) -> None:
     ring = FrameRing.attach(config.ring)
     mailbox = CommandMailbox.attach(config.mailbox)
     frame_signal, command_signal = Signal(config.frame_signal), Signal(config.command_signal)
+    applied_signal = Signal(config.applied_signal) if config.applied_signal else None
     ring.set_producer(STARTING)
     camera = make_camera(scenario, config.supersample)
     world = World(
         scenario, ring, mailbox, camera, frame_signal=frame_signal, command_signal=command_signal,
+        applied_signal=applied_signal,
         lockstep=config.lockstep, t0=config.t0, parent_pid=config.parent_pid, max_frames=config.max_frames,
     )
     reason = world.run()
