@@ -20,7 +20,7 @@ import os
 import pickle
 import sys
 import time
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -28,8 +28,10 @@ from vsp.cli import main
 from vsp.cli.bench import MATRIX, bench_scenario
 from vsp.ipc.mailbox import CommandMailbox
 from vsp.pipeline import ServoLoop, StepResult
+from vsp.pipeline.summary import RunStats
+from vsp.pipeline.tap import RecordingTap
 from vsp.recorder import Recorder
-from vsp.scenario import load_scenario
+from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.frame import Frame
 
@@ -73,31 +75,34 @@ def cpu_budget(supersample: int = 2) -> str:
         if r is not None:
             top_rate[(w, h)] = max(top_rate.get((w, h), 0.0), r)
     for (w, h), rate in top_rate.items():
-        s = bench_scenario(base, w, h, rate, None)
-        loop = ServoLoop(s, None, supersample=supersample)
-        cMo = s.pose.initial.cMo
-        camera = loop._camera  # noqa: SLF001 (the bench times the renderer alone)
-        assert camera is not None
-        image = camera.render(cMo)
-        frame = Frame(0, 0.0, image, cMo, None)
-        render = _cpu_ms(lambda camera=camera, cMo=cMo: camera.render(cMo))
-        process = _cpu_ms(lambda loop=loop, frame=frame: loop.process(frame))
-        stats = _cpu_ms(lambda loop=loop, cMo=cMo: loop._ground_truth_stats(cMo))  # noqa: SLF001
-        loop.recorder = Recorder(io.BytesIO())
-        loop.recorder.prepare(loop._recorded_topics())  # noqa: SLF001
-        step = loop.process(frame)
-        stages = {k: 0.0 for k in ("acquire", "detect", "features", "law", "robot")}
-        record = _cpu_ms(
-            lambda loop=loop, step=step, stages=stages: loop._submit_frame(
-                _InlineWriter(), 0, step, np.eye(4), 0, 0, 0.0, stages
-            )  # noqa: SLF001
-        )
-        total = render + process + stats
-        rows.append(
-            f"| {w}x{h} | {render:.2f} | {process:.2f} | {stats:.2f} | {total:.2f} | {record:.2f} "
-            f"| {100 * total * rate / 1e3:.0f} % of {1e3 / rate:.2f} ms ({rate:g} Hz) |"
-        )
+        rows.append(_budget_row(bench_scenario(base, w, h, rate, None), supersample, rate))
     return "\n".join(rows)
+
+
+def _budget_row(s: Scenario, supersample: int, rate: float) -> str:
+    """One row of :func:`cpu_budget`: the parts of one frame of ``s`` timed on this thread's CPU clock."""
+    loop = ServoLoop(s, None, supersample=supersample)
+    cMo = s.pose.initial.cMo
+    camera = loop._camera  # noqa: SLF001 (the bench times the renderer alone)
+    assert camera is not None
+    image = camera.render(cMo)
+    frame = Frame(0, 0.0, image, cMo, None)
+    render = _cpu_ms(lambda: camera.render(cMo))
+    process = _cpu_ms(lambda: loop.process(frame))
+    run_stats = RunStats()
+    stats = _cpu_ms(lambda: run_stats.observe_ground_truth(cMo, loop.true_intrinsics, loop.target))
+    tap = RecordingTap(Recorder(io.BytesIO()), s, loop.goal, loop.law)
+    tap.recorder.prepare(tap.topics(simulated_source=True))
+    step = loop.process(frame)
+    stages = {k: 0.0 for k in ("acquire", "detect", "features", "law", "robot")}
+    writer: Any = _InlineWriter()
+    record = _cpu_ms(lambda: tap.submit_frame(writer, 0, step, np.eye(4), 0, 0, 0.0, stages))
+    total = render + process + stats
+    w, h = s.camera.intrinsics.width, s.camera.intrinsics.height
+    return (
+        f"| {w}x{h} | {render:.2f} | {process:.2f} | {stats:.2f} | {total:.2f} | {record:.2f} "
+        f"| {100 * total * rate / 1e3:.0f} % of {1e3 / rate:.2f} ms ({rate:g} Hz) |"
+    )
 
 
 def controller_budget(supersample: int = 2, frames: int = 200) -> str:
@@ -108,6 +113,7 @@ def controller_budget(supersample: int = 2, frames: int = 200) -> str:
     s = bench_scenario(base, 640, 480, 240.0, None)
     loop = ServoLoop(s, None, supersample=supersample)
     box = CommandMailbox.create()
+    tap = RecordingTap(Recorder(io.BytesIO()), s, loop.goal, loop.law)
     sink = os.open(os.devnull, os.O_WRONLY)
     parts: dict[str, list[float]] = {"detect": [], "features + law": [], "command": [], "record hand-off": []}
     try:
@@ -126,7 +132,7 @@ def controller_budget(supersample: int = 2, frames: int = 200) -> str:
             stages = {k: 0.0 for k in ("acquire", "detect", "features", "law", "robot", "record")}
 
             def hand_off(step: StepResult = step, stages: dict[str, float] = stages) -> None:
-                record = loop.frame_record(0, step, None, 0, 0, 0.0, stages, 0)
+                record = tap.frame_record(0, step, None, 0, 0, 0.0, stages, 0)
                 os.write(sink, pickle.dumps(("frame", record, "world", 0, 1, 0.0), protocol=pickle.HIGHEST_PROTOCOL))
 
             parts["detect"].append(detect)

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from vsp.analysis.recording import MissingChannels, Recording
 from vsp.geometry import thetau_from_rotation
-from vsp.recorder import topics
+from vsp.layout import topics
 
 Table = dict[str, NDArray[Any]]
 

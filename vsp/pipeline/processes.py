@@ -21,6 +21,7 @@ A process of the run failing ends the run cleanly (the robot stopped, the summar
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from pathlib import Path
@@ -28,9 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from vsp import __version__
+from vsp.control.base import ControlLaw, Goal
 from vsp.ipc.ring import FrameRing, slots_for_queue
-from vsp.pipeline.loop import RunSummary, ServoLoop, StepResult, _RunState
-from vsp.recorder import topics
+from vsp.layout import payloads, topics
+from vsp.pipeline.driver import Driver, RunState
+from vsp.pipeline.loop import RunSummary, ServoLoop, StepResult
+from vsp.pipeline.tap import RecordingTap
 from vsp.recorder.process import RecorderBehind, RecorderFailed, RecorderProcess
 from vsp.robot.mailbox import MailboxRobot, RobotFailed
 from vsp.scenario import Scenario
@@ -91,7 +96,7 @@ class ProcessServoLoop(ServoLoop):
         queue_frames = int(loop_options.get("queue_frames", 256))
         n_slots = slots_for_queue(queue_frames, frame_bytes, loop_options.get("queue_bytes", 256 << 20))
         robot = None
-        self._camera_name = "RenderedSource" if rendered else "IdealSource"
+        self.camera_name = "RenderedSource" if rendered else "IdealSource"
         try:
             if source is None and world_process:
                 self.world = WorldProcess(
@@ -108,7 +113,7 @@ class ProcessServoLoop(ServoLoop):
                     applied_signal=world.applied_signal,
                 )
             elif source is not None:
-                self._camera_name = type(source).__name__
+                self.camera_name = type(source).__name__
             if self.out is not None:
                 if self.world is not None:
                     rings = {_WORLD_KEY: self.world.ring}
@@ -132,31 +137,7 @@ class ProcessServoLoop(ServoLoop):
             self._close_processes()
             raise
 
-    # -- the loop's hooks ------------------------------------------------------------------------------------------
-    def _open_writer(self, run: _RunState) -> Any:
-        rp = self.recorder_process
-        if rp is not None:
-            s = self.scenario
-            rp.prepare(self._recorded_topics())
-            rp.write_json(topics.SCENARIO, run.time_base_ns, {"scenario": s.to_dict(), "vsp_version": _version()})
-            rp.metadata("scenario", {"toml_json": _json(s.to_dict()), "vsp_version": _version()})
-            rp.metadata("vsp", self._run_metadata())
-            constants = self.run_constants()
-            if self.world is None:
-                constants.occlusion = None  # the recording ring gets the frames as the controller saw them
-            rp.constants(constants)
-        if self.world is not None:
-            self.world.command_signal.post()  # go: the paced world starts its camera now
-        return rp
-
-    def _run_metadata(self) -> dict[str, str]:
-        meta = super()._run_metadata()
-        meta["source"] = self._camera_name
-        meta["processes"] = ", ".join(
-            p for p, on in (("world", self.world is not None), ("recorder", self.recorder_process is not None)) if on
-        )
-        return meta
-
+    # -- the loop's parts -------------------------------------------------------------------------------------------
     def process(self, frame: Frame) -> StepResult:
         rp = self.recorder_process
         if rp is not None:
@@ -168,87 +149,18 @@ class ProcessServoLoop(ServoLoop):
             self.robot.frame = frame.index
         return super().process(frame)
 
-    def _submit_frame(
-        self,
-        writer: Any,
-        t_ns: int,
-        step: StepResult,
-        wMc: np.ndarray | None,
-        dropped_before: int,
-        dropped_total: int,
-        latency_ms: float,
-        stages: dict[str, float],
-    ) -> float:
-        """Hand the frame's record to the recorder process; its pixels stay in (or are copied once into) a ring."""
-        t0 = time.perf_counter()
-        rp: RecorderProcess = writer
-        record = self.frame_record(
-            t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, rp.in_flight()
+    def run(self) -> RunSummary:
+        """Drive the run (see :class:`ProcessDriver`); the processes are stopped and closed whatever ends it."""
+        tap = ProcessTap(self.scenario, self.goal, self.law) if self.recorder_process is not None else None
+        driver = ProcessDriver(
+            self, self.scenario, self.process, self.source, self.robot, target=self.target, now=self._now,
+            paced=self.paced, owns_source=True, tap=tap, max_duration_s=self.max_duration_s,
+            stop_request=self.stop_request, queue_frames=self.queue_frames, queue_bytes=self.queue_bytes,
         )
-        key, slot, gen = None, -1, 0
-        if isinstance(self.source, RingSource):
-            held = self.source.take_slot()
-            if held is not None and step.frame.image is not None:
-                key, (slot, gen) = _WORLD_KEY, held
-                record.wMc = None  # the recorder takes the camera pose at capture from the ring slot
-            elif held is not None:  # no image (ideal features): the slot is not needed
-                self.source.ring.release(*held)
-        elif step.frame.image is not None:
-            key = _OWN_KEY
-            slot, gen = rp.copy_frame(_OWN_KEY, step.frame)
-        record_ms = (time.perf_counter() - t0) * 1e3
-        record.timing["stages_ms"] = {**stages, "record": record_ms}
-        rp.submit_frame(record, key, slot, gen)
-        return record_ms
-
-    def _ending(self, e: BaseException) -> tuple[str, str] | None:
-        if isinstance(e, (SourceFailed, RobotFailed)):
-            return "world_failed", f"{e}: the robot was stopped"
-        if isinstance(e, RecorderFailed):
-            return "recorder_failed", f"{e}: the robot was stopped; the recording is incomplete"
-        if isinstance(e, RecorderBehind):
-            return "recorder_behind", f"{e}; the robot was stopped, every frame processed before is recorded"
-        return None
-
-    def _finish(self, run: _RunState, writer: Any, failing: bool) -> RunSummary:
-        """Stop the robot and the world, then the summary into the recording, which the recorder closes."""
-        errors: list[BaseException] = []
         try:
-            self.robot.stop()
-        except Exception as e:
-            log.error("robot.stop() failed: %s", e)
-            errors.append(e)
-        run.wall_end = self._now()
-        try:
-            self.source.close()
-        except Exception as e:
-            log.error("closing the frame source failed: %s", e)
-        if self.world is not None:
-            self.world.stop()
-        summary = self._summary(run, None)
-        summary.source = self._camera_name
-        summary.recording = str(self.out) if self.out is not None else None
-        if self.world is not None:
-            state = self.world.mailbox.state()
-            summary.world = {
-                "process": True, "lockstep": self.world.lockstep, "frames_published": self.world.ring.published,
-                "frames_skipped_ring_full": self.world.ring.skipped, "watchdog_trips": state.watchdog_trips,
-                "watchdog_periods": self.scenario.safety.watchdog_periods,
-            }
-        rp = self.recorder_process
-        if rp is not None:
-            if rp.failure is None and run.status != "recorder_failed":
-                t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
-                try:
-                    summary.recorder = rp.close(summary.to_json(), t_ns).to_json()
-                except RecorderFailed as e:
-                    errors.append(e)
-            else:
-                rp.kill()
-        self._close_processes()
-        if errors and not failing:
-            raise errors[0]
-        return summary
+            return driver.run()
+        finally:
+            self._close_processes()
 
     # -- processes -------------------------------------------------------------------------------------------------
     def _unlink(self) -> None:
@@ -267,16 +179,124 @@ class ProcessServoLoop(ServoLoop):
             self._own_ring.close()
 
 
-def _version() -> str:
-    from vsp import __version__
+class ProcessTap(RecordingTap):
+    """The recording tap of a run whose recorder is a :class:`~vsp.recorder.process.RecorderProcess`: each frame's
+    record goes through its pipe, the pixels stay in (or are copied once into) a ring."""
 
-    return __version__
+    def __init__(self, scenario: Scenario, goal: Goal, law: ControlLaw) -> None:
+        super().__init__(None, scenario, goal, law)  # type: ignore[arg-type]  # the recorder is in its own process
+
+    def submit_frame(
+        self,
+        writer: Any,
+        t_ns: int,
+        step: StepResult,
+        wMc: np.ndarray | None,
+        dropped_before: int,
+        dropped_total: int,
+        latency_ms: float,
+        stages: dict[str, float],
+    ) -> float:
+        t0 = time.perf_counter()
+        rp: RecorderProcess = writer.recorder_process
+        source = writer.source
+        record = self.frame_record(t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, rp.in_flight())
+        key, slot, gen = None, -1, 0
+        if isinstance(source, RingSource):
+            held = source.take_slot()
+            if held is not None and step.frame.image is not None:
+                key, (slot, gen) = _WORLD_KEY, held
+                record.wMc = None  # the recorder takes the camera pose at capture from the ring slot
+            elif held is not None:  # no image (ideal features): the slot is not needed
+                source.ring.release(*held)
+        elif step.frame.image is not None:
+            key = _OWN_KEY
+            slot, gen = rp.copy_frame(_OWN_KEY, step.frame)
+        record_ms = (time.perf_counter() - t0) * 1e3
+        record.timing["stages_ms"] = {**stages, "record": record_ms}
+        rp.submit_frame(record, key, slot, gen)
+        return record_ms
 
 
-def _json(x: Any) -> str:
-    import json
+class ProcessDriver(Driver):
+    """The driver of a :class:`ProcessServoLoop`: the same loop; the recording goes to the recorder process, a
+    process of the run failing ends it cleanly (see the module docstring)."""
 
-    return json.dumps(x)
+    def __init__(self, loop: ProcessServoLoop, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.loop = loop
+
+    def _metadata(self) -> dict[str, str]:
+        meta = super()._metadata()
+        meta["source"] = self.loop.camera_name
+        parts = (("world", self.loop.world), ("recorder", self.loop.recorder_process))
+        meta["processes"] = ", ".join(name for name, p in parts if p is not None)
+        return meta
+
+    def _open_writer(self, run: RunState) -> Any:
+        loop, rp = self.loop, self.loop.recorder_process
+        if rp is not None and isinstance(self.tap, ProcessTap):
+            s = self.scenario
+            rp.prepare(self.tap.topics(bool(getattr(self.source, "simulated", False))))
+            rp.write_json(topics.SCENARIO, run.time_base_ns, payloads.scenario_payload(s.to_dict(), __version__))
+            rp.metadata("scenario", {"toml_json": json.dumps(s.to_dict()), "vsp_version": __version__})
+            rp.metadata("vsp", self._metadata())
+            constants = self.tap.constants()
+            if loop.world is None:
+                constants.occlusion = None  # the recording ring gets the frames as the controller saw them
+            rp.constants(constants)
+        if loop.world is not None:
+            loop.world.command_signal.post()  # go: the paced world starts its camera now
+        return loop if rp is not None else None
+
+    def _ending(self, e: BaseException) -> tuple[str, str] | None:
+        if isinstance(e, (SourceFailed, RobotFailed)):
+            return "world_failed", f"{e}: the robot was stopped"
+        if isinstance(e, RecorderFailed):
+            return "recorder_failed", f"{e}: the robot was stopped; the recording is incomplete"
+        if isinstance(e, RecorderBehind):
+            return "recorder_behind", f"{e}; the robot was stopped, every frame processed before is recorded"
+        return None
+
+    def _finish(self, run: RunState, writer: Any, failing: bool) -> RunSummary:
+        """Stop the robot and the world, then the summary into the recording, which the recorder closes."""
+        loop = self.loop
+        errors: list[BaseException] = []
+        try:
+            self.robot.stop()
+        except Exception as e:
+            log.error("robot.stop() failed: %s", e)
+            errors.append(e)
+        run.wall_end = self.now()
+        try:
+            self.source.close()
+        except Exception as e:
+            log.error("closing the frame source failed: %s", e)
+        if loop.world is not None:
+            loop.world.stop()
+        summary = self._summary(run, None)
+        summary.source = loop.camera_name
+        summary.recording = str(loop.out) if loop.out is not None else None
+        if loop.world is not None:
+            state = loop.world.mailbox.state()
+            summary.world = {
+                "process": True, "lockstep": loop.world.lockstep, "frames_published": loop.world.ring.published,
+                "frames_skipped_ring_full": loop.world.ring.skipped, "watchdog_trips": state.watchdog_trips,
+                "watchdog_periods": self.scenario.safety.watchdog_periods,
+            }
+        rp = loop.recorder_process
+        if rp is not None:
+            if rp.failure is None and run.status != "recorder_failed":
+                t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
+                try:
+                    summary.recorder = rp.close(summary.to_json(), t_ns).to_json()
+                except RecorderFailed as e:
+                    errors.append(e)
+            else:
+                rp.kill()
+        if errors and not failing:
+            raise errors[0]
+        return summary
 
 
 def run_in_processes(

@@ -12,9 +12,7 @@ control path.
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
-import math
 from collections.abc import Iterator
 from typing import Any
 
@@ -23,27 +21,12 @@ from numpy.typing import NDArray
 
 from vsp.camera import CameraIntrinsics
 from vsp.features.observation import Observation
-from vsp.recorder import topics
+from vsp.layout import payloads, topics
 from vsp.recorder.mcap_recorder import Recorder
 from vsp.scenario import OcclusionSection
 from vsp.target import TargetModel
 
 log = logging.getLogger(__name__)
-
-
-def finite_or_none(x: Any) -> Any:
-    """JSON-ready copy: non-finite floats become None (JSON has no nan/inf)."""
-    if isinstance(x, dict):
-        return {k: finite_or_none(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [finite_or_none(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def _nan_to_none(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
 
 
 @dataclasses.dataclass
@@ -74,9 +57,6 @@ class RunConstants:
     law: str
     occlusion: OcclusionSection | None = None
 
-    def __post_init__(self) -> None:
-        self._uv_star_json = json.dumps(self.uv_star.tolist(), separators=(",", ":"))
-
 
 @dataclasses.dataclass
 class FrameRecord:
@@ -101,6 +81,7 @@ class FrameRecord:
     status: str
     condition_number: float
     error_px: float
+    outcome: str
     plan: dict[str, Any] | None
     tracking: dict[str, Any] | None
     timing: dict[str, Any]
@@ -110,15 +91,21 @@ class FrameRecord:
 
 class FrameWriter:
     """Writes the messages of each :class:`FrameRecord` of one run (keeps the run's constants and the planned
-    paths between frames)."""
+    paths between frames). The payloads are :mod:`vsp.layout.payloads`'."""
 
     def __init__(self, rec: Recorder, constants: RunConstants) -> None:
         self.rec = rec
         self.c = constants
         self._planned: list[NDArray[np.float64]] | None = None
 
-    def messages(self, r: FrameRecord, image: NDArray[np.uint8] | None) -> Iterator[None]:
-        """Write the frame's messages, yielding between groups (a cooperative writer may pause there)."""
+    def messages(
+        self, r: FrameRecord, image: NDArray[np.uint8] | None, observation: Observation | None = None
+    ) -> Iterator[None]:
+        """Write the frame's messages, yielding between groups (a cooperative writer may pause there).
+
+        ``observation``: the step's own (in-process), whose pose the law may have estimated already; otherwise the
+        estimated pose of ``/tf/target_estimated`` is computed here from the measured points.
+        """
         rec, c, t_ns = self.rec, self.c, r.t_ns
         if r.planned_changed:
             self._planned = r.planned
@@ -133,8 +120,9 @@ class FrameWriter:
         if r.cMo_true is not None:
             rec.transform(topics.TF_TARGET, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET, r.cMo_true)
         if len(r.indices) >= 4:
+            obs = observation if observation is not None else Observation(r.indices, r.uv, c.intrinsics, c.target)
             try:
-                cMo_est = Observation(r.indices, r.uv, c.intrinsics, c.target).pose()
+                cMo_est = obs.pose()
             except Exception as e:  # a degenerate view: no estimate this frame
                 log.debug("frame %d: no pose estimate (%s)", r.frame, e)
             else:
@@ -142,45 +130,28 @@ class FrameWriter:
                     topics.TF_TARGET_ESTIMATED, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET_ESTIMATED, cMo_est
                 )
         yield
-        head = json.dumps(
-            {"frame": r.frame, "t": r.t, "indices": r.indices.tolist(), "tag_ids": r.tag_ids, "uv": r.uv.tolist()},
-            allow_nan=False, separators=(",", ":"),
-        )
-        tail = json.dumps(r.tracker_path, allow_nan=False)
-        # The same bytes as json.dumps of the whole dict, with the desired features encoded once per run.
-        rec.write_raw_json(topics.FEATURES, t_ns, f'{head[:-1]},"uv_star":{c._uv_star_json},"tracker_path":{tail}}}')
-        yield
         rec.write_json(
-            topics.ERROR,
-            t_ns,
-            {
-                "frame": r.frame,
-                "t": r.t,
-                "error": r.error.tolist(),
-                "norm": float(np.linalg.norm(r.error)) if r.error.size else 0.0,
-                "max_px": _nan_to_none(r.error_px),
-            },
+            topics.FEATURES, t_ns,
+            payloads.features_payload(r.frame, r.t, r.indices, np.asarray(r.tag_ids), r.uv, c.uv_star, r.tracker_path),
         )
+        yield
+        rec.write_json(topics.ERROR, t_ns, payloads.error_payload(r.frame, r.t, r.error, r.error_px))
         if r.plan is not None:
             rec.write_json(topics.PLAN, t_ns, r.plan)
         if r.tracking is not None:
-            rec.write_json(topics.TRACKING, t_ns, {"frame": r.frame, "t": r.t, **r.tracking})
+            rec.write_json(topics.TRACKING, t_ns, payloads.tracking_payload(r.frame, r.t, r.tracking))
         rec.write_json(
-            topics.COMMAND,
-            t_ns,
-            {
-                "frame": r.frame,
-                "t": r.t,
-                "velocity": [float(x) for x in r.velocity],
-                "status": r.status,
-                "condition_number": _nan_to_none(r.condition_number),
-                "law": c.law,
-            },
+            topics.COMMAND, t_ns,
+            payloads.command_payload(r.frame, r.t, r.velocity, r.status, r.condition_number, c.law, r.outcome),
         )
 
     def timing(self, r: FrameRecord, writer_lag_ms: float, writer_ms: float) -> None:
         """The frame's ``/vsp/timing`` message, with how the recorder kept up."""
-        timing = dict(r.timing)
-        timing["writer_lag_ms"] = writer_lag_ms
-        timing["writer_ms"] = writer_ms
-        self.rec.write_json(topics.TIMING, r.t_ns, finite_or_none(timing))
+        t = r.timing
+        self.rec.write_json(
+            topics.TIMING, r.t_ns,
+            payloads.timing_payload(
+                r.frame, r.t, t["stages_ms"], t["latency_ms"], t["dropped_before"], t["dropped_total"],
+                t["queue_frames"], writer_lag_ms, writer_ms,
+            ),
+        )
