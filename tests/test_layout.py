@@ -106,7 +106,7 @@ def test_the_summary_schema_declares_every_field_of_the_run_summary():
     from vsp.pipeline.summary import RunSummary
 
     assert set(schemas.SUMMARY["properties"]) == {f.name for f in fields(RunSummary)}
-    assert len(schemas.SUMMARY["properties"]) == 27
+    assert len(schemas.SUMMARY["properties"]) == 30  # 27, and the latency parts and the world statistics (1.2)
     scenario = schemas.SCENARIO["properties"]["scenario"]
     assert set(scenario["properties"]) == set(_scenario("ibvs").to_dict())
 
