@@ -215,3 +215,52 @@ def test_a_paced_run_ends_with_a_clear_error_and_a_valid_file_when_the_recorder_
     messages = _messages(out)
     assert len(messages["/camera/image"]) == summary.frames  # every frame processed is recorded
     assert "/vsp/summary" in messages
+
+
+def test_annotations_with_their_constant_parts_encoded_once_are_the_bytes_protobuf_writes() -> None:
+    import io
+
+    from vsp.layout import foxglove
+    from vsp.recorder import Recorder
+
+    rec = Recorder(io.BytesIO())
+    written: list[bytes] = []
+    rec.sinks.append(lambda topic, schema, encoding, data, t: written.append(data))
+    rng = np.random.default_rng(3)
+    desired = rng.uniform(0, 640, (8, 2))
+    planned = [rng.uniform(0, 600, (50, 2)) for _ in range(4)]
+    for t_ns in (0, 1, 999_999_999, 12_345_678_901_234):
+        measured = rng.uniform(0, 640, (8, 2))
+        for args in ((measured, desired, planned), (measured, desired, None), (None, desired, None),
+                     (measured, None, None), (np.zeros((0, 2)), desired, planned)):
+            rec.annotations(t_ns, *args)
+            assert written[-1] == foxglove.annotations_message(t_ns, *args).SerializeToString()
+    assert rec.schema_of("/camera/annotations") == ("foxglove.ImageAnnotations", "protobuf")
+
+
+def test_vsp_run_realtime_stops_on_sigint_with_a_valid_recording_and_no_process_left(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "rt.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vsp", "run", "default", "--realtime", "--out", str(out), "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 120
+    while not (out.exists() and out.stat().st_size > 100_000):
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        assert time.monotonic() < deadline, "vsp run --realtime wrote nothing in 120 s"
+        time.sleep(0.05)
+    children = [int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+    assert len(children) >= 2  # the world and the recorder (and the multiprocessing tracker, if any)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    summary = json.loads(stdout)
+    assert summary["status"] == "interrupted" and summary["iterations"] > 3
+    assert "Traceback" not in stderr
+    assert _valid(out)
+    assert len(_messages(out)["/camera/image"]) == summary["iterations"]
+    assert not [c for c in children if _alive(c)]

@@ -177,3 +177,46 @@ def test_the_world_stops_the_robot_while_the_controller_is_stopped_and_resumes_w
     _wait_for(lambda: not box.state().watchdog_engaged, 2.0)  # a fresh command: moving again
     assert box.state().velocity_now[2] == 0.01
     assert box.state().watchdog_trips == 1
+
+
+def test_the_example_driver_logs_each_fresh_command_holds_a_watchdog_and_ends_on_stop() -> None:
+    import subprocess
+    import sys
+
+    box = CommandMailbox.create()
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "vsp.robot.logging_driver", box.name, "--rate", "1000", "--watchdog-ms", "50"],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+        _wait_for(lambda: box.state().heartbeat_wall > 0, 60.0)  # it runs
+        for k in range(3):
+            box.send(np.array([0.0, 0.0, 0.01 * (k + 1), 0.0, 0.0, 0.0]), k, 0.01)
+            _wait_for(lambda k=k: box.state().applied == k + 1, 10.0)
+        assert box.state().velocity_now[2] == pytest.approx(0.03)
+        _wait_for(lambda: box.state().watchdog_engaged, 5.0)  # no command for 50 ms: zero velocity
+        assert np.all(box.state().velocity_now == 0.0)
+        box.stop(3)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        box.unlink()
+        box.close()
+    assert proc.returncode == 0, out
+    lines = [line for line in out.splitlines() if "command" in line or "watchdog" in line]
+    assert any("command 1 for frame 0" in line for line in lines)
+    assert any("command 3 for frame 2" in line for line in lines)
+    assert any("watchdog: no fresh command" in line for line in lines)
+    assert any("command 4: stop" in line for line in lines)
+    assert "3 commands executed" in out
+
+
+def test_the_example_driver_says_which_mailbox_it_cannot_find() -> None:
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "vsp.robot.logging_driver", "/vsp-mailbox-none"], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "logging_driver: /vsp-mailbox-none: shared block /vsp-mailbox-none does not exist (its owner ended?)"
+    ]

@@ -123,6 +123,8 @@ class Signal:
             self._sem.acquire(max(0.0, timeout_s))
         except posix_ipc.BusyError:
             return False
+        except posix_ipc.SignalError:  # interrupted by a signal (its Python handler has run): the caller looks again
+            return False
         return True
 
     def unlink(self) -> None:
