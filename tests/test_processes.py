@@ -264,3 +264,30 @@ def test_vsp_run_realtime_stops_on_sigint_with_a_valid_recording_and_no_process_
     assert _valid(out)
     assert len(_messages(out)["/camera/image"]) == summary["iterations"]
     assert not [c for c in children if _alive(c)]
+
+
+def test_frames_of_another_source_reach_the_recorder_process_through_its_recording_ring(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    import cv2
+
+    from vsp.layout.foxglove import decode_image
+    from vsp.source.synthetic import SyntheticCamera
+    from vsp.source.video import ImageFolderSource
+
+    s = _scene(default_scenario).replace(max_iterations=6)
+    camera = SyntheticCamera(s.camera.intrinsics, s.target.model, supersample=1)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    images = [camera.render(s.pose.initial.cMo) for _ in range(6)]
+    for k, image in enumerate(images):
+        image[0, k] = 7  # each frame its own
+        cv2.imwrite(str(folder / f"{k:03d}.png"), image)
+    out = tmp_path / "folder.mcap"
+    source = ImageFolderSource(folder, rate_hz=30.0, size=(s.camera.width, s.camera.height))
+    summary = run_in_processes(s, out, source=source, queue_frames=2)  # 5 ring slots for 6 frames: slots reused
+    source.close()
+    assert summary.frames == 6 and summary.source == "ImageFolderSource"
+    assert _valid(out)
+    recorded = [decode_image(d) for _, d in _messages(out)["/camera/image"]]
+    assert len(recorded) == 6 and all(np.array_equal(a, b) for a, b in zip(recorded, images, strict=True))
