@@ -28,8 +28,7 @@ from vsp.robot.base import Robot
 from vsp.scenario import Scenario
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.frame import Frame
-from vsp.tracker.apriltag import TagTracker
-from vsp.tracker.ideal import IdealTracker
+from vsp.tracker.base import Tracker
 
 __all__ = [
     "STAGES", "RunSummary", "ServoLoop", "StepResult", "StopRequest", "TargetLost", "percentiles", "run_scenario",
@@ -124,11 +123,11 @@ class ServoLoop:
         return self.step.law
 
     @property
-    def tracker(self) -> TagTracker | IdealTracker:
+    def tracker(self) -> Tracker:
         return self.step.tracker
 
     @tracker.setter
-    def tracker(self, tracker: TagTracker | IdealTracker) -> None:
+    def tracker(self, tracker: Tracker) -> None:
         self.step.tracker = tracker
 
     def process(self, frame: Frame) -> StepResult:
@@ -142,11 +141,16 @@ class ServoLoop:
         """Drive the loop until the run ends (see :mod:`vsp.pipeline.driver`): acquire (paced in real time),
         :meth:`process`, send to the robot, record. The robot is stopped and everything recorded so far is written,
         whatever ends the run (an exception included, re-raised after the recording is finished)."""
-        tap = RecordingTap(self.recorder, self.scenario, self.goal, self.law) if self.recorder is not None else None
+        tap = None
+        if self.recorder is not None:
+            tap = RecordingTap(
+                self.recorder, self.scenario, self.goal, self.law, queue_frames=self.queue_frames,
+                queue_bytes=self.queue_bytes,
+            )
         driver = Driver(
             self.scenario, self.process, self.source, self.robot, target=self.target, now=self._now,
             paced=self.paced, owns_source=self._owns_source, tap=tap, max_duration_s=self.max_duration_s,
-            stop_request=self.stop_request, queue_frames=self.queue_frames, queue_bytes=self.queue_bytes,
+            stop_request=self.stop_request,
         )
         return driver.run()
 

@@ -30,16 +30,16 @@ from typing import Any
 import numpy as np
 
 from vsp import __version__
-from vsp.control.base import ControlLaw, Goal
 from vsp.ipc.ring import FrameRing, slots_for_queue
 from vsp.layout import payloads, topics
-from vsp.pipeline.driver import Driver, RunState
+from vsp.pipeline.driver import Driver
 from vsp.pipeline.loop import RunSummary, ServoLoop, StepResult
 from vsp.pipeline.tap import RecordingTap
 from vsp.recorder.process import RecorderBehind, RecorderFailed, RecorderProcess
+from vsp.recorder.writer import WriterStats
 from vsp.robot.mailbox import MailboxRobot, RobotFailed
 from vsp.scenario import Scenario
-from vsp.source.base import FrameSource
+from vsp.source.base import FrameSource, IdleWindow
 from vsp.source.frame import Frame
 from vsp.source.ring import RingSource, SourceFailed
 from vsp.world.process import WorldProcess
@@ -151,16 +151,23 @@ class ProcessServoLoop(ServoLoop):
 
     def run(self) -> RunSummary:
         """Drive the run (see :class:`ProcessDriver`); the processes are stopped and closed whatever ends it."""
-        tap = ProcessTap(self.scenario, self.goal, self.law) if self.recorder_process is not None else None
+        tap = ProcessTap(self) if self.recorder_process is not None else None
         driver = ProcessDriver(
             self, self.scenario, self.process, self.source, self.robot, target=self.target, now=self._now,
             paced=self.paced, owns_source=True, tap=tap, max_duration_s=self.max_duration_s,
-            stop_request=self.stop_request, queue_frames=self.queue_frames, queue_bytes=self.queue_bytes,
+            stop_request=self.stop_request,
         )
+        if tap is None:
+            self.go()
         try:
             return driver.run()
         finally:
             self._close_processes()
+
+    def go(self) -> None:
+        """Start the paced world's camera (its frame 0 is captured now)."""
+        if self.world is not None:
+            self.world.command_signal.post()
 
     # -- processes -------------------------------------------------------------------------------------------------
     def _unlink(self) -> None:
@@ -180,15 +187,39 @@ class ProcessServoLoop(ServoLoop):
 
 
 class ProcessTap(RecordingTap):
-    """The recording tap of a run whose recorder is a :class:`~vsp.recorder.process.RecorderProcess`: each frame's
-    record goes through its pipe, the pixels stay in (or are copied once into) a ring."""
+    """The recording tap (:class:`vsp.recorder.base.RecordingTap`) of a run whose recorder is a
+    :class:`~vsp.recorder.process.RecorderProcess`: each frame's record goes through its pipe, the pixels stay in
+    (or are copied once into) a ring; the summary and the file's closing are the recorder process's."""
 
-    def __init__(self, scenario: Scenario, goal: Goal, law: ControlLaw) -> None:
-        super().__init__(None, scenario, goal, law)  # type: ignore[arg-type]  # the recorder is in its own process
+    def __init__(self, loop: ProcessServoLoop) -> None:
+        super().__init__(None, loop.scenario, loop.goal, loop.law)  # type: ignore[arg-type]  # in its own process
+        self.loop = loop
+        assert loop.recorder_process is not None
+        self.rp: RecorderProcess = loop.recorder_process
+        self.failure_reported = False
 
-    def submit_frame(
+    @property
+    def path(self) -> Path | None:
+        return self.loop.out
+
+    def start(self, simulated_source: bool, t0_ns: int, metadata: dict[str, str], idle: IdleWindow | None) -> None:
+        loop, rp, s = self.loop, self.rp, self.scenario
+        metadata = dict(metadata)
+        metadata["source"] = loop.camera_name
+        parts = (("world", loop.world), ("recorder", loop.recorder_process))
+        metadata["processes"] = ", ".join(name for name, p in parts if p is not None)
+        rp.prepare(self.topics(simulated_source))
+        rp.write_json(topics.SCENARIO, t0_ns, payloads.scenario_payload(s.to_dict(), __version__))
+        rp.metadata("scenario", {"toml_json": json.dumps(s.to_dict()), "vsp_version": __version__})
+        rp.metadata("vsp", metadata)
+        constants = self.constants()
+        if loop.world is None:
+            constants.occlusion = None  # the recording ring gets the frames as the controller saw them
+        rp.constants(constants)
+        loop.go()
+
+    def frame(
         self,
-        writer: Any,
         t_ns: int,
         step: StepResult,
         wMc: np.ndarray | None,
@@ -198,8 +229,7 @@ class ProcessTap(RecordingTap):
         stages: dict[str, float],
     ) -> float:
         t0 = time.perf_counter()
-        rp: RecorderProcess = writer.recorder_process
-        source = writer.source
+        rp, source = self.rp, self.loop.source
         record = self.frame_record(t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, rp.in_flight())
         key, slot, gen = None, -1, 0
         if isinstance(source, RingSource):
@@ -217,66 +247,20 @@ class ProcessTap(RecordingTap):
         rp.submit_frame(record, key, slot, gen)
         return record_ms
 
+    def drain(self) -> tuple[WriterStats | None, BaseException | None]:
+        """The robot has been told to stop: wait for the world to end (its last state is the run's end); the
+        recorder drains when it closes the file (:meth:`finish`)."""
+        if self.loop.world is not None:
+            self.loop.world.stop()
+        why = self.rp.failure
+        if why is not None and not self.failure_reported:
+            return None, RecorderFailed(f"the recorder process died ({why})")
+        return None, None
 
-class ProcessDriver(Driver):
-    """The driver of a :class:`ProcessServoLoop`: the same loop; the recording goes to the recorder process, a
-    process of the run failing ends it cleanly (see the module docstring)."""
-
-    def __init__(self, loop: ProcessServoLoop, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.loop = loop
-
-    def _metadata(self) -> dict[str, str]:
-        meta = super()._metadata()
-        meta["source"] = self.loop.camera_name
-        parts = (("world", self.loop.world), ("recorder", self.loop.recorder_process))
-        meta["processes"] = ", ".join(name for name, p in parts if p is not None)
-        return meta
-
-    def _open_writer(self, run: RunState) -> Any:
-        loop, rp = self.loop, self.loop.recorder_process
-        if rp is not None and isinstance(self.tap, ProcessTap):
-            s = self.scenario
-            rp.prepare(self.tap.topics(bool(getattr(self.source, "simulated", False))))
-            rp.write_json(topics.SCENARIO, run.time_base_ns, payloads.scenario_payload(s.to_dict(), __version__))
-            rp.metadata("scenario", {"toml_json": json.dumps(s.to_dict()), "vsp_version": __version__})
-            rp.metadata("vsp", self._metadata())
-            constants = self.tap.constants()
-            if loop.world is None:
-                constants.occlusion = None  # the recording ring gets the frames as the controller saw them
-            rp.constants(constants)
-        if loop.world is not None:
-            loop.world.command_signal.post()  # go: the paced world starts its camera now
-        return loop if rp is not None else None
-
-    def _ending(self, e: BaseException) -> tuple[str, str] | None:
-        if isinstance(e, (SourceFailed, RobotFailed)):
-            return "world_failed", f"{e}: the robot was stopped"
-        if isinstance(e, RecorderFailed):
-            return "recorder_failed", f"{e}: the robot was stopped; the recording is incomplete"
-        if isinstance(e, RecorderBehind):
-            return "recorder_behind", f"{e}; the robot was stopped, every frame processed before is recorded"
-        return None
-
-    def _finish(self, run: RunState, writer: Any, failing: bool) -> RunSummary:
-        """Stop the robot and the world, then the summary into the recording, which the recorder closes."""
+    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
+        """The summary into the recording (the recorder adds its statistics), then the file closed."""
         loop = self.loop
-        errors: list[BaseException] = []
-        try:
-            self.robot.stop()
-        except Exception as e:
-            log.error("robot.stop() failed: %s", e)
-            errors.append(e)
-        run.wall_end = self.now()
-        try:
-            self.source.close()
-        except Exception as e:
-            log.error("closing the frame source failed: %s", e)
-        if loop.world is not None:
-            loop.world.stop()
-        summary = self._summary(run, None)
         summary.source = loop.camera_name
-        summary.recording = str(loop.out) if loop.out is not None else None
         if loop.world is not None:
             state = loop.world.mailbox.state()
             summary.world = {
@@ -284,19 +268,30 @@ class ProcessDriver(Driver):
                 "frames_skipped_ring_full": loop.world.ring.skipped, "watchdog_trips": state.watchdog_trips,
                 "watchdog_periods": self.scenario.safety.watchdog_periods,
             }
-        rp = loop.recorder_process
-        if rp is not None:
-            if rp.failure is None and run.status != "recorder_failed":
-                t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
-                try:
-                    summary.recorder = rp.close(summary.to_json(), t_ns).to_json()
-                except RecorderFailed as e:
-                    errors.append(e)
-            else:
-                rp.kill()
-        if errors and not failing:
-            raise errors[0]
-        return summary
+        if self.rp.failure is not None:  # died (the run says so): nothing can be written any more
+            self.rp.kill()
+            return
+        summary.recorder = self.rp.close(summary.to_json(), t_ns).to_json()
+
+
+class ProcessDriver(Driver):
+    """The driver of a :class:`ProcessServoLoop`: the same loop; a process of the run failing ends it cleanly
+    (see the module docstring)."""
+
+    def __init__(self, loop: ProcessServoLoop, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.loop = loop
+
+    def _ending(self, e: BaseException) -> tuple[str, str] | None:
+        if isinstance(e, (SourceFailed, RobotFailed)):
+            return "world_failed", f"{e}: the robot was stopped"
+        if isinstance(e, RecorderFailed):
+            if isinstance(self.tap, ProcessTap):
+                self.tap.failure_reported = True
+            return "recorder_failed", f"{e}: the robot was stopped; the recording is incomplete"
+        if isinstance(e, RecorderBehind):
+            return "recorder_behind", f"{e}; the robot was stopped, every frame processed before is recorded"
+        return None
 
 
 def run_in_processes(

@@ -9,12 +9,13 @@ from __future__ import annotations
 import json
 import logging
 import time
+from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
 from vsp import __version__
-from vsp.control.base import ControlLaw, Goal
+from vsp.control.base import ControlLaw, Goal, PlanningLaw
 from vsp.layout import payloads, topics
 from vsp.pipeline.step import StepResult
 from vsp.pipeline.summary import RunSummary
@@ -22,6 +23,7 @@ from vsp.recorder import Recorder
 from vsp.recorder.frame_record import FrameRecord, FrameWriter, RunConstants
 from vsp.recorder.writer import BackgroundWriter, WriterStats
 from vsp.scenario import Scenario
+from vsp.source.base import IdleWindow
 
 log = logging.getLogger(__name__)
 
@@ -46,15 +48,64 @@ class RecordingTap:
         What the run servoes to and with (the goal's desired pixels and the law's plan are recorded).
     """
 
-    def __init__(self, recorder: Recorder, scenario: Scenario, goal: Goal, law: ControlLaw) -> None:
+    def __init__(
+        self,
+        recorder: Recorder,
+        scenario: Scenario,
+        goal: Goal,
+        law: ControlLaw,
+        *,
+        queue_frames: int = 256,
+        queue_bytes: int = 256 << 20,
+    ) -> None:
         self.recorder = recorder
         self.scenario = scenario
         self.goal = goal
         self.law = law
         self.calibration = scenario.camera.intrinsics  # the true intrinsics
+        self.queue_frames = queue_frames
+        self.queue_bytes = queue_bytes
+        self.writer: BackgroundWriter | None = None
         self._plan_recorded = False  # law "planned": its plan goes into the recording once
         self._planned_key: object = None  # the plan whose image paths were last handed over
         self._frame_writer: FrameWriter | None = None
+
+    # -- the RecordingTap protocol (vsp.recorder.base) ---------------------------------------------------------------
+    @property
+    def path(self) -> Path | None:
+        return self.recorder.path
+
+    def start(self, simulated_source: bool, t0_ns: int, metadata: dict[str, str], idle: IdleWindow | None) -> None:
+        """Register the run's topics, start the writer thread and queue the header."""
+        self.recorder.prepare(self.topics(simulated_source))
+        self.writer = BackgroundWriter(self.queue_frames, self.queue_bytes, idle=idle)
+        self.submit_header(self.writer, t0_ns, metadata)
+
+    def frame(
+        self,
+        t_ns: int,
+        step: StepResult,
+        wMc: np.ndarray | None,
+        dropped_before: int,
+        dropped_total: int,
+        latency_ms: float,
+        stages: dict[str, float],
+    ) -> float:
+        """Queue one frame's messages (see :meth:`submit_frame`)."""
+        assert self.writer is not None, "start() first"
+        return self.submit_frame(self.writer, t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages)
+
+    def drain(self) -> tuple[WriterStats | None, BaseException | None]:
+        """Wait for the writer thread to write everything queued; its statistics and its error."""
+        if self.writer is None:
+            return None, None
+        self.writer.close(raise_errors=False)
+        return self.writer.stats, self.writer.error
+
+    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
+        self.write_summary(t_ns, summary, writer_stats)
+
+    # -- the MCAP messages -------------------------------------------------------------------------------------------
 
     def topics(self, simulated_source: bool) -> list[str]:
         """The topics this run writes (registered before the first frame)."""
@@ -64,7 +115,7 @@ class RecordingTap:
             names.append(topics.IMAGE)
         if simulated_source:
             names += [topics.TF_CAMERA, topics.TF_TARGET]
-        if callable(getattr(self.law, "plan_record", None)):
+        if isinstance(self.law, PlanningLaw):
             names += [topics.PLAN, topics.TRACKING]
         return names
 
@@ -109,17 +160,15 @@ class RecordingTap:
         """The frame as the recorder needs it (:class:`~vsp.recorder.frame_record.FrameRecord`)."""
         frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
         law = self.law
-        planned, changed = None, False
-        planned_fn = getattr(law, "planned_image_paths", None)
-        if callable(planned_fn):
+        planned, changed, plan_msg = None, False, None
+        if isinstance(law, PlanningLaw):
             # The planned paths change only when the law (re)plans: handed over then, not every frame.
             plan_key = getattr(law, "plan", None)
             if plan_key is not self._planned_key or plan_key is None:
                 self._planned_key = plan_key
-                planned, changed = planned_fn(), True
-        plan_fn = getattr(law, "plan_record", None)
-        plan_msg = plan_fn() if callable(plan_fn) and not self._plan_recorded else None
-        self._plan_recorded = self._plan_recorded or plan_msg is not None
+                planned, changed = law.planned_image_paths(), True
+            plan_msg = law.plan_record() if not self._plan_recorded else None
+            self._plan_recorded = self._plan_recorded or plan_msg is not None
         return FrameRecord(
             t_ns=t_ns, frame=frame.index, t=frame.t, wMc=wMc, cMo_true=frame.cMo_true, indices=obs.indices,
             uv=obs.uv, tag_ids=[int(i) for i in detections.ids], tracker_path=detections.path, error=cmd.error,

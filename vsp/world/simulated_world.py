@@ -31,6 +31,7 @@ import numpy as np
 from vsp.ipc.mailbox import CommandMailbox
 from vsp.ipc.ring import RUNNING, STARTING, STOPPED, FrameRing, RingSpec
 from vsp.ipc.shm import Signal
+from vsp.pipeline.compose import build_camera
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario, scenario_from_dict
 from vsp.source.synthetic import SyntheticCamera
@@ -75,17 +76,6 @@ class WorldConfig:
     t0: float = math.nan
     parent_pid: int = 0
     max_frames: int | None = None
-
-
-def make_camera(scenario: Scenario, supersample: int) -> SyntheticCamera | None:
-    """The scenario's synthetic camera (None for ideal features: no image)."""
-    if scenario.features != "rendered":
-        return None
-    return SyntheticCamera(
-        scenario.camera.intrinsics, scenario.target.model, supersample=supersample,
-        image_noise_std=scenario.errors.image_noise_std, blur_sigma=scenario.errors.blur_sigma,
-        seed=scenario.errors.seed + 1,
-    )
 
 
 class World:
@@ -298,7 +288,7 @@ def run_world(config: WorldConfig) -> None:
     frame_signal, command_signal = Signal(config.frame_signal), Signal(config.command_signal)
     applied_signal = Signal(config.applied_signal) if config.applied_signal else None
     ring.set_producer(STARTING)
-    camera = make_camera(scenario, config.supersample)
+    camera = build_camera(scenario, scenario.target.model, config.supersample)
     world = World(
         scenario, ring, mailbox, camera, frame_signal=frame_signal, command_signal=command_signal,
         applied_signal=applied_signal,
