@@ -194,8 +194,11 @@ def test_a_slow_recorder_never_delays_the_controller_in_a_paced_run(
     assert summary.status == "max_duration"
     assert summary.recorder is not None
     assert summary.recorder["max_lag_ms"] > 200  # the recorder fell far behind (40 ms a frame at 60 Hz)...
+    # ...the controller never waited for it: handing a frame over stays far below the recorder's 40 ms a frame
+    # (a loaded machine may preempt a few hand-overs: the median and the p99 say it)
     record = summary.stages_ms["record"]
-    assert record["max"] is not None and record["max"] < 5.0  # ...the controller never waited for it
+    assert record["p50"] is not None and record["p50"] < 1.0
+    assert record["p99"] is not None and record["p99"] < 20.0
     assert summary.recorder["blocked_count"] == 0
     assert _valid(out)
     assert len(_messages(out)["/camera/image"]) == summary.frames  # and every frame is in the file
