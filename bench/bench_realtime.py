@@ -120,9 +120,9 @@ def controller_budget(supersample: int = 2, frames: int = 200) -> str:
         for _ in range(frames):
             frame = loop.source.grab()
             assert frame.image is not None
-            detect = _cpu_ms(lambda image=frame.image: loop.tracker.process(image), calls=1)
+            detect = _cpu_ms(lambda frame=frame: loop.tracker.process(frame), calls=1)
             loop.tracker.reset()
-            loop.tracker.process(frame.image)  # the state the step sees (tracking from the previous frame)
+            loop.tracker.process(frame)  # the state the step sees (tracking from the previous frame)
             best = math.inf
             for _ in range(5):
                 t0 = time.thread_time()
