@@ -159,7 +159,7 @@ class World:
             self._set_velocity(np.zeros(6))
             self.watchdog_engaged = True
             self.watchdog_trips += 1
-            log.warning(
+            log.info(  # counted in the run summary (world.watchdog_trips); a real-time run on a loaded machine has many
                 "world: no fresh command for %.1f ms (%d periods): robot commanded to zero velocity",
                 (now - self.last_fresh) * 1e3, self.scenario.safety.watchdog_periods,
             )
