@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -28,9 +29,10 @@ def _write_patterns(spec: RingSpec, seconds: float, out: "mp.Queue[int]") -> Non
     ring.close()
 
 
-def _read_checking(spec: RingSpec, out: "mp.Queue[tuple[int, int, int]]") -> None:
+def _read_checking(spec: RingSpec, out: "mp.Queue[tuple[int, int, int]]", ready: Any) -> None:
     """Consumer: take the newest frame again and again; count frames whose pixels are not all their own level."""
     ring = FrameRing.attach(spec)
+    ready.set()
     seen = torn = 0
     last = 0
     while not ring.ended or ring.latest_generation() > last:
@@ -55,9 +57,11 @@ def test_a_reader_never_sees_a_torn_frame_while_a_writer_fills_patterns_at_full_
     written: mp.Queue[int] = ctx.Queue()
     read: mp.Queue[tuple[int, int, int]] = ctx.Queue()
     try:
-        reader = ctx.Process(target=_read_checking, args=(ring.spec, read))
+        ready = ctx.Event()
+        reader = ctx.Process(target=_read_checking, args=(ring.spec, read, ready))
         writer = ctx.Process(target=_write_patterns, args=(ring.spec, 1.5, written))
         reader.start()
+        assert ready.wait(120)  # the reader runs before the writer starts (a loaded machine starts processes slowly)
         writer.start()
         n_written = written.get(timeout=60)
         seen, torn, last = read.get(timeout=60)

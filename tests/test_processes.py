@@ -174,11 +174,11 @@ def _alive(pid: int) -> bool:
 
 
 def slow_sink(scenario: dict[str, Any] | None) -> Callable[[str, str, str, bytes, int], None]:
-    """A live-view tap that takes 40 ms per image (loaded into the recorder process by name)."""
+    """A live-view tap that takes 60 ms per image (loaded into the recorder process by name)."""
 
     def sink(topic: str, schema: str, encoding: str, data: bytes, log_time: int) -> None:
         if topic == "/camera/image":
-            time.sleep(0.04)
+            time.sleep(0.06)
 
     return sink
 
@@ -188,13 +188,14 @@ def test_a_slow_recorder_never_delays_the_controller_in_a_paced_run(
 ) -> None:
     out = tmp_path / "slow.mcap"
     summary = run_in_processes(
-        _scene(default_scenario, 60.0), out, realtime=True, supersample=2, max_duration_s=1.5,
+        _scene(default_scenario, 60.0), out, realtime=True, supersample=2, max_duration_s=1.0,
         sinks=(f"{__name__}:slow_sink",),
     )
     assert summary.status == "max_duration"
     assert summary.recorder is not None
-    assert summary.recorder["max_lag_ms"] > 200  # the recorder fell far behind (40 ms a frame at 60 Hz)...
-    # ...the controller never waited for it: handing a frame over stays far below the recorder's 40 ms a frame
+    assert summary.frames >= 25  # the controller went on at its own rate...
+    assert summary.recorder["max_lag_ms"] > 200  # ...while the recorder fell far behind (60 ms a frame)...
+    # ...and the controller never waited for it: handing a frame over stays far below the recorder's 60 ms a frame
     # (a loaded machine may preempt a few hand-overs: the median and the p99 say it)
     record = summary.stages_ms["record"]
     assert record["p50"] is not None and record["p50"] < 1.0

@@ -160,8 +160,7 @@ def test_the_world_stops_the_robot_when_the_controller_is_killed(world_and_contr
     assert np.array_equal(box.state().cMo, st.cMo)  # and now it stands still
     assert world.alive  # the camera keeps running: the world waits for a controller, the robot at rest
     published = world.ring.published
-    time.sleep(0.1)
-    assert world.ring.published > published
+    _wait_for(lambda: world.ring.published > published, 5.0)
 
 
 def test_the_world_stops_the_robot_while_the_controller_is_stopped_and_resumes_with_it(
