@@ -219,3 +219,23 @@ def test_the_example_driver_says_which_mailbox_it_cannot_find() -> None:
     assert r.stderr.strip().splitlines() == [
         "logging_driver: /vsp-mailbox-none: shared block /vsp-mailbox-none does not exist (its owner ended?)"
     ]
+
+
+def _start_world_and_die(scenario: Scenario) -> None:
+    """A controller killed after its world started and before it unlinked the shared names."""
+    world = WorldProcess(scenario, n_slots=4)
+    world.start()
+    world.wait_running()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_a_controller_killed_before_unlinking_leaves_no_shared_name_behind(default_scenario: Scenario) -> None:
+    import glob
+
+    ctx = mp.get_context("spawn")
+    controller = ctx.Process(target=_start_world_and_die, args=(_ideal(default_scenario),))
+    controller.start()
+    controller.join(120)
+    assert controller.exitcode == -signal.SIGKILL
+    pattern = f"/dev/shm/*vsp-*-{controller.pid}-*"
+    _wait_for(lambda: not glob.glob(pattern), 10.0)  # the orphaned world removed the ring, mailbox and semaphores

@@ -176,6 +176,8 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
         except (BrokenPipeError, OSError):
             pass
         for ring in rings.values():
+            if config.parent_pid and os.getppid() != config.parent_pid:
+                ring.unlink()  # the controller died, perhaps before it unlinked the name
             ring.close()
 
 

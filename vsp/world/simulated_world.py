@@ -296,3 +296,8 @@ def run_world(config: WorldConfig) -> None:
     )
     reason = world.run()
     log.info("world: stopped (%s) after %d frames, %d skipped", reason, world.frames, world.skipped)
+    if config.parent_pid and os.getppid() != config.parent_pid:
+        # The controller died, perhaps before it unlinked the names: remove them (unlinking twice is harmless).
+        for thing in (ring, mailbox, frame_signal, command_signal, applied_signal):
+            if thing is not None:
+                thing.unlink()
