@@ -295,3 +295,20 @@ def test_frames_of_another_source_reach_the_recorder_process_through_its_recordi
     assert _valid(out)
     recorded = [decode_image(d) for _, d in _messages(out)["/camera/image"]]
     assert len(recorded) == 6 and all(np.array_equal(a, b) for a, b in zip(recorded, images, strict=True))
+
+
+def test_the_features_message_with_its_desired_points_encoded_once_is_the_same_text() -> None:
+    import json
+
+    from vsp.layout import payloads
+
+    rng = np.random.default_rng(5)
+    uv_star = rng.uniform(0, 640, (8, 2))
+    for n in (0, 4, 8):
+        indices = np.arange(n, dtype=np.int64)
+        uv = rng.uniform(0, 640, (n, 2))
+        for path in ("tracked", 'a "quoted" path'):
+            whole = payloads.features_payload(7, 0.25, indices, np.array([0, 3]), uv, uv_star, path)
+            text = payloads.features_json(7, 0.25, indices, np.array([0, 3]), uv,
+                                          payloads.compact_json(uv_star.tolist()), path)
+            assert text == json.dumps(whole, allow_nan=False, separators=(",", ":"))

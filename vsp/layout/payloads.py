@@ -8,6 +8,7 @@ the others, so a file of a newer minor layout version reads (see :mod:`vsp.layou
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -51,6 +52,22 @@ def features_payload(
         "uv_star": uv_star.tolist(),
         "tracker_path": tracker_path,
     }
+
+
+def compact_json(message: Any) -> str:
+    """A message as the recorder writes it (compact separators, no nan)."""
+    return json.dumps(message, allow_nan=False, separators=(",", ":"))
+
+
+def features_json(
+    frame: int, t: float, indices: NDArray[np.int64], tag_ids: NDArray[Any], uv: Array, uv_star_json: str,
+    tracker_path: str,
+) -> str:
+    """:func:`features_payload` serialized (:func:`compact_json`), with the desired points given already serialized
+    (``compact_json(uv_star.tolist())``: the same every frame, encoded once per run). The same text."""
+    head = compact_json({"frame": frame, "t": t, "indices": indices.tolist(), "tag_ids": [int(i) for i in tag_ids],
+                         "uv": uv.tolist()})
+    return f'{head[:-1]},"uv_star":{uv_star_json},"tracker_path":{compact_json(tracker_path)}}}'
 
 
 def error_payload(frame: int, t: float, error: Array, max_px: float) -> dict[str, Any]:

@@ -97,6 +97,7 @@ class FrameWriter:
         self.rec = rec
         self.c = constants
         self._planned: list[NDArray[np.float64]] | None = None
+        self._uv_star_json = payloads.compact_json(constants.uv_star.tolist())  # the same every frame
 
     def messages(
         self, r: FrameRecord, image: NDArray[np.uint8] | None, observation: Observation | None = None
@@ -130,9 +131,10 @@ class FrameWriter:
                     topics.TF_TARGET_ESTIMATED, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET_ESTIMATED, cMo_est
                 )
         yield
-        rec.write_json(
+        rec.write_json_text(
             topics.FEATURES, t_ns,
-            payloads.features_payload(r.frame, r.t, r.indices, np.asarray(r.tag_ids), r.uv, c.uv_star, r.tracker_path),
+            payloads.features_json(r.frame, r.t, r.indices, np.asarray(r.tag_ids), r.uv, self._uv_star_json,
+                                   r.tracker_path),
         )
         yield
         rec.write_json(topics.ERROR, t_ns, payloads.error_payload(r.frame, r.t, r.error, r.error_px))

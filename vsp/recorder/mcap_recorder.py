@@ -168,6 +168,10 @@ class Recorder:
         """A vsp JSON message (validated by ``vsp check`` against its schema)."""
         self._write(topic, t_ns, json.dumps(message, allow_nan=False, separators=(",", ":")).encode())
 
+    def write_json_text(self, topic: str, t_ns: int, text: str) -> None:
+        """A vsp JSON message already serialized as :meth:`write_json` would (``payloads.compact_json``)."""
+        self._write(topic, t_ns, text.encode())
+
     def write_proto(self, topic: str, t_ns: int, message: Message) -> None:
         self._write(topic, t_ns, message.SerializeToString())
 
