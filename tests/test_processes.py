@@ -312,3 +312,14 @@ def test_the_features_message_with_its_desired_points_encoded_once_is_the_same_t
             text = payloads.features_json(7, 0.25, indices, np.array([0, 3]), uv,
                                           payloads.compact_json(uv_star.tolist()), path)
             assert text == json.dumps(whole, allow_nan=False, separators=(",", ":"))
+
+
+def test_a_paced_ideal_feature_run_in_processes_records_every_topic(default_scenario: Scenario, tmp_path: Path) -> None:
+    out = tmp_path / "ideal.mcap"
+    s = _scene(default_scenario).replace(features="ideal")
+    summary = run_in_processes(s, out, realtime=True, max_duration_s=0.5)
+    assert summary.status == "max_duration" and summary.frames > 3
+    assert _valid(out)
+    messages = _messages(out)
+    assert "/camera/image" not in messages
+    assert len(messages["/tf/camera"]) == len(messages["/tf/target"]) == summary.frames

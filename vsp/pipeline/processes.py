@@ -105,7 +105,8 @@ class ProcessServoLoop(ServoLoop):
                 self.world.start()
                 world = self.world
                 source = RingSource(
-                    world.ring, world.frame_signal, lambda: None if world.alive else world.describe(), cam.rate_hz
+                    world.ring, world.frame_signal, lambda: None if world.alive else world.describe(), cam.rate_hz,
+                    start=world.command_signal.post,  # go: the paced world starts its camera at the first grab
                 )
                 robot = MailboxRobot(
                     world.mailbox, world.command_signal, lockstep=not realtime,
@@ -157,17 +158,10 @@ class ProcessServoLoop(ServoLoop):
             paced=self.paced, owns_source=True, tap=tap, max_duration_s=self.max_duration_s,
             stop_request=self.stop_request,
         )
-        if tap is None:
-            self.go()
         try:
             return driver.run()
         finally:
             self._close_processes()
-
-    def go(self) -> None:
-        """Start the paced world's camera (its frame 0 is captured now)."""
-        if self.world is not None:
-            self.world.command_signal.post()
 
     # -- processes -------------------------------------------------------------------------------------------------
     def _unlink(self) -> None:
@@ -216,7 +210,6 @@ class ProcessTap(RecordingTap):
         if loop.world is None:
             constants.occlusion = None  # the recording ring gets the frames as the controller saw them
         rp.constants(constants)
-        loop.go()
 
     def frame(
         self,
@@ -234,11 +227,9 @@ class ProcessTap(RecordingTap):
         key, slot, gen = None, -1, 0
         if isinstance(source, RingSource):
             held = source.take_slot()
-            if held is not None and step.frame.image is not None:
+            if held is not None:  # pixels (if any) and the camera pose at capture come from the slot
                 key, (slot, gen) = _WORLD_KEY, held
-                record.wMc = None  # the recorder takes the camera pose at capture from the ring slot
-            elif held is not None:  # no image (ideal features): the slot is not needed
-                source.ring.release(*held)
+                record.wMc = None
         elif step.frame.image is not None:
             key = _OWN_KEY
             slot, gen = rp.copy_frame(_OWN_KEY, step.frame)

@@ -39,6 +39,9 @@ class RingSource:
         True when the producer renders from the simulated robot (closed loop).
     frame_timeout_s:
         No new frame for this long while the producer runs: :class:`SourceFailed` (a stalled producer).
+    start:
+        Called at the first ``grab()``: tells a producer that waits for its consumer to start (the paced world
+        starts its camera then, so that frame 0 is the first frame the controller asks for).
     """
 
     live = False
@@ -51,6 +54,7 @@ class RingSource:
         rate_hz: float,
         simulated: bool = True,
         frame_timeout_s: float = 2.0,
+        start: Callable[[], None] | None = None,
     ) -> None:
         self.ring = ring
         self.signal = signal
@@ -60,9 +64,13 @@ class RingSource:
         self.frame_timeout_s = max(float(frame_timeout_s), 10.0 / rate_hz if rate_hz > 0 else 0.0)
         self._last_gen = 0
         self._held: tuple[int, int] | None = None
+        self._start = start
 
     def grab(self) -> Frame | None:
         """The newest frame not yet returned; None when the producer has ended and nothing newer is left."""
+        if self._start is not None:
+            start, self._start = self._start, None
+            start()
         self._release_held()
         deadline = time.perf_counter() + self.frame_timeout_s
         while True:
