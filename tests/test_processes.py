@@ -323,3 +323,16 @@ def test_a_paced_ideal_feature_run_in_processes_records_every_topic(default_scen
     messages = _messages(out)
     assert "/camera/image" not in messages
     assert len(messages["/tf/camera"]) == len(messages["/tf/target"]) == summary.frames
+
+
+def test_in_batch_the_controller_waits_for_a_recorder_a_queue_behind_and_loses_no_frame(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    out = tmp_path / "batch_wait.mcap"
+    s = _scene(default_scenario, 240.0).replace(max_iterations=15)
+    summary = run_in_processes(s, out, supersample=2, queue_frames=2, sinks=(f"{__name__}:slow_sink",))
+    assert summary.status == "max_iterations" and summary.frames == 15
+    assert summary.recorder is not None
+    assert summary.recorder["blocked_count"] > 0 and summary.recorder["blocked_ms"] > 100  # it waited...
+    assert summary.recorder["max_queue_frames"] <= 2
+    assert _valid(out) and len(_messages(out)["/camera/image"]) == 15  # ...and lost nothing
