@@ -103,7 +103,8 @@ class Recorder:
         self.closed = False
         self._calibration_cache: tuple[CameraIntrinsics, bytes] | None = None
         self._annotation_cache: dict[str, tuple[bytes, list[bytes]]] = {}
-        #: Called with every message written, after it is in the file (a live view's tap; see docs/realtime.md).
+        #: Called with every message written, after it is in the file (a live view's tap, vsp.recorder.sink; in the
+        #: recorder process of a real-time run, see docs/realtime.md).
         #: A sink that raises is removed (logged): a viewer never stops a recording.
         self.sinks: list[Sink] = []
 

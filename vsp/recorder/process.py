@@ -166,6 +166,13 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
             except Exception as e:
                 error = f"writing the summary failed: {e}"
         t0 = time.perf_counter()
+        for sink in rec.sinks:  # a live view's server, say: its clients see the end
+            close = getattr(sink, "close", None)
+            if callable(close):
+                try:
+                    close()
+                except Exception as e:
+                    log.warning("recorder: closing sink %r: %s", sink, e)
         try:
             rec.close()
         except Exception as e:
