@@ -117,7 +117,12 @@ def iter_frames(
     pending: list[RawMessage] = []  # messages of the frame being assembled
     p = str(path)
 
+    gaps = 0  # frames missing between two frames read (a damaged chunk in between)
+    partial = 0  # frames read in part (the rest was in a damaged chunk)
+    image_seen = False  # images are read (not skipped) and the recording has some
+
     def finish(frame_msgs: list[RawMessage]) -> RecordedFrame:
+        nonlocal gaps, partial
         if header.layout_version is None:
             _check_layout(header, p)
         fr = _assemble(frame_msgs, names, images, p)
@@ -125,6 +130,10 @@ def iter_frames(
             fr.messages = frame_msgs
         if fr.index < 0:  # a frame cut before its features/command: it follows the previous one
             fr.index = (report.last_frame + 1) if report.last_frame is not None else 0
+        previous = report.last_frame if report.last_frame is not None else -1
+        gaps += max(0, fr.index - previous - 1)
+        if fr.features is None or fr.command is None or (not fr.has_image and image_seen):
+            partial += 1
         report.frames += 1
         report.last_frame, report.last_t = fr.index, fr.t
         return fr
@@ -135,6 +144,7 @@ def iter_frames(
         topic = raw.topic
         if topic not in header.channels:
             header.channels[topic] = raw.schema.name if raw.schema is not None else ""
+            image_seen = image_seen or topic == topics.IMAGE
         if topic in once:
             obj = decode_json(raw, p)
             if topic == names["scenario"]:
@@ -156,6 +166,13 @@ def iter_frames(
         yield finish(pending)
     if header.layout_version is None:
         _check_layout(header, p)
+    if report.damages:
+        total = (header.summary or {}).get("frames", (header.summary or {}).get("iterations"))
+        # The run summary counts the frames processed; without it (cut off), the gaps in the frame numbers.
+        whole = report.frames - partial
+        report.frames_lost = max(0, total - whole) if isinstance(total, int) else gaps + partial
+    else:
+        report.frames_lost = 0
     for topic in report.messages:  # skipped topics too
         header.channels.setdefault(topic, "")
     if header.scenario is None and "scenario" in header.metadata:

@@ -33,12 +33,13 @@ from vsp import __version__
 from vsp.ipc.ring import FrameRing, slots_for_queue
 from vsp.layout import payloads, topics
 from vsp.pipeline.driver import Driver
-from vsp.pipeline.loop import RunSummary, ServoLoop, StepResult
+from vsp.pipeline.goal import TargetLost
+from vsp.pipeline.loop import RunSummary, ServoLoop, SetupError, StepResult
 from vsp.pipeline.tap import RecordingTap
 from vsp.recorder.process import RecorderBehind, RecorderFailed, RecorderProcess
 from vsp.recorder.writer import WriterStats
 from vsp.robot.mailbox import MailboxRobot, RobotFailed
-from vsp.scenario import Scenario
+from vsp.scenario import Scenario, ScenarioError
 from vsp.source.base import FrameSource, IdleWindow
 from vsp.source.frame import Frame
 from vsp.source.ring import RingSource, SourceFailed
@@ -68,6 +69,8 @@ class ProcessServoLoop(ServoLoop):
         Live-view taps loaded in the recorder process (``"module:function"``, see :mod:`vsp.recorder.process`).
     chunk_size, compression:
         Of the MCAP file.
+    force:
+        ``out`` may exist (replaced, as :func:`~vsp.pipeline.loop.run_scenario` does).
     loop_options:
         The rest of :class:`~vsp.pipeline.loop.ServoLoop`'s options (``max_duration_s``, ``supersample``,
         ``queue_frames``, ``queue_bytes``, ``stop_request``, ``goal_image``).
@@ -84,6 +87,7 @@ class ProcessServoLoop(ServoLoop):
         sinks: tuple[str, ...] = (),
         chunk_size: int | None = None,
         compression: str = "zstd",
+        force: bool = False,
         **loop_options: Any,
     ) -> None:
         self.out = Path(out) if out is not None else None
@@ -115,6 +119,12 @@ class ProcessServoLoop(ServoLoop):
                 )
             elif source is not None:
                 self.camera_name = type(source).__name__
+            try:  # everything that can refuse the run (the goal taught, the law built) before the output is touched
+                super().__init__(scenario, None, source=source, robot=robot, realtime=realtime, **loop_options)
+            except (TargetLost, ScenarioError):
+                raise
+            except ValueError as e:
+                raise SetupError(str(e)) from e
             if self.out is not None:
                 if self.world is not None:
                     rings = {_WORLD_KEY: self.world.ring}
@@ -126,9 +136,8 @@ class ProcessServoLoop(ServoLoop):
                     chunk_size = (1 << 20) if rendered else (64 << 10)
                 self.recorder_process = RecorderProcess(
                     self.out, rings, queue_frames=queue_frames, chunk_size=chunk_size, compression=compression,
-                    sinks=sinks, scenario=scenario.to_dict(),
+                    sinks=sinks, scenario=scenario.to_dict(), force=force,
                 )
-            super().__init__(scenario, None, source=source, robot=robot, realtime=realtime, **loop_options)
             if self.world is not None:
                 self.world.wait_running()
             if self.recorder_process is not None:

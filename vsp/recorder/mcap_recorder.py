@@ -23,6 +23,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from vsp.camera import CameraIntrinsics
 from vsp.layout import foxglove, schemas, topics, version
+from vsp.recorder.output import OutputFile
 
 
 class RawMessage(Protocol):
@@ -43,6 +44,8 @@ log = logging.getLogger(__name__)
 #: Topic -> JSON schema name, and topic -> protobuf class, of everything a recorder writes (``vsp check`` reads them).
 _JSON_TOPICS = topics.JSON_SCHEMA_OF
 _PROTO_TOPICS: dict[str, type[Message]] = foxglove.PROTO_CLASSES
+# A message on one of these is a frame: the first one puts the recording in place of its output path.
+_FRAME_TOPICS = frozenset(topics.PER_FRAME) | {topics.TF_CAMERA, topics.TF_TARGET, topics.TF_TARGET_ESTIMATED}
 
 
 #: A sink receives every message the recorder writes: (topic, schema name, message encoding, data, log_time ns).
@@ -68,8 +71,13 @@ class Recorder:
         Bytes per chunk: a run killed without warning loses at most the chunk being written.
     library:
         What wrote the file (the MCAP header's ``library``), after ``vsp <version>``: e.g. ``"replay"``.
+    force:
+        A path that exists may be replaced (else :class:`~vsp.recorder.output.OutputError`).
 
-    Every file starts with the layout's metadata record (:func:`vsp.layout.version.layout_metadata`).
+    Every file starts with the layout's metadata record (:func:`vsp.layout.version.layout_metadata`). A path is
+    written safely (:mod:`vsp.recorder.output`): into a locked temporary file next to it, put in place at the first
+    frame (the first message on a per-frame topic) or at :meth:`close`; :meth:`abort` before the first frame leaves
+    nothing behind (and an existing file as it was).
     """
 
     def __init__(
@@ -78,12 +86,20 @@ class Recorder:
         compression: str = "zstd",
         chunk_size: int = 1 << 20,
         library: str = "",
+        force: bool = False,
     ) -> None:
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if compression not in kinds:
             raise ValueError(f"compression must be one of {sorted(kinds)}, got {compression!r}")
-        self.path = Path(output) if isinstance(output, (str, Path)) else None
-        self._stream: IO[bytes] = open(self.path, "wb") if self.path is not None else output  # type: ignore[assignment]
+        self._output: OutputFile | None = None
+        if isinstance(output, (str, Path)):
+            self._output = OutputFile(output, force=force)
+            self.path: Path | None = self._output.path
+            self._stream: IO[bytes] = self._output.open()
+        else:
+            self.path = None
+            self._stream = output
+        self._committed = self._output is None
         try:
             self._writer = Writer(
                 self._stream, chunk_size=chunk_size, compression=kinds[compression], enable_data_crcs=True
@@ -91,8 +107,8 @@ class Recorder:
             self._writer.start(profile="", library=f"vsp {_version()}" + (f" {library}" if library else ""))
             self._writer.add_metadata(version.METADATA_NAME, version.layout_metadata())
         except BaseException:
-            if self.path is not None:
-                self._stream.close()
+            if self._output is not None:
+                self._output.discard()
             raise
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
@@ -146,6 +162,8 @@ class Recorder:
             raise RuntimeError("recorder is closed")
         ch = self._channel(topic)
         seq = self._sequence.get(topic, 0)
+        if not self._committed and topic in _FRAME_TOPICS:
+            self._commit()
         self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
         self._sequence[topic] = seq + 1
         self.counts[topic] = self.counts.get(topic, 0) + 1
@@ -253,19 +271,37 @@ class Recorder:
         """An MCAP metadata record (string keys and values)."""
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
+    def _commit(self) -> None:
+        """The first frame: the recording takes the place of the output path (see :mod:`vsp.recorder.output`)."""
+        assert self._output is not None
+        self._output.commit()
+        self._committed = True
+
     def close(self) -> None:
-        """Finish the file (last chunk, summary, index, footer) and close it. Safe to call twice; the file is
-        closed even when finishing fails (the error is raised after)."""
+        """Finish the file (last chunk, summary, index, footer) and close it (a path: put in place, if no frame did
+        it yet). Safe to call twice; the file is closed even when finishing fails (the error is raised after)."""
         if self.closed:
             return
         self.closed = True
         try:
             self._writer.finish()
         finally:
-            if self.path is not None:
-                self._stream.close()
+            if self._output is not None:
+                self._output.close()
             else:
                 self._stream.flush()
+
+    def abort(self) -> None:
+        """The run was refused or failed: before the first frame, nothing is kept (an existing file stays as it
+        was); after it, the same as :meth:`close` (a valid file with the frames written)."""
+        if self.closed:
+            return
+        if self._committed:
+            self.close()
+            return
+        self.closed = True
+        assert self._output is not None
+        self._output.discard()
 
     def __enter__(self) -> "Recorder":
         return self

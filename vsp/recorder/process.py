@@ -60,6 +60,7 @@ class RecorderConfig:
     parent_pid: int = 0
     sinks: tuple[str, ...] = ()
     scenario: dict[str, Any] | None = None
+    force: bool = False
 
 
 class RecorderFailed(RuntimeError):
@@ -80,7 +81,7 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
     """Entry point of the recorder process: write what arrives until told to close or the controller is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the controller's to handle: it closes the recording
     rings = {key: FrameRing.attach(spec) for key, spec in config.rings.items()}
-    rec = Recorder(config.path, compression=config.compression, chunk_size=config.chunk_size)
+    rec = Recorder(config.path, compression=config.compression, chunk_size=config.chunk_size, force=config.force)
     for spec in config.sinks:
         rec.sinks.append(_load_sink(spec, config.scenario))
     stats = WriterStats()
@@ -205,6 +206,8 @@ class RecorderProcess:
         Live-view taps to load in the recorder process (``"module:function"``).
     scenario:
         The run's scenario as plain data (given to the sinks).
+    force:
+        The file may exist (see :class:`~vsp.recorder.Recorder`).
     """
 
     def __init__(
@@ -216,6 +219,7 @@ class RecorderProcess:
         compression: str = "zstd",
         sinks: tuple[str, ...] = (),
         scenario: dict[str, Any] | None = None,
+        force: bool = False,
     ) -> None:
         self.path = Path(path)
         self.rings = rings
@@ -231,7 +235,7 @@ class RecorderProcess:
             pass
         self.config = RecorderConfig(
             path=str(path), rings={k: r.spec for k, r in rings.items()}, chunk_size=chunk_size,
-            compression=compression, parent_pid=os.getpid(), sinks=tuple(sinks), scenario=scenario,
+            compression=compression, parent_pid=os.getpid(), sinks=tuple(sinks), scenario=scenario, force=force,
         )
         self.process: BaseProcess = ctx.Process(
             target=run_recorder, args=(self.config, inbox_r, outbox_w), name="vsp-recorder", daemon=True

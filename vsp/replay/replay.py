@@ -42,6 +42,7 @@ from vsp.layout.payloads import CommandRecord, FeaturesRecord
 from vsp.pipeline.compose import build_step
 from vsp.pipeline.step import ServoStep, StepResult
 from vsp.recorder import Recorder
+from vsp.recorder.output import check_output
 from vsp.replay.whatif import replay_scenario
 from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario
@@ -115,9 +116,10 @@ class ReplayResult:
 # Output file
 
 
-def _open_output(path: Path) -> Recorder:
-    """The what-if file: written by the Recorder like any recording (its library says ``replay``)."""
-    return Recorder(path, library="replay")
+def _open_output(path: Path, force: bool = False) -> Recorder:
+    """The what-if file: written by the Recorder like any recording (its library says ``replay``), put in place
+    when finished (:mod:`vsp.recorder.output`)."""
+    return Recorder(path, library="replay", force=force)
 
 
 def _write_step(w: Recorder, fr: RecordedFrame, step: StepResult, servo: ServoStep) -> None:
@@ -231,6 +233,7 @@ def replay(
     out: str | Path | None = None,
     prefetch: bool = True,
     goal_image: np.ndarray | None = None,
+    force: bool = False,
 ) -> ReplayResult:
     """Replay the recording at ``path`` (see the module doc).
 
@@ -247,6 +250,8 @@ def replay(
     goal_image:
         The desired image to teach the goal from (a recording of a camera or video source: the run was taught
         from an image the recording does not hold); default: the rendered desired view, as simulated runs do.
+    force:
+        ``out`` may exist (it is replaced when the new file is finished; until then it stays as it was).
 
     Raises
     ------
@@ -265,6 +270,8 @@ def replay(
     out_path = Path(out) if out is not None else None
     if out_path is not None and out_path.resolve() == p.resolve():
         raise RecordingError(f"{p}: --out must be a new file, not the recording being replayed")
+    if out_path is not None:
+        check_output(out_path, force=force)  # refused now, before any work
     frames: Iterator[RecordedFrame] = iter_frames(p, report, header, images=True, keep_messages=out is not None)
     if prefetch:
         frames = _prefetch(frames)
@@ -282,7 +289,7 @@ def replay(
                 scenario, servo, result = _start(p, header, fr, overrides, goal_image)
                 truth = _GroundTruth(scenario)
                 if out_path is not None:
-                    writer = _open_output(out_path)
+                    writer = _open_output(out_path, force=force)
                     for raw in header.pre_frame_messages:
                         writer.copy(raw)
                     writer.write_json(topics.REPLAY_SCENARIO, 0, payloads.scenario_payload(
@@ -294,6 +301,8 @@ def replay(
             if fr.features is None and fr.command is None:
                 continue  # a frame cut off by the end of the readable data: its image only
             if scenario.features == "rendered" and fr.image is None:
+                if report.damages:  # its image was in a damaged chunk: the frame is lost, the others replay
+                    continue
                 raise RecordingError(f"{p}: frame {fr.index} has no image to replay")
             if scenario.features == "ideal" and fr.cMo_true is None:
                 raise RecordingError(f"{p}: frame {fr.index} has no ground-truth pose to replay")
@@ -322,11 +331,8 @@ def replay(
             if writer is not None:
                 _write_step(writer, fr, step, servo)
     except BaseException:
-        if writer is not None and out_path is not None:  # no half-written what-if file is left behind
-            try:
-                writer.close()
-            finally:
-                out_path.unlink(missing_ok=True)
+        if writer is not None:  # no half-written what-if file is left behind (an existing one stays as it was)
+            writer.abort()
         raise
     wall = time.perf_counter() - start
     if result is None:
