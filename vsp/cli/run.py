@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import signal
 import sys
 import threading
@@ -24,6 +25,7 @@ from vsp.cli.options import add_set_option
 from vsp.cli.status import StatusLine, run_status
 from vsp.overrides import nest, override_scenario
 from vsp.pipeline.loop import RunSummary, SetupError, StopRequest, TargetLost, run_scenario
+from vsp.pipeline.processes import run_in_processes
 from vsp.recorder.output import check_output, default_output
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
@@ -57,7 +59,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--realtime",
         action="store_true",
         help="pace the synthetic camera (or a video/image folder) by the wall clock at camera.rate_hz, newest frame "
-        "wins, dropped frames counted (default: batch, every frame, as fast as possible, deterministic)",
+        "wins, dropped frames counted; the simulated world and the recorder run in their own processes "
+        "(default: batch, every frame, as fast as possible, deterministic)",
     )
     frames = p.add_mutually_exclusive_group()
     frames.add_argument(
@@ -139,6 +142,8 @@ def format_summary(s: RunSummary) -> str:
 
 
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: The live view's sink factory in the recorder process of a real-time run.
+LIVE_SINK = "vsp.live.server:recorder_process_sink"
 
 
 @contextlib.contextmanager
@@ -173,6 +178,13 @@ def _main(args: argparse.Namespace) -> int:
     if args.max_duration is not None and not args.max_duration > 0:
         raise ValueError(f"--max-duration must be > 0 s, got {args.max_duration}")
     live = _start_live(args.live)
+    if live is not None and args.realtime:
+        # Real time: the server runs in the recorder process, on the port just checked (and printed).
+        from vsp.live.server import ADDRESS_ENV
+
+        os.environ[ADDRESS_ENV] = f"{live.host}:{live.port}"
+        live.close()
+        live = None
     try:
         return _run(args, path, scenario, out, live)
     finally:
@@ -199,11 +211,21 @@ def _run(args: argparse.Namespace, path: Path, scenario: Scenario, out: Path, li
     try:
         with stop_on_signals(stop) as received, line:
             try:
-                summary = run_scenario(
-                    scenario, out, realtime=args.realtime, stop_request=stop, source=source,
-                    max_duration_s=args.max_duration, sink=live, force=args.force,
-                    progress=(lambda p: line.update(run_status(p, verbose))) if line.enabled else None,
-                )
+                # Real time: the simulated world (or the given frame source) and the recorder in their own
+                # processes (docs/realtime.md), the live view streaming from the recorder process at the address
+                # checked and printed in _main; batch: one process, deterministic (the faster here).
+                progress = (lambda p: line.update(run_status(p, verbose))) if line.enabled else None
+                if args.realtime:
+                    summary = run_in_processes(
+                        scenario, out, realtime=True, stop_request=stop, source=source,
+                        max_duration_s=args.max_duration, sinks=(LIVE_SINK,) if args.live is not None else (),
+                        force=args.force, progress=progress,
+                    )
+                else:
+                    summary = run_scenario(
+                        scenario, out, realtime=False, stop_request=stop, source=source,
+                        max_duration_s=args.max_duration, sink=live, force=args.force, progress=progress,
+                    )
             except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
                 raise TargetLost(f"{path}: pose.desired: {e}") from None
             except SetupError as e:  # a law or a stage refused the scenario's settings

@@ -180,6 +180,15 @@ WRITER_STATS = _obj(
     [],
 )
 
+#: The world process's statistics (:class:`vsp.pipeline.processes.ProcessServoLoop`).
+WORLD_STATS = _obj(
+    {
+        "process": _BOOL, "lockstep": _BOOL, "frames_published": _NAT, "frames_skipped_ring_full": _NAT,
+        "watchdog_trips": _NAT, "watchdog_periods": _NAT,
+    },
+    [],
+)
+
 _P3 = ("p50", "p99", "max")
 #: The run summary (:class:`vsp.pipeline.summary.RunSummary`, ``to_dict``: non-finite numbers are null).
 SUMMARY = _obj(
@@ -209,8 +218,11 @@ SUMMARY = _obj(
         "dropped_frames": _NAT,
         "lost_frames": _NAT,
         "latency_ms": _keys(_P3, _NUM_OR_NULL),
+        "latency_world_ms": _keys((*_P3, "mean"), _NUM_OR_NULL, required=False),
+        "latency_controller_ms": _keys((*_P3, "mean"), _NUM_OR_NULL, required=False),
         "stages_ms": _keys(STAGES, _keys((*_P3, "mean"), _NUM_OR_NULL)),
         "recorder": {"anyOf": [WRITER_STATS, {"type": "null"}]},
+        "world": {"anyOf": [WORLD_STATS, {"type": "null"}]},
     },
     ["status", "iterations"],
     top=True,

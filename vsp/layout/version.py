@@ -10,8 +10,11 @@ from __future__ import annotations
 
 #: What this vsp writes. 1.1: every JSON schema declares every key (``additionalProperties: false``); commands
 #: say the step's outcome; the replay summary has a schema of its own (``vsp.ReplaySummary``). 1.2: the replay
-#: summary's read report says what damage lost (``damages``, ``messages_lost``, ``frames_lost``).
-LAYOUT_VERSION = "1.2"
+#: summary's read report says what damage lost (``damages``, ``messages_lost``, ``frames_lost``). 1.3: the run
+#: summary has the two parts of the latency (``latency_world_ms``, ``latency_controller_ms``) and the world
+#: process's statistics (``world``); a run whose controller died has the summary its recorder wrote
+#: (``controller_lost``).
+LAYOUT_VERSION = "1.3"
 #: The metadata record that holds it (``{"version": LAYOUT_VERSION}``).
 METADATA_NAME = "layout"
 #: The version of a recording without the record.

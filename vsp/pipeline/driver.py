@@ -134,6 +134,8 @@ class RunState:
     stats: RunStats = field(default_factory=RunStats)
     # Per-frame timings as packed doubles (8 bytes a value, not a float object each: long runs stay small).
     latency_ms: array = field(default_factory=lambda: array("d"))
+    latency_world_ms: array = field(default_factory=lambda: array("d"))
+    latency_controller_ms: array = field(default_factory=lambda: array("d"))
     stages_ms: dict[str, array] = field(default_factory=lambda: {k: array("d") for k in STAGES})
 
 
@@ -202,14 +204,24 @@ class Driver:
             try:
                 self._loop(run)
             except BaseException as e:
-                run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
-                run.reason = f"{type(e).__name__}: {e}"
-                try:
-                    self._finish(run, failing=True)
-                except BaseException as e2:  # the original error matters more
-                    log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
-                raise
+                ending = self._ending(e)
+                if ending is None:
+                    run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
+                    run.reason = f"{type(e).__name__}: {e}"
+                    try:
+                        self._finish(run, failing=True)
+                    except BaseException as e2:  # the original error matters more
+                        log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
+                    raise
+                run.status, run.reason = ending
+                log.error("run ended: %s: %s", run.status, run.reason)
         return self._finish(run, failing=False)
+
+    def _ending(self, e: BaseException) -> tuple[str, str] | None:
+        """The status and reason of a run that ``e`` ends cleanly (a process of the run failing, see
+        :mod:`vsp.pipeline.processes`), or None: ``e`` is an error, re-raised (one process has none of the former)."""
+        return None
+
 
     def _rate_hz(self) -> float:
         return float(self.source.rate_hz)
@@ -272,6 +284,10 @@ class Driver:
             else:
                 stages["record"] = 0.0
             run.latency_ms.append(latency_ms)
+            # The two parts: the camera's own delay (capture -> available), then the controller's (-> command).
+            available = frame.available_wall if frame.available_wall is not None else t_got
+            run.latency_world_ms.append((available - capture) * 1e3)
+            run.latency_controller_ms.append((t_cmd - available) * 1e3)
             for k in STAGES:
                 run.stages_ms[k].append(stages[k])
             if self.progress is not None:
@@ -344,6 +360,7 @@ class Driver:
         captured = run.last_frame.index - run.first_index + 1 if run.last_frame is not None else 0
         latency = percentiles(run.latency_ms)
         latency.pop("mean")
+        latency_world, latency_controller = percentiles(run.latency_world_ms), percentiles(run.latency_controller_ms)
         path = self.tap.path if self.tap is not None else None
         return RunSummary(
             status=run.status,
@@ -371,6 +388,8 @@ class Driver:
             dropped_frames=run.dropped,
             lost_frames=run.lost,
             latency_ms=latency,
+            latency_world_ms=latency_world,
+            latency_controller_ms=latency_controller,
             stages_ms={k: percentiles(v) for k, v in run.stages_ms.items()},
             recorder=writer_stats.to_json() if writer_stats is not None else None,
         )

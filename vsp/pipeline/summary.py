@@ -26,9 +26,13 @@ class RunSummary:
     Real-time fields: ``realtime`` (paced by the wall clock) and ``target_rate_hz``; ``achieved_rate_hz`` (processed
     frames per second between the first and the last command); ``frames`` processed and ``frames_captured`` by the
     source (``dropped_frames`` = captured but not processed: the loop was still busy when a newer one came);
-    ``latency_ms`` (frame capture to command: p50, p99, max); ``stages_ms`` (per stage: p50, p99, max, mean);
-    ``recorder`` (how the writer thread kept up, see :class:`~vsp.recorder.writer.WriterStats`). ``lost_frames``:
-    frames processed with the target lost (zero velocity sent, see ``occlusion.lost_timeout_s``).
+    ``latency_ms`` (frame capture to command: p50, p99, max) and its two parts, ``latency_world_ms`` (capture to
+    the frame being available to the controller: the camera's own delay, the rendering in simulation) and
+    ``latency_controller_ms`` (available to command), each p50, p99, max, mean; ``stages_ms`` (per stage: p50, p99,
+    max, mean); ``recorder`` (how the recorder kept up, see :class:`~vsp.recorder.writer.WriterStats`);
+    ``world`` (the world in its own process: frames published, frames it could not write because the recorder held
+    every ring slot, watchdog trips; None in one process). ``lost_frames``: frames processed with the target lost
+    (zero velocity sent, see ``occlusion.lost_timeout_s``).
     """
 
     status: str
@@ -56,8 +60,11 @@ class RunSummary:
     dropped_frames: int = 0
     lost_frames: int = 0
     latency_ms: dict[str, float | None] = field(default_factory=dict)
+    latency_world_ms: dict[str, float | None] = field(default_factory=dict)
+    latency_controller_ms: dict[str, float | None] = field(default_factory=dict)
     stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
     recorder: dict[str, Any] | None = None
+    world: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data, JSON-ready (a non-finite number is None): what ``/vsp/summary`` holds."""
