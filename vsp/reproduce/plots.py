@@ -179,7 +179,7 @@ def calibration(runs: Mapping[str, RecordedRun], reference_path: Any, path: Path
 def stability(res: Any, path: Path) -> Path:
     """Claim 5: the d^*/d* bounds against tau (as seed 003's Fig. 2), with the paper's example; the sweep's
     convergence rate against nu with the intervals shaded."""
-    from vsp.reproduce.stability import PAPER_INTERVAL_CM, PAPER_D_CM, PAPER_TAU, d_star_ratio_interval
+    from vsp.reproduce.stability import PAPER_D_CM, PAPER_INTERVAL_CM, PAPER_TAU, d_star_ratio_interval
 
     fig = F.new_figure(15.0, 5.8)
     ax = fig.add_subplot(1, 2, 1)
@@ -202,10 +202,14 @@ def stability(res: Any, path: Path) -> Path:
         r = np.array([t[0] for t in table])
         conv = np.array([t[1] / max(t[3], 1) for t in table])
         view = np.array([t[2] / max(t[3], 1) for t in table])
-        ax.plot(r, 100 * conv, "o-", label="converged")
-        ax.plot(r, 100 * view, "s--", label="converged, target in view all along")
+        n = max(t[3] for t in table)
+        ax.plot(r, 100 * conv, "o-", label="converged (within 2,000 iterations)")
+        ax.plot(r, 100 * view, "s--", label="converged, every corner in view all along")
+        ax.set_title(f"sweep: 2 1/2 D from {n} seeded starts per d^*/d* (ideal)", fontsize=10)
     lo, hi = d_star_ratio_interval(PAPER_TAU)
-    ax.axvspan(lo, hi, color="C2", alpha=0.12, label=f"interval, tau = {PAPER_TAU}")
+    ax.axvspan(lo, hi, color="C2", alpha=0.12, label=f"reconstructed interval, tau = {PAPER_TAU}")
+    for k, x in enumerate(PAPER_INTERVAL_CM):
+        ax.axvline(x / PAPER_D_CM, color="k", ls=":", lw=1.0, label="printed 0.24 - 4.22" if k == 0 else None)
     tau_cam = float(res.value("camera_tau"))
     lo_c, hi_c = d_star_ratio_interval(tau_cam)
     ax.axvspan(lo_c, hi_c, color="C0", alpha=0.12, label=f"interval, this camera (tau = {tau_cam:.3g})")
@@ -215,7 +219,6 @@ def stability(res: Any, path: Path) -> Path:
     ax.set_ylim(-5, 105)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8, loc="lower center")
-    ax.set_title("sweep: 2 1/2 D from random starts (ideal, out_of_view = continue)", fontsize=10)
     fig.suptitle("Claim 5: d^* interval of global asymptotic stability (seed 003, eq. 37-38)", fontsize=12)
     fig.subplots_adjust(left=0.06, right=0.98, top=0.88, bottom=0.1, wspace=0.22)
     return F.save(fig, path)

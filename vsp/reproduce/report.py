@@ -7,6 +7,7 @@ leaves the others as they were last computed (each section says when and with wh
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import re
@@ -19,6 +20,8 @@ from vsp.reproduce.result import ClaimResult
 
 DOC_NAME = "reproductions.md"
 FIGURES = "figures"
+#: The summary section of a claim module without a ``SUMMARY_SECTION`` attribute.
+DEFAULT_SECTION = "Claims of the seed papers"
 
 
 def claim_record(number: int, results: dict[str, ClaimResult], elapsed_s: dict[str, float]) -> dict[str, Any]:
@@ -32,6 +35,7 @@ def claim_record(number: int, results: dict[str, ClaimResult], elapsed_s: dict[s
         "seeds": getattr(module, "SEEDS", ""),
         "claim": getattr(module, "CLAIM", "").strip(),
         "method": method_text(module.__doc__ or ""),
+        "section": getattr(module, "SUMMARY_SECTION", DEFAULT_SECTION),
         "scenarios": first.scenarios,
         "vsp_version": __version__,
         "date": _dt.date.today().isoformat(),
@@ -44,6 +48,7 @@ def claim_record(number: int, results: dict[str, ClaimResult], elapsed_s: dict[s
                 "checks": [{"statement": c.statement, "holds": c.holds, "detail": c.detail} for c in r.checks],
                 "figures": [p.name for p in r.figures],
                 "notes": r.notes,
+                "verdicts": [dataclasses.asdict(v) for v in r.verdicts],
             }
             for mode, r in results.items()
         },
@@ -102,14 +107,14 @@ def render(records: list[dict[str, Any]]) -> str:
         "# Reproductions of the seed papers' claims",
         "",
         "Each claim of the four seed papers (`/work/shared/papers/`, listed in issue 7) is reproduced on vsp's own",
-        "pipeline: built-in scenarios (`vsp scenarios` lists them, `vsp run paper:NAME` runs one), the numbers measured",
-        "on their runs, the claim's statements checked against them, and a figure. Regenerate everything with",
+        "pipeline: built-in scenarios (`vsp scenarios` lists them, `vsp run paper:NAME` runs one), the numbers",
+        "measured on their runs, the claim's statements checked against them, and a figure. Regenerate everything with",
         "`make figures` (= `vsp reproduce --rendered`); `vsp reproduce --claims 2,5` redoes some claims only.",
         "",
         "Two feature modes, side by side in every table:",
         "",
-        "- **ideal**: the target's corners projected exactly with the true intrinsics (plus the scenario's pixel noise);",
-        "  every law study and every test uses it;",
+        "- **ideal**: the target's corners projected exactly with the true intrinsics (plus the scenario's pixel",
+        "  noise); every law study and every test uses it;",
         "- **rendered**: the full pipeline: synthetic 640 x 480 frames, the AprilTag detector and tracker (native, on",
         "  ViSP), the same law. Sweeps (claims 3, 5, 7) are not repeated in full in rendered mode (see each claim).",
         "",
@@ -118,17 +123,52 @@ def render(records: list[dict[str, Any]]) -> str:
         "",
         "## Summary",
         "",
-        "| claim | seeds | ideal | rendered |",
-        "|---|---|---|---|",
+        "One row per statement checked: what the seed says, what vsp measured, the check between them, and the verdict",
+        "(reproduced / partly / contradicts / not reproduced; a verdict is never stronger than its check). The numbers",
+        "are the ideal-mode ones; the last column is the rendered pipeline's verdict on the same statement.",
+        "",
     ]
-    for r in records:
-        modes = r["modes"]
-        lines.append(f"| [{r['number']}. {_cell(r['title'])}](#claim-{r['number']}) | {r['seeds']} | "
-                     f"{_verdict(modes.get('ideal'))} | {_verdict(modes.get('rendered'))} |")
-    lines.append("")
+    lines += summary_tables(records)
     for r in records:
         lines += _section(r)
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _rows(mode: dict[str, Any] | None, title: str) -> list[dict[str, str]]:
+    """A mode's summary rows; a record without any: one row from its checks."""
+    if mode is None:
+        return []
+    if mode.get("verdicts"):
+        return list(mode["verdicts"])
+    checks = mode["checks"]
+    held = sum(c["holds"] for c in checks)
+    verdict = "reproduced" if held == len(checks) else ("not reproduced" if held == 0 else "partly")
+    return [{"seed": title, "measured": "see the section", "check": f"{held}/{len(checks)} checks hold",
+             "verdict": verdict}]
+
+
+def summary_tables(records: list[dict[str, Any]]) -> list[str]:
+    """The summary: one table per section (``SUMMARY_SECTION`` of the claim modules, in order of first claim),
+    one row per verdict of every claim."""
+    sections: dict[str, list[dict[str, Any]]] = {}
+    for r in records:
+        sections.setdefault(r.get("section", DEFAULT_SECTION), []).append(r)
+    lines: list[str] = []
+    for name, recs in sections.items():
+        lines += [f"### {name}", "",
+                  "| claim | the seed says | vsp measures | check | verdict | rendered |", "|---|---|---|---|---|---|"]
+        for r in recs:
+            modes = r["modes"]
+            ideal = _rows(modes.get("ideal"), r["title"])
+            rendered = _rows(modes.get("rendered"), r["title"])
+            rows = ideal or rendered
+            link = f"[{r['number']}](#claim-{r['number']}) {r['seeds']}"
+            for k, row in enumerate(rows):
+                other = rendered[k]["verdict"] if ideal and k < len(rendered) else "-"
+                lines.append(f"| {link if k == 0 else ''} | {_cell(row['seed'])} | {_cell(row['measured'])} | "
+                             f"{_cell(row['check'])} | **{row['verdict'] if ideal else '-'}** | {other} |")
+        lines.append("")
+    return lines
 
 
 def _section(r: dict[str, Any]) -> list[str]:
@@ -138,7 +178,8 @@ def _section(r: dict[str, Any]) -> list[str]:
     out = [f'<a id="claim-{n}"></a>', f"## {n}. {md(r['title'])} {r['seeds']}", "", f"> {md(r['claim'])}", ""]
     out.append("Scenarios: " + ", ".join(f"`{s}`" for s in r["scenarios"]) + ".")
     times = ", ".join(f"{m} {v['elapsed_s']:g} s" for m, v in modes.items())
-    out += ["", f"*Computed {r['date']} with vsp {r['vsp_version']} ({times}).*", "", "### Method", "", md(r["method"]), ""]
+    out += ["", f"*Computed {r['date']} with vsp {r['vsp_version']} ({times}).*", "", "### Method", "",
+            md(r["method"]), ""]
     out += ["### Numbers", "", "| quantity | ideal | rendered | seed paper |", "|---|---|---|---|"]
     keys: list[str] = []
     labels: dict[str, str] = {}

@@ -66,6 +66,36 @@ class Check:
     detail: str = ""
 
 
+#: The verdicts a summary row may give, strongest first. A verdict is never stronger than the check behind it.
+VERDICTS = ("reproduced", "partly", "contradicts", "not reproduced")
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One row of the summary table: what the seed says, what vsp measured, how it was checked, the verdict.
+
+    Attributes
+    ----------
+    seed:
+        The seed's statement or number.
+    measured:
+        vsp's number (or short outcome).
+    check:
+        How the two were compared (the test the verdict rests on).
+    verdict:
+        One of :data:`VERDICTS`.
+    """
+
+    seed: str
+    measured: str
+    check: str
+    verdict: str
+
+    def __post_init__(self) -> None:
+        if self.verdict not in VERDICTS:
+            raise ValueError(f"verdict must be one of {', '.join(VERDICTS)}, got {self.verdict!r}")
+
+
 @dataclass
 class ClaimResult:
     """The outcome of reproducing one claim in one feature mode.
@@ -86,6 +116,8 @@ class ClaimResult:
         PNG files written (empty when no figure directory was given).
     notes:
         Markdown paragraphs: how the numbers were obtained, what disagrees with the paper.
+    verdicts:
+        The claim's rows of the summary table (:class:`Verdict`); none: one row from the checks.
     data:
         Anything else a test may want (arrays, runs), not written to the report.
     """
@@ -99,6 +131,7 @@ class ClaimResult:
     checks: list[Check] = field(default_factory=list)
     figures: list[Path] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    verdicts: list[Verdict] = field(default_factory=list)
     data: dict[str, Any] = field(default_factory=dict)
 
     def add(self, key: str, label: str, value: float | int | str, unit: str = "", paper: str = "",
@@ -113,6 +146,12 @@ class ClaimResult:
         """Append a check; returns ``holds``."""
         self.checks.append(Check(statement, bool(holds), detail))
         return bool(holds)
+
+    def verdict(self, seed: str, measured: str, check: str, verdict: str) -> Verdict:
+        """Append a row of the summary table; returns it."""
+        row = Verdict(seed, measured, check, verdict)
+        self.verdicts.append(row)
+        return row
 
     def value(self, key: str) -> float | int | str:
         """The value of quantity ``key`` (KeyError naming the known keys when absent)."""

@@ -1,28 +1,22 @@
 """Claim 5 (seed 003 Section 5, eq. (37)-(38)): the d^* interval that keeps 2 1/2 D globally asymptotically stable.
 
-With exact intrinsics and only d^* wrong (nu = d^*/d*), the 2 1/2 D task e = (x - x*, y - y*, log Z/Z*, theta u)
-evolves as de/dt = -lambda Q e with Q = L L_hat^-1, L the true interaction matrix (depth Z = rho d*) and L_hat the one the
-law inverts (Z = rho d^*). Both are upper block-triangular (seed 000 eq. (7)), and
+The bound is reconstructed from condition (32) with exact calibration in :mod:`vsp.reproduce.d_star_bound` (derivation
+in its docstring): de/dt = -lambda Q e, Q = [[nu I, (1 - nu) L_vw L_w^-1], [0, I]] with nu = d^*/d*, sym(Q) > 0 iff
+(1 - nu)^2 |L_vw L_w^-1|^2 < 4 nu, and sup |L_vw L_w^-1|^2 = K = 1 + 3 tau^2 + tau^4 over the vision cone of tangent
+tau (tight), so nu must lie between the roots (K + 2 -+ 2 sqrt(K + 1)) / K of K nu^2 - (2 K + 4) nu + K. Three
+numerical checks: Q against the law itself by finite differences (the law's command applied for 1 us, its task
+error differentiated); condition (32) evaluated on a grid of nu x reference points on the cone x rotations (where the
+smallest eigenvalue of sym(Q) changes sign); and the interval's edges by random sampling of the cone's edge.
 
-    Q = [[nu I,  (1 - nu) M],        M = L_vw L_w^-1
-         [  0 ,      I     ]]
-
-(:func:`closed_loop_matrix` builds it from the law's own blocks). V = |e|^2 / 2 decreases whenever the symmetric
-part of Q is positive definite, i.e. when (1 - nu)^2 |M|^2 < 4 nu. The singular values of L_w^-1 are 1 and
-sinc(theta/2) <= 1, and for a reference point within the vision cone x^2 + y^2 <= tau^2 (tau the tangent of the
-vision half-angle) |L_vw|^2 <= K = 1 + 3 tau^2 + tau^4 (reached on the cone's edge; the bound is tight, at
-theta = 0). So the system is globally asymptotically stable for every nu with
-
-    K nu^2 - (2 K + 4) nu + K < 0,   i.e.   (K + 2 - 2 sqrt(K + 1)) / K  <  nu  <  (K + 2 + 2 sqrt(K + 1)) / K
-
-(:func:`d_star_ratio_interval`; the two bounds multiply to 1). Seed 003's eq. (37)-(38) are garbled in the extracted
-text; its worked example (tau = 0.364, d* = 50 cm: d^* between about 12 and 211 cm, nu in about (0.24, 4.22), also
-a product of 1) has the same form with a more conservative constant K' of about 1.63 where the bound above gives
-K = 1.415 and the interval (0.217, 4.61), 10.8 to 230 cm. Both conditions are only sufficient.
-
-The sweep: 2 1/2 D (homography, exact intrinsics) from seeded random starts, for nu on both sides of both intervals,
-ideal features with ``out_of_view = "continue"`` (the stability analysis ignores the image border; whether the target
-stayed in view is reported next to it). The gain is lambda_0 / min(nu, 1): lambda only scales time in the continuous
+The sweep, in the paper's geometry: d* = 50 cm, the target's corners on the 20 deg cone at the desired pose
+(a 25.7 cm square, tau = 0.364; scenario ``paper:hybrid-d-star``), 2 1/2 D from the homography with exact
+intrinsics, nu on a log grid from 0.05 to 20, seeded random starts (the atlas's sampling: 0.4-1.5 m, rotations up
+to 150 deg about any axis tilted up to 90 deg from the optical axis, lateral offsets up to 10 cm), ideal features
+with ``out_of_view = "continue"`` so that each run goes on when a corner leaves the image (the stability analysis
+ignores the image border). A run converges when the image error is below tolerance (0.1 px) within 2,000
+iterations; it converges *in view* when, besides, every corner stayed inside the image all along. The atlas's
+early local-minimum stop is off (a small nu makes the translation slow, which it would take for a stall), so every
+run gets its 2,000 iterations. The gain is lambda_0 / min(nu, 1): lambda only scales time in the continuous
 closed loop (the path is the same), and this keeps the slower of the translational (lambda nu) and rotational
 (lambda) rates at lambda_0, so every run gets the same time to converge.
 
@@ -44,8 +38,19 @@ from numpy.typing import NDArray
 from vsp.atlas.sampling import SampledPose, sample_pose
 from vsp.atlas.sweep import PosesSection
 from vsp.camera import CameraIntrinsics
-from vsp.features.extended_point import rotation_block, translation_block
-from vsp.features.thetau import thetau_interaction_matrix
+from vsp.reproduce.d_star_bound import (
+    closed_loop_matrix,
+    condition_on_grid,
+    coupling_bound_squared,
+    coupling_candidates,
+    d_star_interval_m,
+    d_star_ratio_interval,
+    finite_difference_closed_loop,
+    grid_interval,
+    implied_coupling_constant,
+    min_symmetric_eigenvalue,
+    worst_case_eigenvalue,
+)
 from vsp.reproduce.result import ClaimResult
 from vsp.reproduce.runs import paper_scenario, record_run
 from vsp.scenario import Scenario
@@ -67,36 +72,14 @@ SCENARIO = "hybrid-d-star"
 PAPER_TAU = 0.364
 PAPER_D_CM = 50.0
 PAPER_INTERVAL_CM = (12.0, 211.0)
-RATIOS = (0.1, 0.15, 0.2, 0.24, 0.3, 0.5, 1.0, 2.0, 3.0, 4.22, 5.0, 6.0, 8.0, 12.0, 20.0)
-QUICK_RATIOS = (0.24, 1.0, 4.22, 20.0)
+RATIOS = tuple(float(x) for x in np.geomspace(0.05, 20.0, 13))  # 0.05 ... 1 ... 20, a factor 1.65 apart
+QUICK_RATIOS = (0.05, 1.0, 20.0)
+STARTS = 100
+QUICK_STARTS = 3
+SWEEP_ITERATIONS = 2000
 
-
-def coupling_bound_squared(tau: float) -> float:
-    """K = sup |L_vw L_w^-1|^2 over reference points with x^2 + y^2 <= tau^2 and every rotation: 1 + 3 tau^2 + tau^4."""
-    if not (math.isfinite(tau) and tau >= 0.0):
-        raise ValueError(f"tau (tangent of the vision half-angle) must be a finite number >= 0, got {tau!r}")
-    return 1.0 + 3.0 * tau**2 + tau**4
-
-
-def d_star_ratio_interval(tau: float) -> tuple[float, float]:
-    """The open interval of nu = d^*/d* for which 2 1/2 D is globally asymptotically stable (sufficient condition,
-    see the module doc) when the reference point stays within the vision cone of tangent ``tau``.
-
-    >>> lo, hi = d_star_ratio_interval(0.364)
-    >>> round(lo, 3), round(hi, 3)
-    (0.217, 4.61)
-    """
-    K = coupling_bound_squared(tau)
-    root = 2.0 * math.sqrt(K + 1.0)
-    return (K + 2.0 - root) / K, (K + 2.0 + root) / K
-
-
-def d_star_interval_m(tau: float, d_star_m: float) -> tuple[float, float]:
-    """The admissible estimates d^* (same unit as ``d_star_m``) for a true distance ``d_star_m``."""
-    if not (math.isfinite(d_star_m) and d_star_m > 0.0):
-        raise ValueError(f"the true distance d* must be > 0, got {d_star_m!r}")
-    lo, hi = d_star_ratio_interval(tau)
-    return lo * d_star_m, hi * d_star_m
+__all__ = ["closed_loop_matrix", "coupling_bound_squared", "d_star_interval_m", "d_star_ratio_interval",
+           "min_symmetric_eigenvalue", "reproduce", "sweep", "vision_tau", "worst_case_eigenvalue"]
 
 
 def vision_tau(camera: CameraIntrinsics) -> float:
@@ -104,39 +87,6 @@ def vision_tau(camera: CameraIntrinsics) -> float:
     corners = np.array([[-0.5, -0.5], [camera.width - 0.5, -0.5], [-0.5, camera.height - 0.5],
                         [camera.width - 0.5, camera.height - 0.5]])
     return float(np.linalg.norm(camera.to_normalized(corners), axis=1).max())
-
-
-def closed_loop_matrix(x: float, y: float, thetau: Array, nu: float, Z: float = 1.0) -> Array:
-    """Q = L L_hat^-1 (6, 6) of 2 1/2 D at a reference point (x, y) of depth Z and rotation ``thetau`` (rad), with the
-    law's depth Z^ = nu Z (the law's blocks: :mod:`vsp.features.extended_point`, :mod:`vsp.features.thetau`)."""
-    L_w = thetau_interaction_matrix(thetau)
-    top = np.hstack([translation_block(x, y) / Z, rotation_block(x, y)])
-    top_hat = np.hstack([translation_block(x, y) / (nu * Z), rotation_block(x, y)])
-    bottom = np.hstack([np.zeros((3, 3)), L_w])
-    L, L_hat = np.vstack([top, bottom]), np.vstack([top_hat, bottom])
-    return L @ np.linalg.inv(L_hat)
-
-
-def min_symmetric_eigenvalue(Q: Array) -> float:
-    """Smallest eigenvalue of (Q + Q^T) / 2 (> 0: |e|^2 decreases)."""
-    return float(np.linalg.eigvalsh(0.5 * (Q + Q.T)).min())
-
-
-def worst_case_eigenvalue(nu: float, tau: float, samples: int = 2000, seed: int = 0) -> float:
-    """Smallest eigenvalue of the symmetric part of Q over reference points on the edge of the vision cone (where
-    the coupling is largest) and random rotations, plus theta = 0; a brute-force check of the interval."""
-    rng = np.random.default_rng(seed)
-    worst = math.inf
-    for k in range(samples):
-        phi = rng.uniform(0.0, 2.0 * math.pi)
-        r = tau * math.sqrt(rng.uniform(0.8, 1.0))
-        if k % 4 == 0:
-            tu = np.zeros(3)
-        else:
-            axis = rng.normal(size=3)
-            tu = axis / np.linalg.norm(axis) * rng.uniform(0.0, math.pi * 0.999)
-        worst = min(worst, min_symmetric_eigenvalue(closed_loop_matrix(r * math.cos(phi), r * math.sin(phi), tu, nu)))
-    return worst
 
 
 @dataclass(frozen=True)
@@ -157,18 +107,17 @@ def _sweep_scenario(ratio: float, mode: str = "ideal") -> Scenario:
     """The sweep's scenario for nu = ``ratio``: ``out_of_view = "continue"``, gain lambda_0 / min(nu, 1)."""
     base = paper_scenario(SCENARIO, mode)
     return base.replace(
-        out_of_view="continue", gain=base.gain / min(ratio, 1.0),
+        out_of_view="continue", gain=base.gain / min(ratio, 1.0), max_iterations=SWEEP_ITERATIONS,
         errors={**base.to_dict()["errors"], "depth_factor": ratio},
     )
 
 
-def _poses(count: int, seed: int) -> list[SampledPose]:
-    """The sweep's seeded random starts (the atlas's sampling)."""
+def _pose(index: int, count: int, seed: int) -> SampledPose:
+    """Start ``index`` of the sweep's ``count`` seeded random starts (the atlas's sampling)."""
     base = paper_scenario(SCENARIO)
-    spec = PosesSection(sampling="random", count=count, distance_m=(0.35, 1.0), rotation_deg=(0.0, 150.0),
-                        axis_tilt_deg=(0.0, 90.0), lateral_m=(0.0, 0.05))
-    return [sample_pose(spec, i, seed, base.pose.desired.cMo, base.target.model.points, base.camera.intrinsics)
-            for i in range(count)]
+    spec = PosesSection(sampling="random", count=count, distance_m=(0.4, 1.5), rotation_deg=(0.0, 150.0),
+                        axis_tilt_deg=(0.0, 90.0), lateral_m=(0.0, 0.1))
+    return sample_pose(spec, index, seed, base.pose.desired.cMo, base.target.model.points, base.camera.intrinsics)
 
 
 def _run_one(job: tuple[float, int, int, int]) -> SweepRun:
@@ -177,11 +126,12 @@ def _run_one(job: tuple[float, int, int, int]) -> SweepRun:
     from vsp.atlas.sweep import with_initial_pose
 
     ratio, index, count, seed = job
-    pose = _poses(count, seed)[index]
+    pose = _pose(index, count, seed)
     scenario = _sweep_scenario(ratio)
     if not pose.valid:
         return SweepRun(ratio, index, "invalid_start", 0, math.nan, math.nan, pose.rotation_deg, pose.distance_m)
-    end = run_ideal(with_initial_pose(scenario, pose.spec, 0), teach_goal(scenario), pose.cMo)
+    end = run_ideal(with_initial_pose(scenario, pose.spec, 0), teach_goal(scenario), pose.cMo,
+                    local_minimum_ratio=1e-300)  # no early stop: every run gets its iterations
     return SweepRun(ratio, index, end.outcome, end.iterations, end.final_error_px, end.min_border_margin_px,
                     pose.rotation_deg, pose.distance_m)
 
@@ -196,9 +146,29 @@ def sweep(ratios: tuple[float, ...], starts: int, seed: int = 5, workers: int | 
         return list(pool.map(_run_one, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
 
 
+def _contiguous_around_one(table: list[tuple[float, int, int, int, list[str]]], column: int) -> list[float]:
+    """The ratios of the unbroken run of sweep rows around nu = 1 where every valid run counts in ``column``."""
+    ok = [t[column] == t[3] and t[3] > 0 for t in table]
+    centre = min(range(len(table)), key=lambda k: abs(math.log(table[k][0])))
+    if not ok[centre]:
+        return []
+    a = b = centre
+    while a > 0 and ok[a - 1]:
+        a -= 1
+    while b < len(table) - 1 and ok[b + 1]:
+        b += 1
+    return [t[0] for t in table[a:b + 1]]
+
+
+def _fraction(runs: list[SweepRun], in_view: bool) -> tuple[int, int]:
+    valid = [x for x in runs if x.outcome != "invalid_start"]
+    ok = [x for x in valid if x.outcome == "converged" and (not in_view or x.min_border_margin_px >= 0.0)]
+    return len(ok), len(valid)
+
+
 def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = False,
               workers: int | None = None) -> ClaimResult:
-    """The interval function, its brute-force check, the paper's example, and the sweep of runs.
+    """The reconstructed bound and its numerical checks, the paper's example, and the sweep of runs.
 
     In rendered mode the sweep is not repeated (its point is the law's dynamics); the shipped scenario
     ``paper:hybrid-d-star`` runs once through the rendered pipeline instead.
@@ -207,72 +177,120 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     lo, hi = d_star_ratio_interval(PAPER_TAU)
     lo_cm, hi_cm = d_star_interval_m(PAPER_TAU, PAPER_D_CM)
     paper_lo, paper_hi = (x / PAPER_D_CM for x in PAPER_INTERVAL_CM)
-    res.add("interval_paper_example", f"admissible d^* for tau = {PAPER_TAU}, d* = {PAPER_D_CM:g} cm (this bound)",
+    K = coupling_bound_squared(PAPER_TAU)
+    K_lo, K_hi = implied_coupling_constant(paper_lo), implied_coupling_constant(paper_hi)
+    res.add("interval_paper_example", f"admissible d^* for tau = {PAPER_TAU}, d* = {PAPER_D_CM:g} cm (reconstructed)",
             f"{lo_cm:.1f} - {hi_cm:.1f} cm", "", "12 - 211 cm")
-    res.add("ratio_interval", "admissible d^*/d* (this bound)", f"{lo:.3f} - {hi:.3f}", "", "0.24 - 4.22")
-    res.add("coupling_K", "K = sup |L_vw L_w^-1|^2 on the cone", coupling_bound_squared(PAPER_TAU), "",
-            "about 1.63 (from 12-211 cm)")
+    res.add("ratio_interval", "admissible d^*/d* (reconstructed eq. 38)", f"{lo:.3f} - {hi:.3f}", "", "0.24 - 4.22")
+    res.add("coupling_K", "K = sup |L_vw L_w^-1|^2 on the cone (tight)", K, "")
+    res.add("paper_K", "the K for which the printed bounds solve eq. (37): from 0.24, from 4.22",
+            f"{K_lo:.3f}, {K_hi:.3f}", "", "gamma(tau)^2 (garbled)")
+    cands = coupling_candidates(PAPER_TAU)
+    res.add("coupling_candidates", "other bounds of |L_vw|^2 on the cone: Frobenius, sqrt(|.|_1 |.|_inf), triangle",
+            ", ".join(f"{cands[k]:.3f}" for k in ("frobenius", "sqrt(norm1 norm_inf)", "triangle [p]x + q r^T")))
+    grid_ratios = np.geomspace(0.15, 6.0, 60 if quick else 200)
+    values = condition_on_grid(grid_ratios, PAPER_TAU, radii=3 if quick else 6, angles=12 if quick else 24,
+                               rotations=10 if quick else 40)
+    g_lo, g_hi = grid_interval(grid_ratios, values)
+    step = float(grid_ratios[1] / grid_ratios[0])
+    res.add("grid_interval", f"condition (32) on a grid ({len(grid_ratios)} nu x cone points x rotations): "
+            "smallest and largest nu where it holds", f"{g_lo:.3f} - {g_hi:.3f}", "", "0.24 - 4.22")
+    res.data["grid"] = (grid_ratios, values)
     base = paper_scenario(SCENARIO, mode)
+    fd_err = 0.0
+    for nu in (0.3, 1.0, 3.0):
+        sc = base.replace(features="ideal", errors={**base.to_dict()["errors"], "depth_factor": nu})
+        measured, predicted = finite_difference_closed_loop(sc, sc.pose.initial.cMo)
+        fd_err = max(fd_err, float(np.abs(measured - predicted).max() / np.abs(predicted).max()))
+    res.add("finite_difference", "the law's de/dt (finite difference) against -lambda Q e, nu = 0.3, 1, 3: "
+            "largest relative difference", fd_err, "")
     tau_cam = vision_tau(base.camera.intrinsics)
     lo_c, hi_c = d_star_ratio_interval(tau_cam)
     res.add("camera_tau", "this camera's tau (image corner)", tau_cam, "")
-    res.add("camera_ratio_interval", "admissible d^*/d* for this camera (this bound)", f"{lo_c:.3f} - {hi_c:.3f}")
+    res.add("camera_ratio_interval", "admissible d^*/d* for this camera (reconstructed)", f"{lo_c:.3f} - {hi_c:.3f}")
     eig_in = min(worst_case_eigenvalue(lo * 1.01, PAPER_TAU), worst_case_eigenvalue(hi * 0.99, PAPER_TAU))
     eig_out = max(worst_case_eigenvalue(lo * 0.95, PAPER_TAU), worst_case_eigenvalue(hi * 1.05, PAPER_TAU))
-    res.add("brute_force_inside", "brute force: smallest eigenvalue of sym(Q) just inside the bounds", eig_in, "")
-    res.add("brute_force_outside", "brute force: largest 'smallest eigenvalue' of sym(Q) just outside", eig_out, "")
-    res.check("the interval is exact for the quadratic-Lyapunov condition (sym(Q) > 0 just inside, not just outside)",
-              eig_in > 0.0 and eig_out < 0.0, f"{eig_in:.3g} inside, {eig_out:.3g} outside")
-    res.check("the paper's example interval (12 - 211 cm) lies inside this bound's (both are sufficient conditions)",
-              lo <= paper_lo and paper_hi <= hi, f"{lo_cm:.1f} - {hi_cm:.1f} cm")
+    res.add("brute_force_inside", "random cone-edge points: smallest eigenvalue of sym(Q) just inside the bounds",
+            eig_in, "")
+    res.add("brute_force_outside", "random cone-edge points: largest 'smallest eigenvalue' just outside", eig_out, "")
+    derivation_ok = (fd_err < 1e-4 and eig_in > 0.0 > eig_out
+                     and lo <= g_lo <= lo * step * 1.001 and hi / (step * 1.001) <= g_hi <= hi)
+    res.check("the derivation: Q is the law's closed loop (finite differences), and condition (32) holds on the grid "
+              "exactly between the reconstructed bounds", derivation_ok,
+              f"FD {fd_err:.1e}; grid {g_lo:.3f} - {g_hi:.3f} against {lo:.3f} - {hi:.3f}; "
+              f"{eig_in:.3g} inside, {eig_out:.3g} outside")
+    res.check("the printed example (0.24 - 4.22) is the reconstructed interval", abs(lo - paper_lo) < 0.005
+              and abs(hi - paper_hi) < 0.005, f"{lo:.3f} - {hi:.3f} (K {K:.3f}); the printed bounds need K "
+              f"{K_lo:.2f}-{K_hi:.2f}")
+    res.verdict(f"eq. (37)-(38) at tau = {PAPER_TAU}, d* = 50 cm: d^* in 12 - 211 cm (0.24 - 4.22)",
+                f"reconstructed: {lo_cm:.1f} - {hi_cm:.1f} cm ({lo:.3f} - {hi:.3f}), K = {K:.3f}; the printed "
+                f"bounds need K = {K_hi:.2f}-{K_lo:.2f}",
+                "derivation from (32) with exact calibration; Q checked against the law by finite differences, "
+                "(32) on a nu grid", "partly")
     if mode == "ideal":
         ratios = QUICK_RATIOS if quick else RATIOS
-        starts = 3 if quick else 16
+        starts = QUICK_STARTS if quick else STARTS
         runs = sweep(ratios, starts, workers=workers if not quick else 1)
         res.data["sweep"] = runs
         res.data["ratios"] = ratios
-        res.add("sweep_size", "sweep: ratios x starts", f"{len(ratios)} x {starts}")
+        res.add("sweep_size", "sweep: nu values x seeded starts (valid starts)",
+                f"{len(ratios)} x {starts} ({sum(x.outcome != 'invalid_start' for x in runs) // len(ratios)})")
         table = []
-        inside_ok = True
-        first_failure_low = first_failure_high = None
         for r in ratios:
-            rs = [x for x in runs if x.ratio == r and x.outcome != "invalid_start"]
-            conv = sum(x.outcome == "converged" for x in rs)
-            in_view = sum(x.outcome == "converged" and x.min_border_margin_px >= 0.0 for x in rs)
-            others = sorted({x.outcome for x in rs if x.outcome != "converged"})
-            table.append((r, conv, in_view, len(rs), others))
-            if lo_c < r < hi_c and conv < len(rs):
-                inside_ok = False
-            if conv < len(rs):
-                if r < 1.0:
-                    first_failure_low = r
-                elif first_failure_high is None:
-                    first_failure_high = r
-            res.add(f"sweep_{r:g}", f"nu = {r:g}: converged / runs (target in view all along)",
-                    f"{conv}/{len(rs)} ({in_view})" + (f"; others: {', '.join(others)}" if others else ""))
+            rs = [x for x in runs if x.ratio == r]
+            conv, n = _fraction(rs, False)
+            view, _ = _fraction(rs, True)
+            others = sorted({x.outcome for x in rs if x.outcome not in ("converged", "invalid_start")})
+            table.append((r, conv, view, n, others))
+            res.add(f"sweep_{r:.3g}", f"nu = {r:.3g}: converged / runs; converged in view",
+                    f"{conv}/{n}; {view}/{n}" + (f"; others: {', '.join(others)}" if others else ""))
         res.data["table"] = table
-        res.add("sweep_largest_failing_low", "largest nu < 1 where a run fails", first_failure_low
-                if first_failure_low is not None else "none", "")
-        res.add("sweep_smallest_failing_high", "smallest nu > 1 where a run fails", first_failure_high
-                if first_failure_high is not None else "none", "")
+
+        def band(in_view: bool, inside: bool) -> tuple[int, int]:
+            sel = [x for x in runs if (lo < x.ratio < hi) == inside]
+            return _fraction(sel, in_view)
+
+        c_in, n_in = band(False, True)
+        v_in, _ = band(True, True)
+        c_out, n_out = band(False, False)
+        v_out, _ = band(True, False)
+        all_conv = _contiguous_around_one(table, 1)
+        all_view = _contiguous_around_one(table, 2)
+        res.add("sweep_inside", "inside the reconstructed interval: converged; converged in view",
+                f"{c_in}/{n_in}; {v_in}/{n_in}")
+        res.add("sweep_outside", "outside it: converged; converged in view", f"{c_out}/{n_out}; {v_out}/{n_out}")
+        res.add("sweep_all_converge", "nu range where every run converges (target in view or not)",
+                f"{min(all_conv):.3g} - {max(all_conv):.3g}" if all_conv else "none")
+        res.add("sweep_all_in_view", "nu range where every run converges in view",
+                f"{min(all_view):.3g} - {max(all_view):.3g}" if all_view else "none")
+        res.check("every run with nu inside the reconstructed interval converges (target in view or not)",
+                  c_in == n_in, f"{c_in}/{n_in}")
+        res.check("some runs outside the interval converge too (the condition is only sufficient)", c_out > 0,
+                  f"{c_out}/{n_out}")
+        res.verdict("for d^* in 12 - 211 cm the system converges from any initial position in the task space",
+                    f"inside {lo:.2f} - {hi:.2f}: {c_in}/{n_in} converge, {v_in}/{n_in} with every corner in view",
+                    f"{len(ratios)} nu x {starts} seeded starts, 2,000 iterations, tolerance 0.1 px",
+                    "reproduced" if c_in == n_in else "partly")
+        res.verdict("condition (32) is only sufficient: convergence for larger errors too",
+                    f"outside the interval {c_out}/{n_out} converge; every run converges for nu in "
+                    + (f"{min(all_conv):.3g} - {max(all_conv):.3g}" if all_conv else "none of the grid"),
+                    "the same sweep", "reproduced" if c_out > 0 else "not reproduced")
         res.notes.append(
-            f"Seed 003's eq. (37)-(38) are garbled in the extracted text; the bound implemented here is derived in the "
-            f"method above and checked by brute force (the smallest eigenvalue of sym(Q) over reference points on the "
-            f"cone's edge and random rotations changes sign at the bounds). It is wider than the paper's example: "
-            f"{lo_cm:.1f}-{hi_cm:.1f} cm against 12-211 cm at d* = 50 cm, tau = 0.364; the paper's interval matches the "
-            f"same form with K' of about 1.63 instead of {coupling_bound_squared(PAPER_TAU):.3f}, i.e. a looser bound "
-            "on the rotation-translation coupling. Both are sufficient only.")
-        low = first_failure_low if first_failure_low is not None else "none"
-        high = first_failure_high if first_failure_high is not None else "none"
+            f"Reconstruction against the printed example: the same form (an interval symmetric under nu -> 1/nu; the "
+            f"printed bounds multiply to {paper_lo * paper_hi:.3f}), a different constant. The tight bound of the "
+            f"coupling on the 20 deg cone is K = {K:.3f}, giving {lo:.3f} - {hi:.3f} ({lo_cm:.1f} - {hi_cm:.1f} cm); "
+            f"the printed 0.24 and 4.22 solve eq. (37) for K = {K_lo:.2f} and {K_hi:.2f} (rounding of 12 cm explains "
+            f"the spread), so the paper's gamma(tau)^2 is about 1.63, 15 % above the tight value: a looser bound of "
+            f"|L_vw L_w^-1|, which the extracted text does not let us identify (the Frobenius norm gives "
+            f"{cands['frobenius']:.2f}, sqrt(|.|_1 |.|_inf) {cands['sqrt(norm1 norm_inf)']:.2f}, the triangle "
+            f"inequality {cands['triangle [p]x + q r^T']:.3f}). The paper's interval lies inside the reconstructed "
+            "one; both are sufficient conditions.")
         res.notes.append(
-            f"The sweep converges everywhere inside both intervals; the first failures are at nu = {high} above and "
-            f"nu = {low} below (largest failing nu < 1). 'left_image' there means a corner passed behind the camera "
-            "(`out_of_view = \"continue\"` keeps measuring points outside the image): the (1 - nu) L_vw coupling, "
-            "large for nu far from 1, moves the camera through the target's plane. 'local_minimum' is the atlas "
-            "classifier's name for a run whose velocity vanished with an error left. The stability condition ignores "
-            "the image border: the converged runs that kept every corner in view are counted in brackets, and they "
-            "thin out quickly away from nu = 1.")
-        res.check(f"every run with nu inside this camera's interval ({lo_c:.2f} - {hi_c:.2f}) converges", inside_ok)
+            "The sweep (figure, right): the fraction of runs that converge, and that converge with every corner in "
+            "view, against nu, with both intervals shaded. Failures far from nu = 1 are mostly a corner passing "
+            "behind the camera ('left_image' with `out_of_view = \"continue\"` means exactly that): the "
+            "(1 - nu) L_vw coupling moves the camera through the target's plane. The stability condition ignores the "
+            "image border; the in-view fraction shows what it costs.")
     else:
         run = record_run(base, label=SCENARIO)
         res.data["run"] = run
@@ -282,6 +300,9 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         res.check(f"nu = {base.errors.depth_factor:g} (inside the interval) converges", s.status == "converged",
                   s.status + (f" ({s.reason}) {s.final_error_px:.2g} px from the goal after {s.iterations} iterations"
                               if s.status != "converged" else ""))
+        res.verdict(f"d^* = {base.errors.depth_factor:g} d* (inside 12 - 211 cm): converges",
+                    f"rendered pipeline: {s.status}", "one run of paper:hybrid-d-star",
+                    "reproduced" if s.status == "converged" else "not reproduced")
     if figures is not None and mode == "ideal":
         from vsp.reproduce import plots
 
