@@ -15,6 +15,13 @@ import pytest
 
 from vsp.cli import main
 from vsp.reproduce import reproduce_claim
+from vsp.reproduce.d_star_bound import (
+    condition_on_grid,
+    coupling_candidates,
+    finite_difference_closed_loop,
+    implied_coupling_constant,
+    ratio_interval_for_constant,
+)
 from vsp.reproduce.result import ClaimResult
 from vsp.reproduce.stability import (
     closed_loop_matrix,
@@ -101,11 +108,42 @@ def test_claim3_the_pbvs_pose_is_noise_sensitive_but_the_closed_loop_averages_th
 
 
 # -- claim 4 --------------------------------------------------------------------------------------------------------
-def test_claim4_2half_d_converges_under_20_and_50pc_calibration_errors_and_a_rough_d_star():
+def test_claim4_2half_d_converges_under_20pc_calibration_errors_and_a_rough_d_star():
     r = claim(4)
-    for case in ("exact", "coarse", "bad", "rough-depth"):
+    for case in ("exact", "coarse", "rough-depth"):
         assert r.value(f"{case}_status") == "converged", case
         assert v(4, f"{case}_min_margin") > 0.0, case  # the target stayed in view
+
+
+def test_claim4_under_50pc_errors_2half_d_converges_only_with_the_image_border_ignored():
+    """Table 1's displacement: with the bad calibration a corner leaves the image (by about a pixel); the law itself
+    converges when the points are still measured outside the image."""
+    r = claim(4)
+    assert str(r.value("bad_status")).startswith("target_lost")
+    assert r.value("bad_continue_status") == "converged"
+    assert -20.0 < v(4, "bad_min_margin") < 0.0
+
+
+def test_claim4_the_classical_laws_on_the_same_scene_ibvs_current_converges_ibvs_desired_and_pbvs_lose_the_target():
+    """Seed 003 says IBVS and PBVS fail on this displacement; on vsp's scene IBVS with L(s(t)) converges under every
+    calibration with the target well inside the image, L(s*) and PBVS lose a corner."""
+    runs = claim(4).data["classical"]
+    for cal in ("exact", "coarse", "bad"):
+        assert runs["ibvs-current"][cal][0].summary.status == "converged", cal
+        assert runs["ibvs-current"][cal][0].summary.min_border_margin_px > 50.0, cal
+        for law in ("ibvs-desired", "pbvs"):
+            assert runs[law][cal][0].summary.status == "target_lost", (law, cal)
+    verdicts = {row.seed: row.verdict for row in claim(4).verdicts}
+    assert verdicts["IBVS fails on this displacement"] == "partly"
+    assert verdicts["PBVS fails on this displacement"] == "reproduced"
+
+
+def test_claim4_the_coarse_reference_path_is_not_straight_looking():
+    """Seed 003: the coarse path 'looks like a straight line'; measured, it leaves the segment by tens of percent."""
+    assert v(4, "exact_reference_relative") < 1.0  # %
+    assert v(4, "coarse_reference_relative") > 15.0  # %
+    verdicts = {row.seed: row.verdict for row in claim(4).verdicts}
+    assert verdicts["coarse calibration: the reference point's path 'looks like a straight line'"] == "contradicts"
 
 
 def test_claim4_with_exact_calibration_the_reference_point_moves_on_a_straight_image_line():
@@ -143,6 +181,40 @@ def test_claim5_interval_function_on_the_papers_example_and_its_algebra():
         d_star_interval_m(0.364, 0.0)
 
 
+def test_claim5_the_laws_closed_loop_is_the_derived_q_by_finite_differences():
+    """Step 1 of the derivation: de/dt = -lambda Q e with Q = [[nu I, (1 - nu) L_vw L_w^-1], [0, I]], checked
+    against the 2 1/2 D law itself (its command applied for 1 us, its task error differentiated)."""
+    from vsp.reproduce.runs import paper_scenario
+
+    base = paper_scenario("hybrid-d-star")
+    for nu in (0.2, 1.0, 5.0):
+        s = base.replace(errors={**base.to_dict()["errors"], "depth_factor": nu})
+        measured, predicted = finite_difference_closed_loop(s, s.pose.initial.cMo)
+        np.testing.assert_allclose(measured, predicted, atol=1e-5 * np.abs(predicted).max())
+    # and a wrong Q would be seen: the prediction with nu = 1 differs from the law's with nu = 5
+    s = base.replace(errors={**base.to_dict()["errors"], "depth_factor": 5.0})
+    measured, _ = finite_difference_closed_loop(s, s.pose.initial.cMo)
+    _, wrong = finite_difference_closed_loop(base.replace(errors={**base.to_dict()["errors"], "depth_factor": 1.0}),
+                                             s.pose.initial.cMo)
+    assert np.abs(measured - wrong).max() > 1e-2 * np.abs(wrong).max()
+
+
+def test_claim5_condition_32_on_a_grid_holds_exactly_between_the_reconstructed_bounds():
+    lo, hi = d_star_ratio_interval(0.364)
+    ratios = np.array([0.9 * lo, 0.99 * lo, 1.01 * lo, 1.0, 0.99 * hi, 1.01 * hi, 1.1 * hi])
+    values = condition_on_grid(ratios, 0.364, radii=3, angles=16, rotations=6)
+    assert list(values > 0.0) == [False, False, True, True, True, False, False]
+
+
+def test_claim5_the_printed_example_implies_a_looser_coupling_constant_than_the_tight_one():
+    """0.24 and 4.22 solve eq. (37) for K of about 1.63-1.66; the tight sup of |L_vw|^2 on the 20 deg cone is 1.415."""
+    assert implied_coupling_constant(4.22) == pytest.approx(1.628, abs=1e-3)
+    assert implied_coupling_constant(0.24) == pytest.approx(1.662, abs=1e-3)
+    assert coupling_candidates(0.364)["spectral"] == pytest.approx(1.0 + 3 * 0.364**2 + 0.364**4, rel=1e-6)
+    assert ratio_interval_for_constant(implied_coupling_constant(4.22))[0] == pytest.approx(1 / 4.22)
+    assert claim(5).verdicts[0].verdict == "partly"
+
+
 def test_claim5_runs_inside_the_interval_converge():
     r = claim(5)
     runs = r.data["sweep"]
@@ -150,7 +222,9 @@ def test_claim5_runs_inside_the_interval_converge():
     inside = [x for x in runs if lo < x.ratio < hi and x.outcome != "invalid_start"]
     assert len(inside) >= 6
     assert all(x.outcome == "converged" for x in inside), [(x.ratio, x.pose, x.outcome) for x in inside]
-    assert r.holds
+    held = {c.statement.split(" (")[0].split(":")[0]: c.holds for c in r.checks}
+    assert held["the derivation"] and held["every run with nu inside the reconstructed interval converges"]
+    assert not held["the printed example"]  # 0.24 - 4.22 is not the reconstructed 0.217 - 4.61
 
 
 # -- claim 6 --------------------------------------------------------------------------------------------------------

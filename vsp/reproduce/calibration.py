@@ -3,8 +3,9 @@
 2 1/2 D (x, y, log Z, theta-u) on the homography between the current and the desired image (unknown planar target,
 d^* from the scenario), reference point: the law's default, the point of the target plane whose desired image is the
 centroid of the desired corners (seed 000 suggests a point near the centre of gravity to keep the target in view).
-The displacement is seed 003's: a rotation theta-u of (28.1, -33.8, 96.1) deg between the initial and the desired camera
-(Table 1 there), plus a translation of about 0.52 m.
+The displacement is seed 003's (Table 1, exact calibration): a rotation theta-u of (28.1, -33.8, 96.1) deg between
+the initial and the desired camera and a translation of direction (-0.11, 0.99, 0.10), of 0.527 m (the paper gives
+no length).
 
 Runs: exact calibration; coarse (focal lengths +20%, principal point -20%); bad (+50%, -50%); exact intrinsics with
 a rough d^* (twice the true one). Each runs as the pipeline does (``out_of_view = "stop"``: the run ends when a corner
@@ -15,9 +16,18 @@ With exact calibration the reference point's image error decreases as e(t) = e(0
 interaction matrix decouples it, seed 000): its image path is a straight line. Measured: the largest distance of the
 path (the true projection of the reference point, frame by frame) from the segment joining its ends; the exact case
 again at 4x the camera rate (what remains is the sampling's); and, for the bad calibration, the same run with
-corner 0 as the reference point (how much the choice of point matters).
+corner 0 as the reference point (how much the choice of point matters). Seed 003 says the coarse path "looks like a
+straight line": measured as the same distance relative to the segment's length; it counts as straight-looking below
+5 %.
 
-Scenarios: ``paper:hybrid-calibration-exact``, ``-coarse``, ``-bad``, ``-rough-depth``.
+The classical laws on the same scene, start and calibrations (seed 003: "image-based and position-based visual
+servoings fail in that case"): IBVS with L(s(t)) (depths from the pose estimated with the controller's intrinsics),
+IBVS with L(s*) and PBVS (pose of the known target), each with the exact, coarse and bad intrinsics, as the
+pipeline runs them and again with ``out_of_view = "continue"`` (ideal only).
+
+Scenarios: ``paper:hybrid-calibration-exact``, ``-coarse``, ``-bad``, ``-rough-depth``;
+``paper:calibration-ibvs-current``, ``-ibvs-desired``, ``-pbvs`` (coarse calibration; the others are the same with the
+exact and bad intrinsics).
 """
 
 from __future__ import annotations
@@ -43,6 +53,11 @@ NUMBER = 4
 SLUG = "hybrid-calibration"
 TITLE = "2 1/2 D under camera calibration errors and a rough d^*"
 CASES = ("exact", "coarse", "bad", "rough-depth")
+CLASSICAL = ("ibvs-current", "ibvs-desired", "pbvs")
+CLASSICAL_TITLES = {"ibvs-current": "IBVS L(s(t))", "ibvs-desired": "IBVS L(s*)", "pbvs": "PBVS"}
+CALIBRATIONS = {"exact": (1.0, 1.0, 1.0, 1.0), "coarse": (1.2, 1.2, 0.8, 0.8), "bad": (1.5, 1.5, 0.5, 0.5)}
+#: Below this deviation from the straight segment, relative to its length, a path "looks like a straight line".
+STRAIGHT_LOOKING = 0.05
 PAPER_ROTATION = {"exact": "28.1, -33.8, 96.1", "coarse": "33.0, -32.8, 96.3", "bad": "26.9, -26.6, 99.0"}
 PAPER_DIRECTION = {"exact": "-0.11, 0.99, 0.10", "coarse": "-0.20, 0.97, 0.13", "bad": "-0.25, 0.96, 0.04"}
 
@@ -92,9 +107,42 @@ def reference_path_deviation(run: RecordedRun) -> float:
     return line_deviation(reference_path_px(run))
 
 
+def reference_path_relative_deviation(run: RecordedRun) -> float:
+    """:func:`reference_path_deviation` over the length of the segment joining the path's ends."""
+    path = reference_path_px(run)
+    path = path[np.all(np.isfinite(path), axis=1)]
+    length = float(np.linalg.norm(path[-1] - path[0]))
+    return line_deviation(path) / length if length > 0.0 else float("nan")
+
+
+def classical_runs(res: ClaimResult, mode: str) -> dict[str, dict[str, tuple[RecordedRun, RecordedRun | None]]]:
+    """The classical laws with each calibration: {law: {calibration: (run, out-of-view-continue rerun or None)}};
+    adds their quantities to ``res``."""
+    out: dict[str, dict[str, tuple[RecordedRun, RecordedRun | None]]] = {}
+    for law in CLASSICAL:
+        out[law] = {}
+        for cal, factors in CALIBRATIONS.items():
+            base = paper_scenario(f"calibration-{law}", mode)
+            scenario = base.replace(errors={**base.to_dict()["errors"], "intrinsics_factor": list(factors)})
+            run = record_run(scenario, label=f"{law}, {cal}")
+            rerun = None
+            if mode == "ideal" and run.summary.status != "converged":
+                rerun = record_run(scenario.replace(out_of_view="continue"), label=f"{law}, {cal}, continue")
+            out[law][cal] = (run, rerun)
+            s = run.summary
+            text = f"{s.status}, {s.iterations} iterations, smallest border distance {s.min_border_margin_px:.1f} px"
+            if rerun is not None:
+                r = rerun.summary
+                text += f"; with out_of_view = continue: {r.status}, {r.min_border_margin_px:.0f} px"
+            res.add(f"{law}_{cal}", f"{CLASSICAL_TITLES[law]}, {cal} calibration: how the run ends", text, "",
+                    "fails" if cal == "coarse" else "")
+    return out
+
+
 def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = False) -> ClaimResult:
     """Run the four calibration cases (and the out-of-view-continue reruns, ideal only)."""
-    res = ClaimResult(NUMBER, SLUG, TITLE, mode, [f"paper:{SLUG}-{c}" for c in CASES])
+    res = ClaimResult(NUMBER, SLUG, TITLE, mode, [f"paper:{SLUG}-{c}" for c in CASES]
+                      + [f"paper:calibration-{law}" for law in CLASSICAL])
     true_R = (paper_scenario(f"{SLUG}-exact").pose.desired.cMo @ np.linalg.inv(
         paper_scenario(f"{SLUG}-exact").pose.initial.cMo))[:3, :3]  # c*Rc
     runs: dict[str, RecordedRun] = {}
@@ -128,14 +176,19 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             res.add(f"{case}_continue_status", f"{case}, out_of_view = continue: how the run ends", r.status)
             res.add(f"{case}_continue_min_margin", f"{case}, out_of_view = continue: smallest border distance",
                     r.min_border_margin_px, "px")
+    for case in CASES:
+        res.add(f"{case}_reference_relative", f"{case}: the same distance over the segment's length",
+                100.0 * reference_path_relative_deviation(runs[case]), "%",
+                f"'looks like a straight line' (below {100 * STRAIGHT_LOOKING:g} % here)" if case == "coarse" else "")
     res.data["runs"] = runs
     res.data["reruns"] = reruns
+    classical = res.data["classical"] = classical_runs(res, mode)
     exact = runs["exact"]
     fast = record_run(exact.scenario.replace(
         camera={**exact.scenario.to_dict()["camera"], "rate_hz": 4 * exact.scenario.camera.rate_hz},
         max_iterations=4 * exact.scenario.max_iterations), label="exact, 4x rate")
-    res.add("exact_reference_deviation_4x", "exact, at 4x the camera rate: the same distance", reference_path_deviation(fast),
-            "px")
+    res.add("exact_reference_deviation_4x", "exact, at 4x the camera rate: the same distance",
+            reference_path_deviation(fast), "px")
     res.add("reference_travel", "exact: distance the reference point travels in the image",
             float(np.linalg.norm(reference_path_px(exact)[-1] - reference_path_px(exact)[0])), "px")
     if mode == "ideal":
@@ -148,7 +201,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     limit = (0.01 if mode == "ideal" else 0.02) * float(res.value("reference_travel"))  # of the distance travelled
     res.check("exact calibration: converges, the reference point on a straight image line",
               runs["exact"].summary.status == "converged" and exact_dev < limit,
-              f"{exact_dev:.3g} px off the segment over {float(res.value('reference_travel')):.3g} px (limit {limit:.2g})")
+              f"{exact_dev:.3g} px off the segment over {float(res.value('reference_travel')):.3g} px "
+              f"(limit {limit:.2g})")
     dev4 = float(res.value("exact_reference_deviation_4x"))
     res.check("exact calibration: the deviation left is the sampling's (it shrinks at 4x the camera rate)",
               dev4 < 0.5 * exact_dev, f"{exact_dev:.3g} px -> {dev4:.3g} px")
@@ -179,14 +233,56 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             "recommends a reference point near the centre of gravity for that reason.")
     if mode == "ideal":
         res.notes.append(
-            f"Coarse calibration already bends the reference point's path ({float(res.value('coarse_reference_deviation')):.3g}"
-            " px off the segment): the estimated rotation is off (see the rotation error of the initial estimate), so the "
-            "rotation loop's coupling into the translation is not compensated exactly. A rough d^* bends it more "
-            f"({float(res.value('rough-depth_reference_deviation')):.3g} px at d^* = 2 d*): the translation is then scaled "
-            "by d^*/d* while the compensation of the rotational motion (the L_vw term) is not, the (1 - nu) L_vw L_w^-1 "
-            "coupling of claim 5.")
+            "Coarse calibration already bends the reference point's path "
+            f"({float(res.value('coarse_reference_deviation')):.3g} px off the segment, "
+            f"{float(res.value('coarse_reference_relative')):.3g} % of its length): the estimated rotation is off (see "
+            "the rotation error of the initial estimate), so the rotation loop's coupling into the translation is not "
+            "compensated exactly. A rough d^* bends it more "
+            f"({float(res.value('rough-depth_reference_deviation')):.3g} px at d^* = 2 d*): the translation is then "
+            "scaled by d^*/d* while the compensation of the rotational motion (the L_vw term) is not, the "
+            "(1 - nu) L_vw L_w^-1 coupling of claim 5.")
+    _verdicts(res, runs, reruns, classical)
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.calibration({**runs, **reruns}, reference_path_px, figures / f"claim4-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+        name = f"claim4-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"
+        res.figures.append(plots.calibration({**runs, **reruns}, reference_path_px, figures / name))
     return res
+
+
+def _verdicts(res: ClaimResult, runs: dict[str, RecordedRun], reruns: dict[str, RecordedRun],
+              classical: dict[str, dict[str, tuple[RecordedRun, RecordedRun | None]]]) -> None:
+    """The claim's rows of the summary table."""
+    for case, seed in (("coarse", "2 1/2 D converges with a coarse calibration (Fig. 4-5)"),
+                       ("bad", "2 1/2 D converges with a bad calibration (Fig. 6-7)"),
+                       ("rough-depth", "a rough d^* does not prevent convergence")):
+        s = runs[case].summary
+        text = f"{s.status}, smallest border distance {s.min_border_margin_px:.1f} px"
+        rerun = reruns.get(case)
+        if rerun is not None:
+            text += f"; with the image border ignored: {rerun.summary.status}"
+        verdict = ("reproduced" if s.status == "converged" else
+                   "partly" if rerun is not None and rerun.summary.status == "converged" else "not reproduced")
+        res.verdict(seed, text, f"paper:{SLUG}-{case}, errors {res.value(case + '_errors')}", verdict)
+    dev = float(res.value("exact_reference_deviation"))
+    exact_ok = runs["exact"].summary.status == "converged" and dev < 0.01 * float(res.value("reference_travel"))
+    res.verdict("exact calibration: the reference point moves on a straight image line",
+                f"{dev:.3g} px off the segment over {float(res.value('reference_travel')):.3g} px",
+                "largest distance from the segment < 1 % of it", "reproduced" if exact_ok else "not reproduced")
+    rel = float(res.value("coarse_reference_relative"))
+    res.verdict("coarse calibration: the reference point's path 'looks like a straight line'",
+                f"{float(res.value('coarse_reference_deviation')):.3g} px off the segment, {rel:.3g} % of its length",
+                f"straight-looking below {100 * STRAIGHT_LOOKING:g} %",
+                "reproduced" if rel < 100 * STRAIGHT_LOOKING else
+                "partly" if rel < 300 * STRAIGHT_LOOKING else "contradicts")
+    for laws, seed in ((("ibvs-current", "ibvs-desired"), "IBVS fails on this displacement"),
+                       (("pbvs",), "PBVS fails on this displacement")):
+        parts, failed, total = [], 0, 0
+        for law in laws:
+            ends = [classical[law][cal][0].summary.status for cal in CALIBRATIONS]
+            failed += sum(e != "converged" for e in ends)
+            total += len(ends)
+            parts.append(f"{CLASSICAL_TITLES[law]}: " + ", ".join(f"{cal} {e}" for cal, e in zip(CALIBRATIONS, ends,
+                                                                                                strict=True)))
+        res.verdict(seed, "; ".join(parts), "the same scene, start and calibrations as 2 1/2 D, as the pipeline runs",
+                    "reproduced" if failed == total else "contradicts" if failed == 0 else "partly")
