@@ -220,11 +220,11 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
                 f"{case}: the law stopped ('singular': {s.reason}) {s.final_error_px:.2g} px from the goal after "
                 f"{s.iterations} iterations, {1e3 * s.final_translation_error_m:.2g} mm and "
                 f"{s.final_rotation_error_deg:.2g} deg from the desired pose.")
-    for case, r in reruns.items():
+    for case, again in reruns.items():
         res.notes.append(
-            f"{case}: the law itself converges (rerun with `out_of_view = \"continue\"`: {r.summary.status}, "
-            f"{r.summary.iterations} iterations) but a corner leaves the image on the way (by "
-            f"{-r.summary.min_border_margin_px:.0f} px), so the pipeline loses the target.")
+            f"{case}: the law itself converges (rerun with `out_of_view = \"continue\"`: {again.summary.status}, "
+            f"{again.summary.iterations} iterations) but a corner leaves the image on the way (by "
+            f"{-again.summary.min_border_margin_px:.0f} px), so the pipeline loses the target.")
     if mode == "ideal":
         res.notes.append(
             f"The reference point matters for visibility: with corner 0 instead of the centroid the bad calibration "

@@ -326,7 +326,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         res.add("start_search_both", "start search: ... and L(s*) converged from the same start", search.both)
         shipped = current.pose.initial
         matches = search.start is not None and _near(search.start.cMo, shipped.cMo, 1e-6, 1e-4)
-        res.add("start_matches_shipped", "the search's start is the shipped scenarios' start", "yes" if matches else "no")
+        res.add("start_matches_shipped", "the search's start is the shipped scenarios' start",
+                "yes" if matches else "no")
         res.check("the shipped start is the one the seeded search finds", matches)
     res.check("a stable equilibrium with s != s* exists far from the desired pose", chosen is not None,
               f"{len(eqs)} equilibria, {len(stable)} stable")
@@ -372,7 +373,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             f"(smallest Re(eigenvalue) of J {chosen.eigenvalues.real.min():.3g}, J = I + O(|e|) as expected for a "
             f"small residual) is the desired camera's mirror image through the target's normal: "
             f"{chosen.rotation_error_deg:.3g} deg and {chosen.translation_error_m:.3g} m away, with a residual of "
-            f"{chosen.residual_px:.2g} px at most ({chosen.residual_rms_px:.2g} px RMS) - seed 001's 'approximately one "
+            f"{chosen.residual_px:.2g} px at most ({chosen.residual_rms_px:.2g} px RMS) - seed 001's "
+            "'approximately one "
             f"pixel on each X and Y coordinate'.")
         s = res.data.get("search")
         if s is not None:
@@ -382,8 +384,12 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
                 f"from {s.both} of those; the first such start is the shipped one. The start is nearly fronto-parallel "
                 "(2 m away): the straight image paths of L(s(t)) lead to the wrong one of the two poses that a small, "
                 "obliquely seen square cannot tell apart.")
+    res.verdict_from_checks("IBVS L(s(t)) with 4 coplanar points has a local minimum: the camera stops with about a "
+                            "pixel of residual, far from the desired pose", "a stable equilibrium", "L(s(t)):")
+    res.verdict_from_checks("L(s*) from the same start reaches the global minimum", "L(s*)")
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.local_minimum(runs, chosen, figures / f"claim2-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+        name = f"claim2-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"
+        res.figures.append(plots.local_minimum(runs, chosen, figures / name))
     return res

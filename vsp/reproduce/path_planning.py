@@ -5,12 +5,15 @@ The seed's displacement between the initial and the desired camera: translation 
 tracked by IBVS with a feed-forward term, converge with every point in view, and the trajectories planned from the
 homography are practically identical with and without 20% errors on the intrinsics and on d* (Figs. 6-7).
 
-The scene is the planning engineer's (``tests/test_planned_law.py``): the optical axes are 58 deg apart, so a
-wide-angle camera (f = 200 px, 640 x 480) sees a 0.8 m tag about 4.4 m away from both poses.
+The scene is the planning engineer's (``tests/test_planned_law.py``, docs/planning.md): the optical axes are 58 deg
+apart, so a wide-angle camera (f = 200 px, 640 x 480) sees a 0.8 m tag about 4.4 m away from both poses; the tag's
+place was found by a search over target positions for one where PBVS's straight path leaves the image, so PBVS
+failing here is by construction, not an independent check of the seed.
 
 Every scenario runs as the pipeline does (``out_of_view = "stop"``); IBVS and PBVS are run again in ideal mode with
-``out_of_view = "continue"`` to show where they would have gone. The plans compared are the whole plans each run
-makes at its first frame (``/vsp/plan``), in the controller's pixels.
+``out_of_view = "continue"`` to show where they would have gone, and IBVS with L(s(t)) once more with the 10 m
+safety distance (``safety.max_target_distance_m``) lifted: how far it retreats is its measured failure. The plans
+compared are the whole plans each run makes at its first frame (``/vsp/plan``), in the controller's pixels.
 
 Scenarios: ``paper:planning-ibvs-current``, ``-ibvs-desired``, ``-pbvs``, ``-planned-known``, ``-planned``,
 ``-planned-errors``.
@@ -77,6 +80,17 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         reruns = {n: record_run(paper_scenario(f"planning-{n}", "ideal", out_of_view="continue"),
                                 label=f"{n}, continue") for n in CLASSICAL}
     res.data["runs"], res.data["reruns"] = runs, reruns
+    lifted = None
+    if mode == "ideal":
+        lifted = res.data["ibvs-current_lifted"] = record_run(
+            paper_scenario("planning-ibvs-current", "ideal", safety={"max_target_distance_m": 1e9}),
+            label="ibvs-current, no safety distance")
+        u = lifted.summary
+        d0 = float(lifted.target_distance_after[0])
+        res.add("ibvs-current_lifted", "ibvs-current, safety distance lifted: end, iterations, smallest border "
+                "distance", f"{u.status}, {u.iterations}, {u.min_border_margin_px:.0f} px")
+        res.add("ibvs-current_retreat", "ibvs-current, safety distance lifted: farthest target distance (start)",
+                f"{u.max_target_distance_m:.3g} m ({d0:.3g} m)", "", "fails")
     for n in CLASSICAL:
         s = runs[n].summary
         res.add(f"{n}_status", f"{n}: how the run ends", f"{s.status} ({s.reason})" if s.reason else s.status, "",
@@ -127,25 +141,67 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
                   f"{s.status}, smallest border distance {s.min_border_margin_px:.1f} px")
     res.check(f"the plans with and without 20% intrinsic and d* errors are practically identical "
               f"(< {NEARLY_IDENTICAL_PX:g} px apart)", dmax < NEARLY_IDENTICAL_PX, f"{dmax:.3g} px apart")
+    _verdicts(res, runs, lifted, dmax)
     if mode == "ideal":
         res.notes.append(
-            f"The d* error alone leaves the plan unchanged ({float(res.value('plan_difference_d_only')):.2g} px: seed 002 "
-            "proves the planned image paths independent of d*). The intrinsic errors do not: the plans differ by up to "
-            f"{dmax:.3g} px ({float(res.value('plan_difference_relative')):.2g}% of the longest planned path). Seed 002's "
+            "The failures of the classical laws, as measured: IBVS with L(s*) loses a corner; PBVS leaves the image "
+            "(by construction of the scene, see the method); IBVS with L(s(t)) is stopped by the 10 m safety distance, "
+            f"and with it lifted it converges ({res.value('ibvs-current_lifted')}) after retreating to "
+            f"{res.value('ibvs-current_retreat')}: the retreat is its failure, not the end of the run.")
+        res.notes.append(
+            f"The d* error alone leaves the plan unchanged ({float(res.value('plan_difference_d_only')):.2g} px: seed "
+            "002 proves the planned image paths independent of d*). The intrinsic errors do not: the plans differ by "
+            f"up to {dmax:.3g} px ({float(res.value('plan_difference_relative')):.2g}% of the longest planned path). "
+            "Seed 002's "
             "argument rests on its hypothesis H1 (the initial error of the estimated homography propagates unchanged "
             "along the path); the planner steps the estimated rotation theta-u and t/d* toward zero, and the rotations "
             "along that path are not the calibration-error conjugates of the true ones (a conjugate of a rotation by a "
             "non-orthogonal matrix is no rotation), so H1 holds at the start and at the end only - "
             "tests/test_planning.py bounds the gap at 10% of the path on a 150 deg displacement; here it is more.")
         res.notes.append(
-            f"With the errors, the planned pixels stay {10:g} px inside the image in the controller's (wrong) pixels; the "
-            "feed-forward term, computed with the wrong intrinsics and d^*, does not produce the planned motion, the "
-            f"tracking error reaches {float(res.value('planned-errors_tracking')):.3g} px and a corner leaves the image. "
+            f"With the errors, the planned pixels stay {10:g} px inside the image in the controller's (wrong) pixels; "
+            "the feed-forward term, computed with the wrong intrinsics and d^*, does not produce the planned motion, "
+            f"the tracking error reaches {float(res.value('planned-errors_tracking')):.3g} px and a corner leaves the "
+            "image. "
             "With the planned law's gain raised to 2 (as tests/test_planned_law.py does under calibration errors), "
             f"not the shipped scenario: {res.value('planned-errors_gain2')} (how the run ends, smallest border "
             "distance).")
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.path_planning(runs, reruns, figures / f"claim6-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+        name = f"claim6-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"
+        res.figures.append(plots.path_planning(runs, reruns, figures / name))
     return res
+
+
+def _verdicts(res: ClaimResult, runs: dict[str, RecordedRun], lifted: RecordedRun | None, dmax: float) -> None:
+    """The claim's rows of the summary table."""
+    cur, des = runs["ibvs-current"].summary, runs["ibvs-desired"].summary
+    if lifted is not None:
+        u = lifted.summary
+        retreat = f"; lifted, it {u.status} after retreating to {u.max_target_distance_m:.3g} m (from " \
+                  f"{float(lifted.target_distance_after[0]):.3g} m)"
+    else:
+        retreat = ""
+    res.verdict("classical IBVS fails on this displacement",
+                f"L(s*): {des.status}; L(s(t)): {cur.status} at the 10 m safety distance{retreat}",
+                "the seed's displacement, the pipeline's stops; L(s(t)) again without the safety distance",
+                "partly" if cur.status != "converged" or des.status != "converged" else "contradicts")
+    p = runs["pbvs"].summary
+    res.verdict("PBVS fails on this displacement", f"{p.status}, smallest border distance "
+                f"{p.min_border_margin_px:.0f} px", "the target's place was searched for so that PBVS leaves the "
+                "image: holds by construction", "partly" if p.status != "converged" else "not reproduced")
+    for n, seed in (("planned-known", "planned converges with every point in view (known target)"),
+                    ("planned", "planned converges with every point in view (planar target, homography)"),
+                    ("planned-errors", "planned converges under 20 % intrinsic and d* errors")):
+        s = runs[n].summary
+        ok = s.status == "converged" and s.min_border_margin_px >= 0.0
+        res.verdict(seed, f"{s.status}, {s.iterations} iterations, smallest border distance "
+                    f"{s.min_border_margin_px:.1f} px", f"paper:planning-{n}", "reproduced" if ok else
+                    "partly" if s.status == "converged" else "not reproduced")
+    res.verdict("plans under 20 % intrinsic and d* errors practically identical to the exact ones (Fig. 6-7)",
+                f"up to {dmax:.3g} px apart ({float(res.value('plan_difference_relative')):.2g} % of the longest "
+                f"path); d* alone {float(res.value('plan_difference_d_only')):.2g} px",
+                f"largest distance between the plans < {NEARLY_IDENTICAL_PX:g} px",
+                "reproduced" if dmax < NEARLY_IDENTICAL_PX else "partly" if dmax < 3 * NEARLY_IDENTICAL_PX
+                else "not reproduced")

@@ -155,7 +155,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         sp = scatter_from(reference["pbvs"], paths["pbvs"][level])
         si = scatter_from(reference["ibvs"], paths["ibvs"][level])
         at = f"noise level {i}"
-        res.add(f"static_t_{i}", f"{at}: pose estimate at the start, RMS translation error", st.translation_rms_mm, "mm")
+        res.add(f"static_t_{i}", f"{at}: pose estimate at the start, RMS translation error", st.translation_rms_mm,
+                "mm")
         res.add(f"static_r_{i}", f"{at}: pose estimate at the start, RMS rotation error", st.rotation_rms_deg, "deg")
         res.add(f"static_rmax_{i}", f"{at}: pose estimate at the start, largest rotation error", st.rotation_max_deg,
                 "deg")
@@ -172,13 +173,14 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     si_top = float(scatter_from(reference["ibvs"], paths["ibvs"][top]).max())
     path_len = float(np.sum(np.linalg.norm(np.diff(reference["pbvs"], axis=0), axis=1)))
     res.add("pbvs_path_length", "noise-free PBVS camera path length", path_len, "m")
-    res.add("scatter_ratio", f"noise level {len(levels) - 1}: PBVS / IBVS camera-path scatter", sp_top / si_top if si_top else
-            math.nan, "", "PBVS: very different results")
+    res.add("scatter_ratio", f"noise level {len(levels) - 1}: PBVS / IBVS camera-path scatter",
+            sp_top / si_top if si_top else math.nan, "", "PBVS: very different results")
     scat = [float(scatter_from(reference["pbvs"], paths["pbvs"][lv]).max()) for lv in levels[1:]]
     res.check("the estimated pose scatters with image noise (RMS rotation error above 0.5 deg at the top level)",
               statics[top].rotation_rms_deg > 0.5, f"{statics[top].rotation_rms_deg:.3g} deg, "
               f"{statics[top].translation_rms_mm:.3g} mm")
-    res.check("PBVS camera paths scatter more with more noise", all(b > a for a, b in zip(scat, scat[1:])),
+    res.check("PBVS camera paths scatter more with more noise",
+              all(b > a for a, b in zip(scat, scat[1:], strict=False)),
               ", ".join(f"{1e3 * x:.3g} mm" for x in scat))
     res.check("PBVS camera paths scatter more than IBVS ones under the same noise", sp_top > si_top,
               f"{1e3 * sp_top:.3g} mm vs {1e3 * si_top:.3g} mm")
@@ -187,19 +189,24 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     if mode == "ideal":
         st = statics[top]
         res.notes.append(
-            f"The pose estimate is as fragile as seed 001 says: at {top:g} {unit} of noise on a 16 cm square 1.5 m away, "
+            f"The pose estimate is as fragile as seed 001 says: at {top:g} {unit} of noise on a 16 cm "
+            "square 1.5 m away, "
             f"RMS errors of {st.translation_rms_mm:.3g} mm and {st.rotation_rms_deg:.3g} deg, up to "
             f"{st.rotation_max_deg:.3g} deg, {100 * st.flip_fraction:.0f}% of the estimates flipped to the planar "
             "target's other pose. The camera trajectory is not: with noise drawn anew every frame the closed loop "
             f"averages it (gain {base.gain:g}/s at {base.camera.rate_hz:g} Hz: each frame moves the camera by "
             f"{100 * base.gain / base.camera.rate_hz:.2g}% of the error), and the PBVS paths stay within "
             f"{1e3 * sp_top:.3g} mm of the noise-free one over a {path_len:.3g} m path - less than IBVS's "
-            f"{1e3 * si_top:.3g} mm under the same noise (IBVS here takes Z from the same pose estimate). 'Very different "
+            f"{1e3 * si_top:.3g} mm under the same noise (IBVS here takes Z from the same pose estimate). "
+            "'Very different "
             "results' are not reproduced with independent per-frame noise.")
     if mode == "rendered":
         res.notes.append(
             "Grey-level noise on rendered frames reaches the corners much attenuated (the detector fits each corner "
             "to whole edges): the pose scatter is a small fraction of the ideal-mode one at comparable settings.")
+    res.verdict_from_checks("PBVS on a planar target: the estimated pose is sensitive to image noise",
+                            "the estimated pose scatters")
+    res.verdict_from_checks("... and so the camera trajectory: 'very different results'", "the scatter is a large part")
     if figures is not None:
         from vsp.reproduce import plots
 

@@ -153,6 +153,18 @@ class ClaimResult:
         self.verdicts.append(row)
         return row
 
+    def verdict_from_checks(self, seed: str, *prefixes: str) -> Verdict:
+        """A summary row from the checks whose statement starts with one of ``prefixes``: their details as what was
+        measured, their statements as the check; reproduced when all hold, not reproduced when none, else partly."""
+        checks = [c for c in self.checks if c.statement.startswith(prefixes)]
+        if not checks:
+            raise ValueError(f"claim {self.number}: no check starts with {prefixes!r}")
+        held = sum(c.holds for c in checks)
+        verdict = "reproduced" if held == len(checks) else "not reproduced" if held == 0 else "partly"
+        measured = "; ".join(c.detail or ("yes" if c.holds else "no") for c in checks)
+        check = "; ".join(c.statement for c in checks) + f" ({held}/{len(checks)} hold)"
+        return self.verdict(seed, measured, check, verdict)
+
     def value(self, key: str) -> float | int | str:
         """The value of quantity ``key`` (KeyError naming the known keys when absent)."""
         for q in self.quantities:

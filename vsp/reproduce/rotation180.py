@@ -51,6 +51,12 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     _lines(res, runs["rotation180-lines"])
     _hybrid(res, runs["rotation180-hybrid"])
     _notes(res, runs, unbounded)
+    res.verdict_from_checks("IBVS L(s(t)): the points go straight to the principal point and the camera retreats "
+                            "along the optical axis without turning (toward infinity)", "IBVS with L(s(t))")
+    res.verdict_from_checks("IBVS L(s*): the camera moves toward the target and the features leave the image",
+                            "IBVS with L(s*)")
+    res.verdict_from_checks("lines (rho, theta): rho stays 0, theta from 180 deg to 0 by a pure rotation", "lines:")
+    res.verdict_from_checks("2 1/2 D: rotates in place", "2 1/2 D:")
     if figures is not None:
         from vsp.reproduce import plots
 
@@ -77,7 +83,9 @@ def _notes(res: ClaimResult, runs: dict[str, RecordedRun], unbounded: RecordedRu
         f"{cur.summary.iterations} iterations, {res.value('ibvs_current_max_distance'):.3g} m from the target. "
         f"{lifted} In continuous time every point would reach the principal point at t = ln 2 / lambda = "
         f"{math.log(2) / lam:.2f} s (s(t) = -s0 + 2 s0 exp(-lambda t)) with Z infinite; the sampled loop gets within "
-        f"{res.value('ibvs_current_closest_px'):.3g} px of it.")
+        f"{res.value('ibvs_current_closest_px'):.3g} px of it. (docs/laws.md quotes the same start in the default "
+        "scenario, gain 0.8: 11.5 m after 27 frames; here the gain is "
+        f"{lam:g}.)")
     des = runs["rotation180-ibvs-desired"]
     res.notes.append(
         f"IBVS with L(s*): a pure forward translation; the run ends when a corner leaves the image at "
@@ -85,7 +93,8 @@ def _notes(res: ClaimResult, runs: dict[str, RecordedRun], unbounded: RecordedRu
         "seed 001: 'the collision is avoided thanks to the getting out of the visual features from the image'.")
     res.notes.append(
         f"Lines and 2 1/2 D both turn the camera about its optical axis only, theta-u (and every theta error) "
-        f"decreasing as exp(-lambda t): {res.value('lines_iterations')} iterations to the {cur.scenario.tolerance_px:g} px "
+        f"decreasing as exp(-lambda t): {res.value('lines_iterations')} iterations to the "
+        f"{cur.scenario.tolerance_px:g} px "
         "tolerance for both, the camera centre not moving.")
 
 
@@ -102,7 +111,8 @@ def _ibvs_current(res: ClaimResult, run: RecordedRun, unbounded: RecordedRun) ->
     s = run.summary
     d0 = float(run.target_distance_after[0])
     dmax = float(run.target_distance_after.max())
-    res.add("ibvs_current_status", "IBVS L(s(t)): how the run ends", f"{s.status} ({s.reason})" if s.reason else s.status)
+    res.add("ibvs_current_status", "IBVS L(s(t)): how the run ends",
+            f"{s.status} ({s.reason})" if s.reason else s.status)
     res.add("ibvs_current_iterations", "IBVS L(s(t)): iterations", s.iterations)
     res.add("ibvs_current_max_distance", "IBVS L(s(t)): largest target distance reached", dmax, "m",
             "camera moved to infinity")
@@ -180,7 +190,8 @@ def _lines(res: ClaimResult, run: RecordedRun) -> None:
     res.check("lines: the run converges", s.status == "converged", s.status)
     res.check("lines: the rho errors stay at zero", float(np.nanmax(np.abs(rho))) < rho_limit,
               f"{np.nanmax(np.abs(rho)):.3g} px (limit {rho_limit:g})")
-    res.check("lines: theta converges from 180 deg to 0 by a pure rotation about the optical axis (camera moves < 1 mm)",
+    res.check("lines: theta converges from 180 deg to 0 by a pure rotation about the optical axis "
+              "(camera moves < 1 mm)",
               float(np.nanmin(np.abs(theta[0]))) > 179.0 and s.camera_path_length_m < 1e-3,
               f"theta {np.nanmin(np.abs(theta[0])):.4g} -> {np.nanmax(np.abs(theta[-1])):.3g} deg, path "
               f"{1e3 * s.camera_path_length_m:.3g} mm")

@@ -141,17 +141,25 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
                   bool(np.all(nb_m >= 0.0)), f"{int(np.sum(nb_m >= 0))}/{len(nb_m)}")
     if mode == "ideal":
         res.notes.append(
-            f"The camera centre leaves the straight segment by {dev:.3g} mm over {length:.3g} m; at 4x the camera rate by "
+            f"The camera centre leaves the straight segment by {dev:.3g} mm over {length:.3g} m; at 4x the "
+            "camera rate by "
             f"{dev_fast:.3g} mm: the law holds c*tc on its line in continuous time, the sampled loop (constant twist "
             "over each period, a screw motion while the camera turns) only to first order in the period.")
         if len(switches):
             res.notes.append(
-                f"The nearest-border reference point changes {len(switches)} times over {int(switches[-1] - switches[0] + 1)} "
-                "iterations, mostly back and forth between two corners at about the same distance from the border: each "
+                f"The nearest-border reference point changes {len(switches)} times over "
+                f"{int(switches[-1] - switches[0] + 1)} "
+                "iterations, mostly back and forth between two corners at about the same distance from the "
+                "border: each "
                 "change is the velocity jump seed 000 mentions, here a chatter visible in the rotational velocity. The "
                 "target stays in view all the same.")
+    res.verdict_from_checks("second 2 1/2 D form: the camera moves on a straight line", "hybrid-t (nearest border)",
+                            "the deviation is the sampling's")
+    res.verdict_from_checks("with the reference point nearest the border the target stays in view",
+                            "with the reference point nearest", "from every random start")
     if figures is not None:
         from vsp.reproduce import plots
 
-        res.figures.append(plots.straight_path(runs, figures / f"claim7-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"))
+        name = f"claim7-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"
+        res.figures.append(plots.straight_path(runs, figures / name))
     return res
