@@ -1,7 +1,7 @@
 """Open-loop replay of a recording: the recorded frames through tracker -> features -> law again.
 
-The frames are fixed (open loop): each recorded frame goes through :meth:`vsp.pipeline.loop.ServoLoop.process`, the
-very code the live loop runs, on a fresh loop built from the recording's scenario (the goal is taught again from
+The frames are fixed (open loop): each recorded frame goes through :meth:`vsp.pipeline.step.ServoStep.process`, the
+very code the live loop runs, on a fresh step built from the recording's scenario (the goal is taught again from
 the rendered desired view, the pixel-noise generator starts from the scenario's seed), and the velocity it would
 send is compared bit for bit with the recorded one.
 
@@ -38,22 +38,16 @@ from vsp.analysis.recording import (
     RecordingHeader,
     iter_frames,
 )
-from vsp.pipeline.loop import ServoLoop, StepResult
-from vsp.recorder import schemas, topics
+from vsp.layout import payloads, topics
+from vsp.layout.payloads import CommandRecord, FeaturesRecord
+from vsp.pipeline.compose import build_step
+from vsp.pipeline.step import ServoStep, StepResult
+from vsp.recorder import Recorder
+from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario, ScenarioError, scenario_from_dict
 from vsp.source.frame import Frame
 
 log = logging.getLogger(__name__)
-
-#: Topics a replay writes next to the recorded ones (same JSON layout and schema as their ``/vsp/*`` namesakes).
-REPLAY_TOPICS = {
-    "features": ("/replay/features", "vsp.Features"),
-    "error": ("/replay/error", "vsp.Error"),
-    "command": ("/replay/command", "vsp.Command"),
-    "tracking": ("/replay/tracking", "vsp.Tracking"),
-    "scenario": ("/replay/scenario", "vsp.Scenario"),
-    "summary": ("/replay/summary", "vsp.Summary"),
-}
 
 #: Scenario keys a what-if may change: they act on what the controller makes of the frames, not on the frames.
 OVERRIDABLE = {
@@ -184,95 +178,22 @@ def replay_scenario(recorded: dict[str, Any], overrides: dict[str, Any] | None) 
 # Output file
 
 
-class _ReplayWriter:
-    """A new MCAP: every recorded message copied as it was, plus the replay's messages on ``/replay/*``."""
-
-    def __init__(self, path: Path) -> None:
-        from mcap.writer import CompressionType, Writer
-
-        self.path = path
-        self._file = open(path, "wb")
-        self._writer = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=f"vsp {__version__} replay")
-        self._schemas: dict[tuple[str, str, bytes], int] = {}
-        self._channels: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}
-
-    def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
-        key = (name, encoding, data)
-        if key not in self._schemas:
-            self._schemas[key] = self._writer.register_schema(name=name, encoding=encoding, data=data)
-        return self._schemas[key]
-
-    def _channel_id(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]) -> int:
-        if topic not in self._channels:
-            self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding=message_encoding, schema_id=schema_id, metadata=metadata
-            )
-        return self._channels[topic]
-
-    def copy(self, raw: Any) -> None:
-        """A recorded message, byte for byte."""
-        sid = 0
-        if raw.schema is not None:
-            sid = self._schema_id(raw.schema.name, raw.schema.encoding, raw.schema.data)
-        ch = self._channel_id(raw.channel.topic, raw.channel.message_encoding, sid, dict(raw.channel.metadata))
-        m = raw.message
-        self._writer.add_message(channel_id=ch, log_time=m.log_time, publish_time=m.publish_time, data=m.data,
-                                 sequence=m.sequence)
-
-    def write_json(self, kind: str, t_ns: int, obj: dict[str, Any]) -> None:
-        topic, schema_name = REPLAY_TOPICS[kind]
-        sid = self._schema_id(schema_name, "jsonschema", json.dumps(schemas.BY_NAME[schema_name]).encode())
-        ch = self._channel_id(topic, "json", sid, {})
-        seq = self._sequence.get(ch, 0)
-        self._sequence[ch] = seq + 1
-        data = json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
-        self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
-
-    def metadata(self, name: str, data: dict[str, str]) -> None:
-        self._writer.add_metadata(name, data)
-
-    def close(self) -> None:
-        try:
-            self._writer.finish()
-        finally:
-            self._file.close()
+def _open_output(path: Path) -> Recorder:
+    """The what-if file: written by the Recorder like any recording (its library says ``replay``)."""
+    return Recorder(path, library="replay")
 
 
-def _none_if_nan(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-def _write_step(w: _ReplayWriter, fr: RecordedFrame, step: StepResult, loop: ServoLoop) -> None:
+def _write_step(w: Recorder, fr: RecordedFrame, step: StepResult, servo: ServoStep) -> None:
     """The replay's messages of one frame, in the layout the loop records (``docs/recording.md``)."""
-    obs, cmd = step.observation, step.command
-    base = {"frame": fr.index, "t": fr.t}
-    w.write_json("features", fr.t_ns, {
-        **base,
-        "indices": obs.indices.tolist(),
-        "tag_ids": [int(i) for i in step.detections.ids],
-        "uv": obs.uv.tolist(),
-        "uv_star": loop.goal.uv_star.tolist(),
-        "tracker_path": step.detections.path,
-    })
-    w.write_json("error", fr.t_ns, {
-        **base,
-        "error": cmd.error.tolist(),
-        "norm": float(np.linalg.norm(cmd.error)) if cmd.error.size else 0.0,
-        "max_px": _none_if_nan(step.error_px),
-    })
+    obs, cmd, det = step.observation, step.command, step.detections
+    w.write_json(topics.REPLAY_FEATURES, fr.t_ns, payloads.features_payload(
+        fr.index, fr.t, obs.indices, det.ids, obs.uv, servo.goal.uv_star, det.path))
+    w.write_json(topics.REPLAY_ERROR, fr.t_ns, payloads.error_payload(fr.index, fr.t, cmd.error, step.error_px))
     tracking = cmd.extras.get("tracking")
-    if tracking is not None and REPLAY_TOPICS["tracking"][1] in schemas.BY_NAME:
-        w.write_json("tracking", fr.t_ns, {**base, **tracking})
-    w.write_json("command", fr.t_ns, {
-        **base,
-        "velocity": [float(x) for x in step.velocity],
-        "status": cmd.status,
-        "condition_number": _none_if_nan(cmd.condition_number),
-        "law": loop.law.name,
-        "outcome": step.outcome,
-    })
+    if tracking is not None:
+        w.write_json(topics.REPLAY_TRACKING, fr.t_ns, payloads.tracking_payload(fr.index, fr.t, tracking))
+    w.write_json(topics.REPLAY_COMMAND, fr.t_ns, payloads.command_payload(
+        fr.index, fr.t, step.velocity, cmd.status, cmd.condition_number, servo.law.name, step.outcome))
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -325,8 +246,8 @@ class _GroundTruth:
     """The exact ground-truth pose of each recorded frame of a simulated run.
 
     The recording holds the true pose as a ``foxglove.FrameTransform`` (a quaternion), which rounds it in the last
-    bits. The simulated world is deterministic, so the exact pose is the replay loop's own
-    :class:`~vsp.robot.simulated.SimulatedRobot`, started at the scenario's initial pose and driven by the recorded
+    bits. The simulated world is deterministic, so the exact pose is that of a
+    :class:`~vsp.robot.simulated.SimulatedRobot` started at the scenario's initial pose and driven by the recorded
     velocities exactly as the live loop drove it (the source lets the robot run up to the frame's time, then the
     command is sent for one period). Each re-simulated pose is checked against the recorded one; past the first
     disagreement (a recording not made by the simulated robot) the recorded poses are used, and a note says so.
@@ -334,16 +255,15 @@ class _GroundTruth:
 
     TOLERANCE = 1e-9  # m and rotation-matrix entries: rounding is ~1e-16, a wrong re-simulation is far larger
 
-    def __init__(self, loop: ServoLoop, dt: float) -> None:
-        self.robot = getattr(loop, "robot", None)
-        self.dt = dt
-        self.enabled = self.robot is not None and hasattr(self.robot, "advance_to")
+    def __init__(self, scenario: Scenario) -> None:
+        self.robot = SimulatedRobot(scenario.pose.initial.cMo)
+        self.dt = scenario.dt
+        self.enabled = True
         self.note = ""
 
     def pose(self, fr: RecordedFrame) -> np.ndarray | None:
         if fr.cMo_true is None or not self.enabled:
             return fr.cMo_true
-        assert self.robot is not None
         self.robot.advance_to(fr.t)
         cMo = self.robot.target_pose()
         gap = float(np.max(np.abs(cMo - fr.cMo_true)))
@@ -359,8 +279,7 @@ class _GroundTruth:
 
     def after(self, fr: RecordedFrame) -> None:
         if self.enabled and fr.command is not None:
-            assert self.robot is not None
-            self.robot.send_velocity(np.asarray(fr.command["velocity"], dtype=np.float64), self.dt)
+            self.robot.send_velocity(CommandRecord.read(fr.command).velocity, self.dt)
 
 
 def _bits_equal(a: np.ndarray, b: np.ndarray) -> bool:
@@ -405,14 +324,14 @@ def replay(
     report = ReadReport(str(p), 0)
     header = RecordingHeader()
     overrides = overrides or {}
-    writer: _ReplayWriter | None = None
+    writer: Recorder | None = None
     out_path = Path(out) if out is not None else None
     if out_path is not None and out_path.resolve() == p.resolve():
         raise RecordingError(f"{p}: --out must be a new file, not the recording being replayed")
     frames: Iterator[RecordedFrame] = iter_frames(p, report, header, images=True, keep_messages=out is not None)
     if prefetch:
         frames = _prefetch(frames)
-    loop: ServoLoop | None = None
+    servo: ServoStep | None = None
     truth: _GroundTruth | None = None
     result: ReplayResult | None = None
     recorded_v: list[np.ndarray] = []
@@ -422,16 +341,16 @@ def replay(
     try:
         for fr in frames:
             last_t_ns = fr.t_ns
-            if loop is None:
-                scenario, loop, result = _start(p, header, fr, overrides, goal_image)
-                truth = _GroundTruth(loop, scenario.dt)
+            if servo is None:
+                scenario, servo, result = _start(p, header, fr, overrides, goal_image)
+                truth = _GroundTruth(scenario)
                 if out_path is not None:
-                    writer = _ReplayWriter(out_path)
+                    writer = _open_output(out_path)
                     for raw in header.pre_frame_messages:
                         writer.copy(raw)
-                    writer.write_json("scenario", 0, {"scenario": scenario.to_dict(), "vsp_version": __version__,
-                                                      "overrides": overrides, "replay_of": str(p)})
-            assert result is not None
+                    writer.write_json(topics.REPLAY_SCENARIO, 0, payloads.scenario_payload(
+                        scenario.to_dict(), __version__, overrides=overrides, replay_of=str(p)))
+            assert result is not None and truth is not None
             if writer is not None:
                 for raw in fr.messages:
                     writer.copy(raw)
@@ -441,35 +360,36 @@ def replay(
                 raise RecordingError(f"{p}: frame {fr.index} has no image to replay")
             if scenario.features == "ideal" and fr.cMo_true is None:
                 raise RecordingError(f"{p}: frame {fr.index} has no ground-truth pose to replay")
-            step = loop.process(Frame(fr.index, fr.t, fr.image, truth.pose(fr)))
+            step = servo.process(Frame(fr.index, fr.t, fr.image, truth.pose(fr)))
             truth.after(fr)
             result.frames_replayed += 1
             result.outcomes[step.outcome] = result.outcomes.get(step.outcome, 0) + 1
             if step.outcome != "continue" and result.first_stop is None:
                 result.first_stop = {"frame": fr.index, "outcome": step.outcome, "reason": step.reason}
             if fr.command is not None:
-                rv = np.asarray(fr.command["velocity"], dtype=np.float64)
+                rv = CommandRecord.read(fr.command).velocity
                 recorded_v.append(rv)
                 replayed_v.append(np.asarray(step.velocity, dtype=np.float64))
                 if result.first_differing_frame is None and not _bits_equal(rv, step.velocity):
                     result.first_differing_frame = fr.index
             if fr.features is not None:
                 result.features_compared += 1
-                same = _bits_equal(np.asarray(fr.features.get("indices", []), dtype=np.float64),
-                                   step.observation.indices.astype(np.float64)) and _bits_equal(
-                    np.asarray(fr.features.get("uv", []), dtype=np.float64).reshape(-1, 2), step.observation.uv)
+                f = FeaturesRecord.read(fr.features)
+                same = _bits_equal(f.indices.astype(np.float64), step.observation.indices.astype(np.float64)) and (
+                    _bits_equal(f.uv, step.observation.uv))
                 if not same and result.first_features_differing_frame is None:
                     result.first_features_differing_frame = fr.index
                     result.features_identical = False
                 if result.goal_identical is None and "uv_star" in fr.features:
-                    result.goal_identical = _bits_equal(np.asarray(fr.features["uv_star"], dtype=np.float64),
-                                                        loop.goal.uv_star)
+                    result.goal_identical = _bits_equal(f.uv_star, servo.goal.uv_star)
             if writer is not None:
-                _write_step(writer, fr, step, loop)
+                _write_step(writer, fr, step, servo)
     except BaseException:
-        if writer is not None:  # no half-written what-if file is left behind
-            writer.close()
-            writer.path.unlink(missing_ok=True)
+        if writer is not None and out_path is not None:  # no half-written what-if file is left behind
+            try:
+                writer.close()
+            finally:
+                out_path.unlink(missing_ok=True)
         raise
     wall = time.perf_counter() - start
     if result is None:
@@ -503,7 +423,7 @@ def replay(
     if writer is not None:
         summary = {"status": (result.first_stop or {}).get("outcome", "max_iterations"),
                    "iterations": result.frames_replayed, **result.to_json()}
-        writer.write_json("summary", last_t_ns, summary)
+        writer.write_json(topics.REPLAY_SUMMARY, last_t_ns, summary)
         writer.metadata("replay", {"replay_of": str(p), "overrides": json.dumps(overrides),
                                    "vsp_version": __version__})
         writer.close()
@@ -517,8 +437,8 @@ _SIMULATED_SOURCES = ("RenderedSource", "IdealSource")
 def _start(
     p: Path, header: RecordingHeader, first: RecordedFrame, overrides: dict[str, Any],
     goal_image: np.ndarray | None = None,
-) -> tuple[Scenario, ServoLoop, ReplayResult]:
-    """The replay's scenario and loop, once the first frame is in (the scenario message comes before it)."""
+) -> tuple[Scenario, ServoStep, ReplayResult]:
+    """The replay's scenario and step, once the first frame is in (the scenario message comes before it)."""
     missing = []
     if header.scenario is None:
         missing.append(topics.SCENARIO)
@@ -534,8 +454,7 @@ def _start(
         raise MissingChannels(p, missing, header.channels, "replay")
     assert header.scenario is not None
     scenario = replay_scenario(header.scenario, overrides)
-    # The loop's own simulated source and robot are built but never grabbed from: frames come from the file.
-    loop = ServoLoop(scenario, recorder=None, goal_image=goal_image)
+    servo = build_step(scenario, goal_image)
     result = ReplayResult(recording=str(p), law=scenario.law, overrides=overrides, what_if=bool(overrides))
     source = header.metadata.get("vsp", {}).get("source")
     if source is not None and source not in _SIMULATED_SOURCES and goal_image is None:
@@ -543,4 +462,4 @@ def _start(
             f"recorded from {source}: the run was taught from a desired image the recording does not hold; the "
             "replay teaches from the rendered desired view (give the image with --goal-image)"
         )
-    return scenario, loop, result
+    return scenario, servo, result

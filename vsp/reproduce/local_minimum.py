@@ -80,7 +80,7 @@ class Equilibrium:
     residual_rms_px: float
     translation_error_m: float
     rotation_error_deg: float
-    eigenvalues: Array
+    eigenvalues: NDArray[np.complexfloating] | NDArray[np.floating]
     law_residual: float
 
     @property
@@ -168,7 +168,7 @@ def _solve(geo: _Geometry, cMo: Array, iterations: int = 80) -> tuple[Array, flo
         if cost < 1e-26 or damping > 1e8:
             break
         J = geo.jacobian(cMo)
-        step = -np.linalg.solve(J.T @ J + damping * np.eye(6), J.T @ r)
+        step = np.asarray(-np.linalg.solve(J.T @ J + damping * np.eye(6), J.T @ r), dtype=np.float64)
         trial = displace(cMo, step)
         if not geo.visible(trial):
             damping *= 10.0
@@ -368,10 +368,10 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     del px
     if chosen is not None and mode == "ideal":
         res.notes.append(
-            f"The equilibrium search (Levenberg-Marquardt on L^+ (s - s*) = 0 from {12 if quick else 40} seeded views, "
-            f"`find_equilibria`) found {len(eqs)} equilibrium(s) with every point in view; the stable one "
+            f"The equilibrium search (Levenberg-Marquardt on L^+ (s - s*) = 0 from {12 if quick else 40} seeded "
+            f"views, `find_equilibria`) found {len(eqs)} equilibrium(s) with every point in view; the stable one "
             f"(smallest Re(eigenvalue) of J {chosen.eigenvalues.real.min():.3g}, J = I + O(|e|) as expected for a "
-            f"small residual) is the desired camera's mirror image through the target's normal: "
+            "small residual) is the desired camera's mirror image through the target's normal: "
             f"{chosen.rotation_error_deg:.3g} deg and {chosen.translation_error_m:.3g} m away, with a residual of "
             f"{chosen.residual_px:.2g} px at most ({chosen.residual_rms_px:.2g} px RMS) - seed 001's "
             "'approximately one "
