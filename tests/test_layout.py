@@ -21,7 +21,6 @@ from vsp.replay import replay
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 
-
 LAW_NAMES = typing.get_args(typing.get_type_hints(Scenario)["law"])
 
 
@@ -106,7 +105,7 @@ def test_the_summary_schema_declares_every_field_of_the_run_summary():
     from vsp.pipeline.summary import RunSummary
 
     assert set(schemas.SUMMARY["properties"]) == {f.name for f in fields(RunSummary)}
-    assert len(schemas.SUMMARY["properties"]) == 27
+    assert len(schemas.SUMMARY["properties"]) == 28
     scenario = schemas.SCENARIO["properties"]["scenario"]
     assert set(scenario["properties"]) == set(_scenario("ibvs").to_dict())
 

@@ -52,3 +52,27 @@ def test_losing_the_target_stops_the_robot_and_ends_with_target_lost(default_sce
     assert summary.status == "target_lost"
     assert summary.iterations == 6
     assert len(sent) == 5 and np.linalg.norm(sent[-1]) > 0  # servoing until the loss, nothing sent after it
+
+
+def test_a_point_behind_the_camera_is_reported_apart_and_the_margin_stays_that_of_the_frames_in_front():
+    """IBVS with L(s*) on seed 002's displacement, points still measured outside the image: the camera turns until
+    a corner passes behind it. The summary keeps the smallest margin of the frames with every point in front (a
+    number, not null) and says separately that a point went behind the camera."""
+    import json
+    import math
+
+    from vsp.layout import schemas
+    from vsp.reproduce.runs import paper_scenario
+
+    summary = run_scenario(paper_scenario("planning-ibvs-desired", "ideal", out_of_view="continue"))
+    assert summary.status == "target_lost"
+    assert summary.point_behind_camera is True
+    assert math.isfinite(summary.min_border_margin_px) and summary.min_border_margin_px < 0.0
+    payload = json.loads(json.dumps(summary.to_json()))
+    assert payload["min_border_margin_px"] == summary.min_border_margin_px
+    import jsonschema
+
+    jsonschema.validate(payload, schemas.SUMMARY)
+    # a run that keeps every point in front says so
+    calm = run_scenario(paper_scenario("rotation180-hybrid", "ideal"))
+    assert calm.point_behind_camera is False and calm.min_border_margin_px > 0.0

@@ -207,6 +207,7 @@ SUMMARY = _obj(
         "latency_ms": _keys(_P3, _NUM_OR_NULL),
         "stages_ms": _keys(STAGES, _keys((*_P3, "mean"), _NUM_OR_NULL)),
         "recorder": {"anyOf": [WRITER_STATS, {"type": "null"}]},
+        "point_behind_camera": _BOOL,
     },
     ["status", "iterations"],
     top=True,

@@ -320,6 +320,7 @@ class Driver:
             final_translation_error_m=t_err,
             final_rotation_error_deg=r_err,
             min_border_margin_px=stats.min_margin,
+            point_behind_camera=stats.behind_camera,
             camera_path_length_m=float(getattr(self.robot, "path_length_m", math.nan)),
             max_target_distance_m=stats.max_dist,
             min_target_distance_m=stats.min_dist,

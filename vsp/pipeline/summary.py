@@ -28,6 +28,9 @@ class RunSummary:
     ``latency_ms`` (frame capture to command: p50, p99, max); ``stages_ms`` (per stage: p50, p99, max, mean);
     ``recorder`` (how the writer thread kept up, see :class:`~vsp.recorder.writer.WriterStats`). ``lost_frames``:
     frames processed with the target lost (zero velocity sent, see ``occlusion.lost_timeout_s``).
+
+    ``min_border_margin_px`` is the smallest border margin over the frames where every target point was in front of
+    the camera (a point behind it has no pixel); ``point_behind_camera`` says whether some frame had one behind it.
     """
 
     status: str
@@ -57,6 +60,7 @@ class RunSummary:
     latency_ms: dict[str, float | None] = field(default_factory=dict)
     stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
     recorder: dict[str, Any] | None = None
+    point_behind_camera: bool = False
 
     def to_json(self) -> dict[str, Any]:
         return finite_or_none(asdict(self))
@@ -79,10 +83,11 @@ def percentiles(values: Sequence[float]) -> dict[str, float | None]:
 @dataclass
 class RunStats:
     """What the summary says of the geometry of a run: the last pixel error, the range of the law's condition
-    number, and (from the ground truth, when the source knows it) the smallest border margin and the target's
-    distance range."""
+    number, and (from the ground truth, when the source knows it) the smallest border margin over the frames with
+    every point in front of the camera, whether a point was ever behind it, and the target's distance range."""
 
     min_margin: float = math.inf
+    behind_camera: bool = False
     max_dist: float = -math.inf
     min_dist: float = math.inf
     cond_min: float = math.inf
@@ -104,7 +109,7 @@ class RunStats:
             uv = intrinsics.to_pixels(xy)
             self.min_margin = min(self.min_margin, intrinsics.border_margin(uv))
         else:
-            self.min_margin = min(self.min_margin, -math.inf)
+            self.behind_camera = True
         dist = float(np.linalg.norm(cMo[:3, :3] @ target.centroid + cMo[:3, 3]))
         self.max_dist = max(self.max_dist, dist)
         self.min_dist = min(self.min_dist, dist)
