@@ -133,7 +133,8 @@ def classical_runs(res: ClaimResult, mode: str) -> dict[str, dict[str, tuple[Rec
             text = f"{s.status}, {s.iterations} iterations, smallest border distance {s.min_border_margin_px:.1f} px"
             if rerun is not None:
                 r = rerun.summary
-                text += f"; with out_of_view = continue: {r.status}, {r.min_border_margin_px:.0f} px"
+                text += f"; with out_of_view = continue: {r.status}, {r.min_border_margin_px:.0f} px" + (
+                    ", a point behind the camera" if r.point_behind_camera else "")
             res.add(f"{law}_{cal}", f"{CLASSICAL_TITLES[law]}, {cal} calibration: how the run ends", text, "",
                     "fails" if cal == "coarse" else "")
     return out

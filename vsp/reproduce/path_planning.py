@@ -98,7 +98,8 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         if n in reruns:
             r = reruns[n].summary
             res.add(f"{n}_continue", f"{n}, out_of_view = continue: end, smallest border distance, farthest target",
-                    f"{r.status}, {r.min_border_margin_px:.0f} px, {r.max_target_distance_m:.3g} m")
+                    f"{r.status}, {r.min_border_margin_px:.0f} px, {r.max_target_distance_m:.3g} m"
+                    + ("; a point went behind the camera" if r.point_behind_camera else ""))
     for n in PLANNED:
         s = runs[n].summary
         res.add(f"{n}_status", f"{n}: how the run ends", f"{s.status} ({s.reason})" if s.reason else s.status, "",
