@@ -246,6 +246,24 @@ def test_claim6_the_plan_with_intrinsic_errors_differs_from_the_exact_one_at_its
     assert v(6, "plan_difference_max") > 10.0  # px: hypothesis H1 holds only approximately (see the document)
 
 
+def test_claim6_the_final_phase_converges_under_focal_errors_at_the_rate_its_gain_and_the_errors_give():
+    """After the plan the law servoes on s* with L(s^*, Z^*), the taught depths (it used the plan's last depths,
+    from a homography normal that the calibration errors turn by ~40 deg, and drifted). With 20 % focal and d*
+    errors the linearized loop's smallest eigenvalue is ~0.4: the fitted decay is that times the final gain."""
+    r = claim(6)
+    assert r.value("planned-focal-errors_status") == "converged"
+    assert v(6, "planned-focal-errors_min_margin") > 0.0
+    k = float(str(r.value("planned-focal-errors_final_decay")).split()[0])
+    parts = str(r.value("planned-focal-errors_final_predicted")).split(";")
+    gain, eig, predicted = (float(x.split()[0]) for x in parts)
+    assert eig > 0.2 and 0.5 * predicted < k < 1.5 * predicted
+    # exact intrinsics (d* error only): the error decays at the final gain
+    k_exact = float(str(r.value("planned_final_decay")).split()[0])
+    assert k_exact == pytest.approx(gain, rel=0.3)
+    # the shipped 20 % errors (principal point too): IBVS's own loop at the goal has an eigenvalue <= 0
+    assert float(str(r.value("planned-errors_final_predicted")).split(";")[1]) < 0.05
+
+
 # -- claim 7 --------------------------------------------------------------------------------------------------------
 def test_claim7_hybrid_t_moves_the_camera_on_a_straight_line_and_keeps_the_target_in_view():
     r = claim(7)

@@ -18,7 +18,8 @@ first-order error that the feedback turns into a lag of a few pixels at lambda =
 uses L(s*_k, Z*_k) as in the seed. ``docs/planning.md`` gives the measured tracking errors of both. Features are
 normalized coordinates (the controller's intrinsics). Once the plan
 has ended the law servoes on the desired features s* with the small gain ``planning.final_gain`` and
-L = L(s*, Z*_end) ("servoing is prolonged with a small gain and a constant reference", seed Section 5).
+L = L(s*, Z^*), Z^* the taught desired depths (the goal's, as law ``ibvs`` with ``interaction = "desired"``):
+"servoing is prolonged with a small gain and a constant reference" (seed Section 5).
 
 Where the start Y_i comes from (``planning.target``):
 
@@ -129,6 +130,7 @@ class PlannedIBVS(ControlLaw):
         self.max_linear_velocity = float(max_linear_velocity)
         self.max_angular_velocity = float(max_angular_velocity)
         self._xy_star = goal.xy_star
+        self._Z_star = goal.Z_star  # the taught Z^*, as law ibvs with interaction "desired"
         self.reset()
 
     # -- state -----------------------------------------------------------------------------------------------------
@@ -249,7 +251,11 @@ class PlannedIBVS(ControlLaw):
             ds_dt = ds[idx].reshape(-1) / self.dt
             gain, phase = self.gain, "tracking"
         else:
-            xy_k, Z_k = self._xy_star, plan.depth[-1]
+            # L(s*, Z^*) with the taught Z^*, not the plan's last depths: for the planar target those are
+            # rho d^* with the normal n^* of the first homography, which calibration errors can turn by tens of
+            # degrees (depths 1.5-2 times too large on seed 002's scene with 20 % focal errors, and a final
+            # loop with an eigenvalue of negative real part: it drifted instead of converging)
+            xy_k, Z_k = self._xy_star, self._Z_star
             L = point_interaction_matrix(xy_k, Z_k)[rows]
             error = (obs.xy - xy_k[idx]).reshape(-1)
             ds_dt, L_ff = None, None

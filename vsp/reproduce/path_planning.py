@@ -25,8 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
+from vsp.features.points import point_interaction_matrix, project_points
 from vsp.reproduce.result import ClaimResult
 from vsp.reproduce.runs import RecordedRun, paper_scenario, record_run
+from vsp.scenario import Scenario
 
 SEEDS = "[002]"
 CLAIM = (
@@ -39,7 +41,7 @@ NUMBER = 6
 SLUG = "path-planning"
 TITLE = "Path planning in the image on seed 002's large displacement"
 CLASSICAL = ("ibvs-current", "ibvs-desired", "pbvs")
-PLANNED = ("planned-known", "planned", "planned-errors")
+PLANNED = ("planned-known", "planned", "planned-errors", "planned-focal-errors")
 NEARLY_IDENTICAL_PX = 10.0
 
 
@@ -69,6 +71,53 @@ def tracking_error(run: RecordedRun) -> float:
     if run.rec.uv_plan is None:
         return float("nan")
     return float(np.nanmax(np.linalg.norm(run.rec.uv - run.rec.uv_plan, axis=2)))
+
+
+def final_phase_decay(run: RecordedRun) -> tuple[float, float]:
+    """(decay constant 1/s, error px when the plan ends): the least-squares slope of log(largest distance of a
+    point from its desired pixel) over the frames after the plan (nan when fewer than 10)."""
+    s = run.scenario
+    if run.plan is None:
+        return float("nan"), float("nan")
+    uv_star = s.camera.intrinsics.to_pixels(project_points(s.pose.desired.cMo, s.target.model.points)[0])
+    d = np.linalg.norm(run.rec.uv - uv_star, axis=2)
+    e = np.where(np.all(np.isnan(d), axis=1), np.nan, np.nanmax(np.nan_to_num(d, nan=-1.0), axis=1))
+    t = run.rec.frame * s.dt
+    after = (t > run.plan["t_start"] + run.plan["duration_s"]) & np.isfinite(e) & (e > 0.0)
+    if after.sum() < 10:
+        return float("nan"), float("nan")
+    slope = np.polyfit(t[after], np.log(e[after]), 1)[0]
+    return float(-slope), float(e[after][0])
+
+
+def final_loop_eigenvalues(scenario: Scenario) -> np.ndarray:
+    """Real parts of the eigenvalues of the final phase's linearized loop at the goal, sorted: the error decays as
+    exp(-final_gain eig t). L_hat^+ D L with L_hat = L(s^*, Z^*) in the controller's normalized coordinates and taught
+    depths (what the law inverts), L = L(s*, Z*) the true one and D = diag(px / px^, py / py^) the linear part of
+    the map from true to controller's normalized coordinates."""
+    from vsp.atlas.runner import teach_goal
+
+    goal = teach_goal(scenario)
+    cam = scenario.camera.intrinsics
+    xy, Z = project_points(scenario.pose.desired.cMo, scenario.target.model.points)
+    D = np.kron(np.eye(len(Z)), np.diag([cam.px / goal.intrinsics.px, cam.py / goal.intrinsics.py]))
+    L_hat = point_interaction_matrix(goal.xy_star, goal.Z_star)
+    return np.sort(np.linalg.eigvals(np.linalg.pinv(L_hat) @ D @ point_interaction_matrix(xy, Z)).real)
+
+
+def normal_error_deg(scenario: Scenario) -> float:
+    """Angle (deg) between the normal n^* the planner gets from the first homography (controller's intrinsics) and
+    the true normal of the target plane in the desired camera."""
+    from vsp.features.homography import HomographyDecomposition
+
+    cam = scenario.camera.intrinsics
+    P = scenario.target.model.points
+    uv_star = cam.to_pixels(project_points(scenario.pose.desired.cMo, P)[0])
+    uv0 = cam.to_pixels(project_points(scenario.pose.initial.cMo, P)[0])
+    dec = HomographyDecomposition.from_pixels(uv_star, uv0, cam.scaled(scenario.errors.intrinsics_factor))
+    cdMo = scenario.pose.desired.cMo
+    n = cdMo[:3, 2] * np.sign(cdMo[:3, 2] @ cdMo[:3, 3])
+    return float(np.degrees(np.arccos(np.clip(float(n @ dec.n_star), -1.0, 1.0))))
 
 
 def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = False) -> ClaimResult:
@@ -110,6 +159,13 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         res.add(f"{n}_final_error", f"{n}: final pose error", f"{1e3 * s.final_translation_error_m:.3g} mm, "
                 f"{s.final_rotation_error_deg:.3g} deg")
         res.add(f"{n}_tracking", f"{n}: largest |s - s*(t)| while the plan runs", tracking_error(runs[n]), "px")
+        k, e0 = final_phase_decay(runs[n])
+        eig = final_loop_eigenvalues(runs[n].scenario)
+        fg = runs[n].scenario.planning.final_gain
+        res.add(f"{n}_final_decay", f"{n}: after the plan, error decay constant (fitted), from the error then",
+                f"{k:.3g} 1/s from {e0:.3g} px" if np.isfinite(k) else "no final phase")
+        res.add(f"{n}_final_predicted", f"{n}: final gain; its smallest eigenvalue of L_hat^+ D L; their product",
+                f"{fg:g} 1/s; {eig[0]:.3g}; {fg * eig[0]:.3g} 1/s")
     exact, wrong = runs["planned"], runs["planned-errors"]
     dmax, dmean = plan_difference(exact, wrong)
     res.add("plan_difference_max", "planned from the homography, with vs without the errors: largest distance "
@@ -125,6 +181,12 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     res.data["d_only"] = d_only
     res.add("plan_difference_d_only", "the same with the d* error alone (exact intrinsics)",
             plan_difference(exact, d_only)[0], "px", "independent of d*")
+    res.add("plan_difference_focal", "the same with the focal-length and d* errors only (principal point exact)",
+            plan_difference(exact, runs["planned-focal-errors"])[0], "px")
+    pp_only = record_run(paper_scenario("planning-planned-errors", mode, errors={
+        "intrinsics_factor": [1.0, 1.0, 1.2, 1.2], "depth_factor": 1.2}), label="principal point +20% only")
+    res.add("plan_difference_pp", "the same with the principal-point and d* errors only",
+            plan_difference(exact, pp_only)[0], "px")
     kmax, _ = plan_difference(runs["planned-known"], exact)
     res.add("plan_known_vs_planar", "plans for the known target vs from the homography: largest distance", kmax, "px")
     if mode == "ideal":
@@ -134,6 +196,13 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         f = fast.summary
         res.add("planned-errors_gain2", "planned-errors with gain 2 instead of 0.5: end, smallest border distance",
                 f"{f.status}, {f.min_border_margin_px:.1f} px")
+        k2, e2 = final_phase_decay(fast)
+        res.add("planned-errors_gain2_decay", "the same: after the plan, error decay constant (fitted), from",
+                f"{k2:.3g} 1/s from {e2:.3g} px")
+        res.add("normal_error", "angle between the plane normal n^* of the first homography and the true one: "
+                "20 % errors", normal_error_deg(runs["planned-errors"].scenario), "deg")
+        res.add("normal_error_focal", "the same, focal errors only", normal_error_deg(
+            runs["planned-focal-errors"].scenario), "deg")
     for n in CLASSICAL:
         res.check(f"{n} fails on this displacement", runs[n].summary.status != "converged", runs[n].summary.status)
     for n in PLANNED:
@@ -159,14 +228,33 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             "along that path are not the calibration-error conjugates of the true ones (a conjugate of a rotation by a "
             "non-orthogonal matrix is no rotation), so H1 holds at the start and at the end only - "
             "tests/test_planning.py bounds the gap at 10% of the path on a 150 deg displacement; here it is more.")
+        eig_e = final_loop_eigenvalues(runs["planned-errors"].scenario)[0]
+        eig_f = final_loop_eigenvalues(runs["planned-focal-errors"].scenario)[0]
         res.notes.append(
-            f"With the errors, the planned pixels stay {10:g} px inside the image in the controller's (wrong) pixels; "
-            "the feed-forward term, computed with the wrong intrinsics and d^*, does not produce the planned motion, "
-            f"the tracking error reaches {float(res.value('planned-errors_tracking')):.3g} px and a corner leaves the "
-            "image. "
-            "With the planned law's gain raised to 2 (as tests/test_planned_law.py does under calibration errors), "
-            f"not the shipped scenario: {res.value('planned-errors_gain2')} (how the run ends, smallest border "
-            "distance).")
+            "Why the planned law fails under the 20 % errors, cause by cause. (1) The camera: with f = 200 px, 20 % "
+            "of u0 and v0 is 64 and 48 px, 0.32 and 0.24 in normalized coordinates (13-18 deg); seed 002's camera "
+            "(f of the order of 1000 px) sees the same 20 % as a few degrees. The principal-point error alone moves "
+            f"the plan by up to {float(res.value('plan_difference_pp')):.3g} px, the focal error alone by "
+            f"{float(res.value('plan_difference_focal')):.3g} px, both {dmax:.3g} px. (2) The plan's start: the "
+            f"normal n^* of the first homography is {float(res.value('normal_error')):.3g} deg off the true one "
+            f"({float(res.value('normal_error_focal')):.3g} deg with the focal errors alone: a decomposition of a "
+            "homography conjugated by a non-orthogonal matrix). (3) The tracking phase: the feed-forward term, "
+            "computed with the wrong intrinsics and d^*, does not produce the planned motion; the tracking error "
+            f"reaches {float(res.value('planned-errors_tracking')):.3g} px and a corner leaves the image "
+            f"({res.value('planned-errors_status')}, iteration {res.value('planned-errors_iterations')}). With the "
+            f"tracking gain raised to 2 (not the shipped scenario): {res.value('planned-errors_gain2')}. (4) The "
+            "final phase's interaction matrix, a defect now fixed in `vsp/control/planned.py`: it used the plan's last "
+            "depths, rho d^* with that n^*, 1.5-2 times the true ones on this scene, and its linearized loop had "
+            "eigenvalues of negative real part (-0.05 with the focal errors alone): it drifted instead of converging; "
+            "it now uses L(s^*, Z^*) with the taught Z^* (the same matrix as law ibvs with L(s*)). (5) What is left "
+            "is IBVS's own: at the goal the smallest eigenvalue of L_hat^+ D L is "
+            f"{eig_e:.3g} under the 20 % errors (no final gain converges) and {eig_f:.3g} with the focal errors "
+            "alone, where the fitted decay after the plan is "
+            f"{res.value('planned-focal-errors_final_decay')} at final gain "
+            f"{runs['planned-focal-errors'].scenario.planning.final_gain:g} (predicted "
+            f"{runs['planned-focal-errors'].scenario.planning.final_gain * eig_f:.3g} 1/s). The planning scenarios use "
+            "final_gain = 1 (the law's default is the seed's 'small gain', 0.3): the error after the plan then "
+            "decays at about 1/s with exact intrinsics.")
     if figures is not None:
         from vsp.reproduce import plots
 
@@ -194,7 +282,8 @@ def _verdicts(res: ClaimResult, runs: dict[str, RecordedRun], lifted: RecordedRu
                 "image: holds by construction", "partly" if p.status != "converged" else "not reproduced")
     for n, seed in (("planned-known", "planned converges with every point in view (known target)"),
                     ("planned", "planned converges with every point in view (planar target, homography)"),
-                    ("planned-errors", "planned converges under 20 % intrinsic and d* errors")):
+                    ("planned-errors", "planned converges under 20 % intrinsic and d* errors"),
+                    ("planned-focal-errors", "... with the 20 % errors on the focal lengths and d* only")):
         s = runs[n].summary
         ok = s.status == "converged" and s.min_border_margin_px >= 0.0
         res.verdict(seed, f"{s.status}, {s.iterations} iterations, smallest border distance "
