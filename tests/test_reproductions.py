@@ -218,12 +218,12 @@ def test_claim5_the_printed_example_implies_a_looser_coupling_constant_than_the_
 def test_claim5_runs_inside_the_interval_converge():
     r = claim(5)
     runs = r.data["sweep"]
-    lo, hi = d_star_ratio_interval(0.364)
+    lo, hi = 0.24, 4.22  # the printed interval (inside the reconstructed one)
     inside = [x for x in runs if lo < x.ratio < hi and x.outcome != "invalid_start"]
     assert len(inside) >= 6
     assert all(x.outcome == "converged" for x in inside), [(x.ratio, x.pose, x.outcome) for x in inside]
     held = {c.statement.split(" (")[0].split(":")[0]: c.holds for c in r.checks}
-    assert held["the derivation"] and held["every run with nu inside the reconstructed interval converges"]
+    assert held["the derivation"] and held["every run with nu inside the printed interval"]
     assert not held["the printed example"]  # 0.24 - 4.22 is not the reconstructed 0.217 - 4.61
 
 

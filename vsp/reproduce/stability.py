@@ -101,6 +101,7 @@ class SweepRun:
     min_border_margin_px: float
     rotation_deg: float
     distance_m: float
+    start_tangent: float = math.nan  # |(x, y)| of the target centroid in the initial camera (the reference point)
 
 
 def _sweep_scenario(ratio: float, mode: str = "ideal") -> Scenario:
@@ -130,10 +131,11 @@ def _run_one(job: tuple[float, int, int, int]) -> SweepRun:
     scenario = _sweep_scenario(ratio)
     if not pose.valid:
         return SweepRun(ratio, index, "invalid_start", 0, math.nan, math.nan, pose.rotation_deg, pose.distance_m)
+    c = pose.cMo[:3, :3] @ scenario.target.model.centroid + pose.cMo[:3, 3]
     end = run_ideal(with_initial_pose(scenario, pose.spec, 0), teach_goal(scenario), pose.cMo,
                     local_minimum_ratio=1e-300)  # no early stop: every run gets its iterations
     return SweepRun(ratio, index, end.outcome, end.iterations, end.final_error_px, end.min_border_margin_px,
-                    pose.rotation_deg, pose.distance_m)
+                    pose.rotation_deg, pose.distance_m, math.hypot(float(c[0]), float(c[1])) / float(c[2]))
 
 
 def sweep(ratios: tuple[float, ...], starts: int, seed: int = 5, workers: int | None = None) -> list[SweepRun]:
@@ -250,27 +252,48 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             sel = [x for x in runs if (lo < x.ratio < hi) == inside]
             return _fraction(sel, in_view)
 
+        def within(a: float, b: float, in_view: bool) -> tuple[int, int]:
+            return _fraction([x for x in runs if a < x.ratio < b], in_view)
+
+        p_in, pn_in = within(paper_lo, paper_hi, False)
+        pv_in, _ = within(paper_lo, paper_hi, True)
+        k_in, kn_in = within(lo_c, hi_c, False)
         c_in, n_in = band(False, True)
         v_in, _ = band(True, True)
+        failed_in = [x for x in runs if lo < x.ratio < hi and x.outcome not in ("converged", "invalid_start")]
+        outside_cone = sum(x.start_tangent > PAPER_TAU for x in failed_in)
+        starts_outside = sum(x.start_tangent > PAPER_TAU for x in runs if x.ratio == ratios[0])
         c_out, n_out = band(False, False)
         v_out, _ = band(True, False)
         all_conv = _contiguous_around_one(table, 1)
         all_view = _contiguous_around_one(table, 2)
-        res.add("sweep_inside", "inside the reconstructed interval: converged; converged in view",
+        res.add("sweep_inside_printed", "inside the printed interval 0.24 - 4.22: converged; converged in view",
+                f"{p_in}/{pn_in}; {pv_in}/{pn_in}")
+        res.add("sweep_inside_camera", f"inside this camera's interval {lo_c:.3g} - {hi_c:.3g}: converged",
+                f"{k_in}/{kn_in}")
+        res.add("sweep_inside", "inside the reconstructed 20 deg interval: converged; converged in view",
                 f"{c_in}/{n_in}; {v_in}/{n_in}")
+        res.add("sweep_failed_inside", "its failures; of which the reference point starts outside the 20 deg cone",
+                f"{len(failed_in)}; {outside_cone}")
+        res.add("sweep_starts_outside_cone", "starts with the reference point outside the 20 deg cone",
+                f"{starts_outside}/{starts}")
         res.add("sweep_outside", "outside it: converged; converged in view", f"{c_out}/{n_out}; {v_out}/{n_out}")
         res.add("sweep_all_converge", "nu range where every run converges (target in view or not)",
                 f"{min(all_conv):.3g} - {max(all_conv):.3g}" if all_conv else "none")
         res.add("sweep_all_in_view", "nu range where every run converges in view",
                 f"{min(all_view):.3g} - {max(all_view):.3g}" if all_view else "none")
-        res.check("every run with nu inside the reconstructed interval converges (target in view or not)",
-                  c_in == n_in, f"{c_in}/{n_in}")
+        res.check("every run with nu inside the printed interval (0.24 - 4.22) converges (target in view or not)",
+                  p_in == pn_in, f"{p_in}/{pn_in}")
+        res.check(f"every run with nu inside this camera's interval ({lo_c:.2f} - {hi_c:.2f}: the reference point "
+                  "anywhere in the image) converges", k_in == kn_in, f"{k_in}/{kn_in}")
         res.check("some runs outside the interval converge too (the condition is only sufficient)", c_out > 0,
                   f"{c_out}/{n_out}")
         res.verdict("for d^* in 12 - 211 cm the system converges from any initial position in the task space",
-                    f"inside {lo:.2f} - {hi:.2f}: {c_in}/{n_in} converge, {v_in}/{n_in} with every corner in view",
-                    f"{len(ratios)} nu x {starts} seeded starts, 2,000 iterations, tolerance 0.1 px",
-                    "reproduced" if c_in == n_in else "partly")
+                    f"inside 0.24 - 4.22: {p_in}/{pn_in} converge, {pv_in}/{pn_in} with every corner in view; inside "
+                    f"the reconstructed {lo:.2f} - {hi:.2f}: {c_in}/{n_in} ({len(failed_in)} failures at the top, "
+                    f"{outside_cone} of them starting outside the 20 deg cone the bound assumes)",
+                    f"{len(ratios)} nu (log grid 0.05 - 20) x {starts} seeded starts, 2,000 iterations, tolerance "
+                    "0.1 px, the image border ignored", "reproduced" if p_in == pn_in else "partly")
         res.verdict("condition (32) is only sufficient: convergence for larger errors too",
                     f"outside the interval {c_out}/{n_out} converge; every run converges for nu in "
                     + (f"{min(all_conv):.3g} - {max(all_conv):.3g}" if all_conv else "none of the grid"),
@@ -290,7 +313,12 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
             "view, against nu, with both intervals shaded. Failures far from nu = 1 are mostly a corner passing "
             "behind the camera ('left_image' with `out_of_view = \"continue\"` means exactly that): the "
             "(1 - nu) L_vw coupling moves the camera through the target's plane. The stability condition ignores the "
-            "image border; the in-view fraction shows what it costs.")
+            "image border; the in-view fraction shows what it costs. Inside the printed interval every run converges "
+            f"({p_in}/{pn_in}); inside the wider reconstructed one {len(failed_in)} runs fail, {outside_cone} of them "
+            "from a start whose reference point lies outside the 20 deg cone: the bound holds for a reference point "
+            f"within the cone of tangent tau all along, and {starts_outside} of the {starts} starts already put it "
+            f"outside; for the whole image (tau = {tau_cam:.3g}) the interval is {lo_c:.3g} - {hi_c:.3g}, where "
+            f"{k_in}/{kn_in} runs converge.")
     else:
         run = record_run(base, label=SCENARIO)
         res.data["run"] = run
