@@ -314,6 +314,33 @@ def test_vsp_reproduce_writes_the_document_the_figure_and_the_numbers(tmp_path, 
     assert "figures/claim1-rotation180.png" in doc
 
 
+def test_the_summary_has_a_row_per_verdict_and_a_table_per_section():
+    """The report's summary is generic: every claim's verdict rows, grouped by the claim modules' SUMMARY_SECTION;
+    a claim without verdicts gets one row from its checks."""
+    from vsp.reproduce.report import DEFAULT_SECTION, render
+    from vsp.reproduce.result import Verdict
+
+    def record(n: int, section: str, verdicts: list[dict[str, str]], checks: list[bool]) -> dict:
+        mode = {"elapsed_s": 1.0, "holds": all(checks), "quantities": [], "notes": [], "figures": [],
+                "checks": [{"statement": f"s{k}", "holds": h, "detail": ""} for k, h in enumerate(checks)],
+                "verdicts": verdicts}
+        return {"number": n, "slug": f"c{n}", "title": f"claim {n}", "seeds": "[000]", "claim": "c", "method": "m",
+                "section": section, "scenarios": [], "vsp_version": "0", "date": "d", "modes": {"ideal": mode}}
+
+    rows = [dict(seed="the seed says 0.24", measured="vsp 0.217", check="derivation", verdict="partly"),
+            dict(seed="IBVS fails", measured="converged", check="run", verdict="contradicts")]
+    doc = render([record(1, DEFAULT_SECTION, rows, [True]), record(2, DEFAULT_SECTION, [], [True, False]),
+                  record(8, "New claims", [dict(seed="x", measured="y", check="z", verdict="reproduced")], [True])])
+    summary = doc.split("## Summary")[1].split('<a id="claim-1">')[0]
+    assert f"### {DEFAULT_SECTION}" in summary and "### New claims" in summary
+    assert "| the seed says 0.24 | vsp 0.217 | derivation | **partly** |" in summary
+    assert "| IBVS fails | converged | run | **contradicts** |" in summary
+    assert "1/2 checks hold | **partly** |" in summary  # the claim without verdicts
+    assert summary.index("### New claims") > summary.index("**contradicts**")
+    with pytest.raises(ValueError, match="verdict"):
+        Verdict("a", "b", "c", "holds")
+
+
 @pytest.mark.parametrize("bad, message", [("9", "no claim 9"), ("1,x", "'x' is not a claim number"), (",", "at least")])
 def test_vsp_reproduce_rejects_unknown_claims(tmp_path, capsys, bad, message):
     assert main(["reproduce", "--claims", bad, "--out", str(tmp_path)]) == 2

@@ -207,7 +207,8 @@ def _section(r: dict[str, Any]) -> list[str]:
             marks.setdefault(c["statement"], {})[mode] = mark
     for s in statements:
         out.append(f"| {_cell(s)} | {marks[s].get('ideal', '-')} | {marks[s].get('rendered', '-')} |")
-    out += ["", f"Verdict: ideal **{_verdict(ideal)}**, rendered **{_verdict(rendered)}**.", ""]
+    out += ["", f"Checks: ideal **{_verdict(ideal)}**, rendered **{_verdict(rendered)}** (the verdicts are in the "
+            "summary).", ""]
     notes = (ideal or {}).get("notes", []) + [f"Rendered: {x}" for x in (rendered or {}).get("notes", [])]
     if notes:
         out += ["### Discussion", ""]
