@@ -262,8 +262,12 @@ def _verdicts(res: ClaimResult, runs: dict[str, RecordedRun], reruns: dict[str, 
         rerun = reruns.get(case)
         if rerun is not None:
             text += f"; with the image border ignored: {rerun.summary.status}"
-        verdict = ("reproduced" if s.status == "converged" else
-                   "partly" if rerun is not None and rerun.summary.status == "converged" else "not reproduced")
+        in_view = s.min_border_margin_px >= 0.0
+        if s.status == "converged" and not in_view:
+            text += " (a corner outside the image on the way)"
+        verdict = ("reproduced" if s.status == "converged" and in_view else
+                   "partly" if s.status == "converged" or (rerun is not None and rerun.summary.status == "converged")
+                   else "not reproduced")
         res.verdict(seed, text, f"paper:{SLUG}-{case}, errors {res.value(case + '_errors')}", verdict)
     dev = float(res.value("exact_reference_deviation"))
     exact_ok = runs["exact"].summary.status == "converged" and dev < 0.01 * float(res.value("reference_travel"))
