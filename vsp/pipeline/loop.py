@@ -24,12 +24,12 @@ from vsp.pipeline.step import ServoStep, StepResult
 from vsp.pipeline.summary import RunSummary, percentiles
 from vsp.pipeline.tap import RecordingTap, chunk_size
 from vsp.recorder import Recorder
+from vsp.recorder.mcap_recorder import Sink
 from vsp.robot.base import Robot
 from vsp.scenario import Scenario
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.frame import Frame
-from vsp.tracker.apriltag import TagTracker
-from vsp.tracker.ideal import IdealTracker
+from vsp.tracker.base import Tracker
 
 __all__ = [
     "STAGES", "RunSummary", "ServoLoop", "StepResult", "StopRequest", "TargetLost", "percentiles", "run_scenario",
@@ -124,11 +124,11 @@ class ServoLoop:
         return self.step.law
 
     @property
-    def tracker(self) -> TagTracker | IdealTracker:
+    def tracker(self) -> Tracker:
         return self.step.tracker
 
     @tracker.setter
-    def tracker(self, tracker: TagTracker | IdealTracker) -> None:
+    def tracker(self, tracker: Tracker) -> None:
         self.step.tracker = tracker
 
     def process(self, frame: Frame) -> StepResult:
@@ -142,25 +142,34 @@ class ServoLoop:
         """Drive the loop until the run ends (see :mod:`vsp.pipeline.driver`): acquire (paced in real time),
         :meth:`process`, send to the robot, record. The robot is stopped and everything recorded so far is written,
         whatever ends the run (an exception included, re-raised after the recording is finished)."""
-        tap = RecordingTap(self.recorder, self.scenario, self.goal, self.law) if self.recorder is not None else None
+        tap = None
+        if self.recorder is not None:
+            tap = RecordingTap(
+                self.recorder, self.scenario, self.goal, self.law, queue_frames=self.queue_frames,
+                queue_bytes=self.queue_bytes,
+            )
         driver = Driver(
             self.scenario, self.process, self.source, self.robot, target=self.target, now=self._now,
             paced=self.paced, owns_source=self._owns_source, tap=tap, max_duration_s=self.max_duration_s,
-            stop_request=self.stop_request, queue_frames=self.queue_frames, queue_bytes=self.queue_bytes,
+            stop_request=self.stop_request,
         )
         return driver.run()
 
 
 def run_scenario(
-    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, **loop_options: Any
+    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, sink: Sink | None = None,
+    **loop_options: Any
 ) -> RunSummary:
     """Run ``scenario`` on the simulated camera and robot, recording to ``out`` (an MCAP path) when given.
 
     ``realtime``: pace the synthetic camera by the wall clock at ``camera.rate_hz`` (default: batch, as fast as
-    possible, deterministic). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
+    possible, deterministic). ``sink``: also gets every recorded message (:mod:`vsp.recorder.sink`, e.g. the live
+    view). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
     file) whatever ends the run.
     """
     recorder = Recorder(out, chunk_size=chunk_size(scenario)) if out is not None else None
+    if recorder is not None and sink is not None:
+        recorder.sinks.append(sink)
     try:
         return ServoLoop(scenario, recorder, realtime=realtime, **loop_options).run()
     finally:

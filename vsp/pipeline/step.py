@@ -15,13 +15,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, make_law
+from vsp.control.base import Command, ControlLaw, Goal
+from vsp.control.registry import make_law
+from vsp.features.degenerate import DegenerateGeometry
+from vsp.features.measure import Features, PointFeatures
 from vsp.features.observation import Observation
 from vsp.scenario import Scenario
 from vsp.source.frame import Frame
 from vsp.source.occlusion import Occlusion
-from vsp.tracker.apriltag import Detections, TagTracker
-from vsp.tracker.ideal import IdealTracker
+from vsp.tracker.base import Tracker
+from vsp.tracker.detections import Detections
 
 log = logging.getLogger(__name__)
 
@@ -74,7 +77,8 @@ class StepResult:
 
 
 class ServoStep:
-    """Tracker -> features -> law on one frame at a time, for one scenario and goal.
+    """Tracker -> features -> law on one frame at a time, for one scenario and goal (the features stage is
+    :class:`~vsp.features.measure.PointFeatures`: the target's points, with the scenario's pixel noise).
 
     Parameters
     ----------
@@ -89,7 +93,7 @@ class ServoStep:
     """
 
     def __init__(
-        self, scenario: Scenario, tracker: TagTracker | IdealTracker, goal: Goal, law: ControlLaw | None = None
+        self, scenario: Scenario, tracker: Tracker, goal: Goal, law: ControlLaw | None = None
     ) -> None:
         self.scenario = scenario
         self.tracker = tracker
@@ -97,7 +101,9 @@ class ServoStep:
         self.target = goal.target
         self.intrinsics = goal.intrinsics
         self.law: ControlLaw = law if law is not None else make_law(scenario, goal)
-        self._noise_rng = np.random.default_rng(scenario.errors.seed)
+        self.features: Features = PointFeatures(
+            goal.target, goal.intrinsics, scenario.errors.pixel_noise_std, scenario.errors.seed
+        )
         occlusion = Occlusion(scenario.occlusion)
         self._occlusion: Occlusion | None = None if occlusion.empty else occlusion
         self._lost_since: float | None = None  # frame time of the first frame of the current loss of the target
@@ -122,12 +128,10 @@ class ServoStep:
         t1 = time.perf_counter()
         occlusion = self._occlusion
         left_view = False
-        if frame.image is not None:
-            if occlusion is not None:
-                frame = occlusion.apply(frame)  # the tracker (and the recording) see the occluded frame
-            detections = self.tracker.process(frame.image)  # type: ignore[arg-type]
-        else:
-            detections = self.tracker.process(frame)  # type: ignore[arg-type]
+        if frame.image is not None and occlusion is not None:
+            frame = occlusion.apply(frame)  # the tracker (and the recording) see the occluded frame
+        detections = self.tracker.process(frame)
+        if frame.image is None:
             # out_of_view = "stop": a tag that left the image (not one hidden by an occluder) stops the servo.
             if s.out_of_view == "stop":
                 left_view = len(detections.model_points(self.target)[0]) < len(self.target.points)
@@ -135,13 +139,7 @@ class ServoStep:
                 keep = occlusion.visible(detections.corners, frame.t)
                 detections = Detections(detections.ids[keep], detections.corners[keep], detections.path)
         t2 = time.perf_counter()
-        indices, uv = detections.model_points(self.target)
-        if s.errors.pixel_noise_std > 0 and len(uv):
-            uv = uv + self._noise_rng.normal(0.0, s.errors.pixel_noise_std, uv.shape)
-        finite = np.all(np.isfinite(uv), axis=1)
-        if not np.all(finite):  # a point measured at nan/inf (a foreign tracker) is not measured
-            indices, uv = indices[finite], uv[finite]
-        obs = Observation(indices, uv, self.intrinsics, self.target, cMo_true=frame.cMo_true)
+        obs = self.features.observe(detections, frame)
         t3 = time.perf_counter()
         lost = len(obs.indices) < 4 or left_view
         if lost:
@@ -185,14 +183,15 @@ class ServoStep:
         )
 
     def compute(self, obs: Observation, t: float) -> Command:
-        """The law's command, or a ``"singular"`` stop (zero velocity) when the law refuses this geometry with a
-        ValueError (degenerate points, numpy's LinAlgError) or returns a non-finite velocity or error: whatever the
-        numbers, the robot never receives nan or inf. Other exceptions (bugs) end the run with status "error".
+        """The law's command, or a ``"singular"`` stop (zero velocity) when the law finds this geometry degenerate
+        (:class:`~vsp.features.degenerate.DegenerateGeometry`, or numpy's ``LinAlgError``) or returns a non-finite
+        velocity or error: whatever the numbers, the robot never receives nan or inf. Any other exception (a law
+        refusing its input, or a bug) propagates: the run ends with status "error" and the exception's message.
         """
         try:
             cmd = self.law.compute(obs, t)
-        except ValueError as e:  # numpy's LinAlgError and DegenerateGeometry are ValueErrors
-            log.debug("law %s failed at t = %.3f s: %s", self.law.name, t, e)
+        except (DegenerateGeometry, np.linalg.LinAlgError) as e:
+            log.debug("law %s found the geometry degenerate at t = %.3f s: %s", self.law.name, t, e)
             return Command.stop(np.zeros(0), "singular", reason=f"{self.law.name}: {type(e).__name__}: {e}")
         if cmd.status == "ok" and not (np.all(np.isfinite(cmd.velocity)) and np.all(np.isfinite(cmd.error))):
             return Command.stop(np.zeros(0), "singular", cmd.condition_number, reason="non-finite velocity or error")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
-from typing import IO, Any, Protocol
+from typing import IO, Any, Callable, Protocol
 
 import numpy as np
 from google.protobuf.message import Message
@@ -42,6 +42,10 @@ log = logging.getLogger(__name__)
 #: Topic -> JSON schema name, and topic -> protobuf class, of everything a recorder writes (``vsp check`` reads them).
 _JSON_TOPICS = topics.JSON_SCHEMA_OF
 _PROTO_TOPICS: dict[str, type[Message]] = foxglove.PROTO_CLASSES
+
+
+#: A sink receives every message the recorder writes: (topic, schema name, message encoding, data, log_time ns).
+Sink = Callable[[str, str, str, bytes, int], None]
 
 
 def _version() -> str:
@@ -97,6 +101,9 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self.closed = False
         self._calibration_cache: tuple[CameraIntrinsics, bytes] | None = None
+        #: Called with every message written, after it is in the file (a live view's tap, vsp.recorder.sink).
+        #: A sink that raises is removed (logged): a viewer never stops a recording.
+        self.sinks: list[Sink] = []
 
     # -- channels --------------------------------------------------------------------------------------------------
     def _channel(self, topic: str) -> int:
@@ -139,6 +146,21 @@ class Recorder:
         self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, data=data, sequence=seq)
         self._sequence[topic] = seq + 1
         self.counts[topic] = self.counts.get(topic, 0) + 1
+        if self.sinks:
+            schema, encoding = self.schema_of(topic)
+            for sink in list(self.sinks):
+                try:
+                    sink(topic, schema, encoding, data, t_ns)
+                except Exception as e:
+                    log.error("recording sink %r failed, removed: %s", sink, e)
+                    self.sinks.remove(sink)
+
+    @staticmethod
+    def schema_of(topic: str) -> tuple[str, str]:
+        """(schema name, message encoding) of a topic, e.g. ``("vsp.Command", "json")``."""
+        if topic in _JSON_TOPICS:
+            return _JSON_TOPICS[topic], "json"
+        return _PROTO_TOPICS[topic].DESCRIPTOR.full_name, "protobuf"
 
     def write_json(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
         """A vsp JSON message (validated by ``vsp check`` against its schema)."""

@@ -175,13 +175,16 @@ def finite_difference_closed_loop(scenario: Scenario, cMo: Array, step: float = 
     differentiated; Q from :func:`closed_loop_matrix` at the law's reference point and rotation. The two agree when
     Q (the derivation's step 1) is the law's closed loop."""
     from vsp.atlas.runner import teach_goal
-    from vsp.control.base import make_law
+    from vsp.control.hybrid import Hybrid
+    from vsp.control.registry import make_law
     from vsp.features.observation import Observation
     from vsp.features.points import project_points
     from vsp.geometry import exp_se3
 
     goal = teach_goal(scenario)
     law = make_law(scenario, goal)
+    if not isinstance(law, Hybrid):
+        raise ValueError(f"{scenario.name}: the closed loop is derived for law 'hybrid', not {scenario.law!r}")
     cam = scenario.camera.intrinsics
     P = goal.target.points
     idx = np.arange(len(P), dtype=np.int64)
@@ -189,8 +192,8 @@ def finite_difference_closed_loop(scenario: Scenario, cMo: Array, step: float = 
     def measure(pose: Array) -> tuple[Array, Array, Array]:
         obs = Observation(idx, cam.to_pixels(project_points(pose, P)[0]), goal.intrinsics, goal.target)
         cmd = law.compute(obs, 0.0)
-        pp = law.partial_pose(obs)  # type: ignore[attr-defined]
-        return cmd.error, cmd.velocity, law.reference(obs, pp).xy  # type: ignore[attr-defined]
+        pp = law.partial_pose(obs)
+        return cmd.error, cmd.velocity, law.reference(obs, pp).xy
 
     e0, v, xy = measure(cMo)
     e1, _, _ = measure(np.linalg.inv(exp_se3(v, step)) @ cMo)

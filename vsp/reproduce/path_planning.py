@@ -259,7 +259,7 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         from vsp.reproduce import plots
 
         name = f"claim6-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"
-        res.figures.append(plots.path_planning(runs, reruns, figures / name))
+        res.figures.append(plots.path_planning(runs, reruns, figures / name, plan_pixels=plan_pixels))
     return res
 
 

@@ -161,5 +161,5 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
         from vsp.reproduce import plots
 
         name = f"claim7-{SLUG}{'' if mode == 'ideal' else '-' + mode}.png"
-        res.figures.append(plots.straight_path(runs, figures / name))
+        res.figures.append(plots.straight_path(runs, figures / name, nearest_border_corners=nearest_border_corners))
     return res
