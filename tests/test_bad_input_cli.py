@@ -19,7 +19,7 @@ from mcap.writer import Writer
 
 from vsp.cli import main
 from vsp.pipeline import run_scenario
-from vsp.scenario import ScenarioError, load_scenario
+from vsp.scenario import load_scenario
 from vsp.scenarios import resolve
 
 BASE = resolve("default").read_text()
@@ -106,11 +106,12 @@ def test_a_bad_scenario_gives_one_line_naming_file_key_and_value_and_exit_2(tmp_
     assert not out.exists()  # no half-made recording left behind
 
 
-def test_debug_shows_the_traceback(tmp_path):
+def test_debug_shows_the_traceback_and_keeps_exit_status_2(tmp_path, capsys):
     path = tmp_path / "bad.toml"
     path.write_text(BASE.replace("gain = 0.8", "gain = nan"))
-    with pytest.raises(ScenarioError, match="gain: must be finite"):
-        main(["--debug", "run", str(path)])
+    assert main(["--debug", "run", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "ScenarioError" in err and "gain: must be finite" in err.strip().splitlines()[-1]
 
 
 @pytest.mark.parametrize(
@@ -129,7 +130,7 @@ def test_a_scenario_that_is_not_text_names_the_file(tmp_path, capsys, content, m
 def test_a_directory_or_a_missing_scenario_names_the_path(tmp_path, capsys):
     assert main(["run", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and str(tmp_path) in err[0] and "no such scenario file" in err[0]
+    assert len(err) == 1 and str(tmp_path) in err[0] and "is a directory, not a scenario file" in err[0]
     assert main(["run", str(tmp_path / "none.toml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "none.toml: no such scenario file or built-in scenario" in err[0]
@@ -230,18 +231,20 @@ EXPECTED: dict[tuple[str, str], tuple[int, str]] = {
     ("truncated", "info"): (0, "TRUNCATED"),
     ("truncated", "replay"): (1, "recording incomplete: truncated: the CHUNK record at byte"),
     ("truncated", "trajectories"): (1, "recording incomplete: truncated: the CHUNK record at byte"),
-    ("header byte flipped", "check"): (1, "TRUNCATED"),
-    ("header byte flipped", "info"): (0, "TRUNCATED"),
-    ("header byte flipped", "replay"): (2, "no frame could be read"),
-    ("header byte flipped", "trajectories"): (2, "no frame could be read"),
+    # The Header's length field is damaged: the records after it are intact and read.
+    ("header byte flipped", "check"): (1, "CORRUPTED"),
+    ("header byte flipped", "info"): (0, "DAMAGED (see vsp check)"),
+    ("header byte flipped", "replay"): (1, "recording incomplete: corrupted: HEADER record at byte 8"),
+    ("header byte flipped", "trajectories"): (1, "recording incomplete: corrupted: HEADER record at byte 8"),
     ("chunk byte flipped", "check"): (1, "CORRUPTED"),
     ("chunk byte flipped", "info"): (0, "DAMAGED (see vsp check)\n"),
     ("chunk byte flipped", "replay"): (1, "recording incomplete: corrupted: CHUNK record at byte"),
     ("chunk byte flipped", "trajectories"): (1, "recording incomplete: corrupted: CHUNK record at byte"),
     ("summary byte flipped", "check"): (1, "CORRUPTED: 1 problem(s)\n  - summary CRC mismatch"),
     ("summary byte flipped", "info"): (0, "damage      summary CRC mismatch"),
-    ("summary byte flipped", "replay"): (0, "20 frames replayed"),  # every message is in the data section
-    ("summary byte flipped", "trajectories"): (0, "read 20 frame(s)"),
+    # Every message is in the data section: all are used, and the damage is said (exit 1).
+    ("summary byte flipped", "replay"): (1, "recording damaged (no message lost): summary CRC mismatch"),
+    ("summary byte flipped", "trajectories"): (1, "recording damaged (no message lost): summary CRC mismatch"),
     ("text", "check"): (1, "NOT MCAP"),
     ("text", "info"): (1, "not an MCAP file"),
     ("text", "replay"): (2, "not an MCAP file (it does not start with the MCAP magic)"),
@@ -259,8 +262,10 @@ EXPECTED: dict[tuple[str, str], tuple[int, str]] = {
     ("command as ROS 2", "check"): (1, "INVALID: 1 problem(s)\n  - /vsp/command: schema geometry_msgs/Twist "
                                        "(ros2msg, cdr messages), where vsp writes vsp.Command (jsonschema, json"),
     ("command as ROS 2", "info"): (0, "geometry_msgs/Twist"),
-    ("command as ROS 2", "replay"): (2, "message on /vsp/command at t = 0 ns is not valid JSON"),
-    ("command as ROS 2", "trajectories"): (2, "message on /vsp/command at t = 0 ns is not valid JSON"),
+    ("command as ROS 2", "replay"): (2, "not a vsp recording (schema mismatch): /vsp/command carries "
+                                       "geometry_msgs/Twist"),
+    ("command as ROS 2", "trajectories"): (2, "not a vsp recording (schema mismatch): /vsp/command carries "
+                                             "geometry_msgs/Twist"),
     ("no /vsp/command", "check"): (1, "INVALID: 1 problem(s)\n  - no /vsp/command although the run processed 20 "
                                       "frames"),
     ("no /vsp/command", "info"): (0, "/vsp/features"),
@@ -324,5 +329,14 @@ def test_an_unexpected_exception_is_still_one_line_and_the_traceback_needs_debug
     assert main(["run", "default"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["vsp run: internal error: KeyError: 'boom' (--debug shows the traceback)"]
-    with pytest.raises(KeyError):
-        main(["--debug", "run", "default"])
+    assert main(["--debug", "run", "default"]) == 3  # the same exit status, the traceback before the line
+    err = capsys.readouterr().err
+    assert "Traceback" in err and err.strip().splitlines()[-1].startswith("vsp run: internal error: KeyError")
+
+
+def test_debug_keeps_exit_status_2_for_bad_input(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("this is = not toml [")
+    assert main(["--debug", "run", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" in err and err.strip().splitlines()[-1].startswith(f"vsp run: error: {bad}")

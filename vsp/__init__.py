@@ -9,6 +9,11 @@ from __future__ import annotations
 from importlib import metadata as _metadata
 from typing import Any
 
+from vsp import _startup
+
+if _startup.is_cli():  # Ctrl-C while the command starts: one line and 130 (see vsp/_startup.py)
+    _startup.defer_sigint()
+
 try:
     __version__ = _metadata.version("vsp")  # written once, in pyproject.toml
 except _metadata.PackageNotFoundError:  # a source tree that was never installed

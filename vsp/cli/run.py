@@ -21,7 +21,8 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from vsp.pipeline.loop import RunSummary, StopRequest, TargetLost, run_scenario
+from vsp.pipeline.loop import RunSummary, SetupError, StopRequest, TargetLost, run_scenario
+from vsp.recorder.output import check_output, default_output
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
 from vsp.source.base import FrameClock, FrameSource
@@ -42,6 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", help="scenario file (TOML) or built-in scenario name")
     p.add_argument(
         "--out", type=Path, default=None, help="recording to write (default: out/<scenario name>.mcap)"
+    )
+    p.add_argument(
+        "--force", action="store_true",
+        help="replace the recording at --out if it exists (it stays intact until the new one has its first frame)",
     )
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
     p.add_argument(
@@ -134,7 +139,8 @@ def stop_on_signals(stop: StopRequest) -> Iterator[dict[str, int]]:
 def _main(args: argparse.Namespace) -> int:
     path = resolve(args.scenario)
     scenario = load_scenario(path)
-    out = args.out if args.out is not None else Path("out") / f"{scenario.name}.mcap"
+    out = args.out if args.out is not None else default_output(scenario.name)
+    check_output(out, force=args.force)  # refused now, before any work: nothing is created or changed
     if args.max_duration is not None and not args.max_duration > 0:
         raise ValueError(f"--max-duration must be > 0 s, got {args.max_duration}")
     live = _start_live(args.live)
@@ -157,7 +163,6 @@ def _start_live(address: str | None) -> LiveServer | None:
 
 
 def _run(args: argparse.Namespace, path: Path, scenario: Scenario, out: Path, live: LiveServer | None) -> int:
-    out.parent.mkdir(parents=True, exist_ok=True)
     source = _frame_source(args, scenario)
     stop = StopRequest()
     try:
@@ -165,11 +170,12 @@ def _run(args: argparse.Namespace, path: Path, scenario: Scenario, out: Path, li
             try:
                 summary = run_scenario(
                     scenario, out, realtime=args.realtime, stop_request=stop, source=source,
-                    max_duration_s=args.max_duration, sink=live,
+                    max_duration_s=args.max_duration, sink=live, force=args.force,
                 )
             except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
-                out.unlink(missing_ok=True)
                 raise TargetLost(f"{path}: pose.desired: {e}") from None
+            except SetupError as e:  # a law or a stage refused the scenario's settings
+                raise SetupError(f"{path}: {e}") from None
     finally:
         if source is not None:
             source.close()
