@@ -25,8 +25,8 @@ _SUMMARY = {
                                  "ground truth)",
     "final_rotation_error_deg": "angle of the final true camera rotation to the desired one (deg; null without "
                                 "ground truth)",
-    "min_border_margin_px": "smallest distance of a target point to the image border over the run (px, negative "
-                            "once outside; null without ground truth)",
+    "min_border_margin_px": "smallest distance of a target point to the image border over the frames with every "
+                            "point in front of the camera (px, negative once outside; null without ground truth)",
     "camera_path_length_m": "length of the camera's path (m; simulated robot)",
     "max_target_distance_m": "largest distance camera -> target origin over the run (m)",
     "min_target_distance_m": "smallest distance camera -> target origin over the run (m)",
@@ -67,6 +67,20 @@ _SUMMARY = {
     "recorder.capacity_frames": "the queue's bound in frames",
     "recorder.capacity_mb": "the queue's bound in MB of images",
     "recorder.fell_behind": "the loop had to wait for the writer at least once",
+    "latency_world_ms": "the world's part of the latency: capture to the frame being available to the controller "
+                        "(ms; the camera's own delay, the rendering in simulation)",
+    "latency_world_ms.{p50, p99, max, mean}": "its median, 99th percentile, maximum and mean (ms)",
+    "latency_controller_ms": "the controller's part of the latency: frame available to command sent (ms)",
+    "latency_controller_ms.{p50, p99, max, mean}": "its median, 99th percentile, maximum and mean (ms)",
+    "world": "the simulated world in its own process (null when it ran in the controller's process)",
+    "world.process": "the world ran in a process of its own",
+    "world.lockstep": "lock-step with the controller (batch) rather than paced by the wall clock",
+    "world.frames_published": "frames the world wrote into the frame ring",
+    "world.frames_skipped_ring_full": "frames the world could not write because every ring slot was still held",
+    "world.watchdog_trips": "times the world's watchdog commanded zero velocity (no fresh command in time)",
+    "world.watchdog_periods": "the watchdog's limit, in frame periods (`safety.watchdog_periods`)",
+    "point_behind_camera": "a target point went behind the camera in some frame (`min_border_margin_px` is then "
+                           "over the frames with every point in front)",
 }
 
 _READ = {

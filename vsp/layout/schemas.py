@@ -223,6 +223,7 @@ SUMMARY = _obj(
         "stages_ms": _keys(STAGES, _keys((*_P3, "mean"), _NUM_OR_NULL)),
         "recorder": {"anyOf": [WRITER_STATS, {"type": "null"}]},
         "world": {"anyOf": [WORLD_STATS, {"type": "null"}]},
+        "point_behind_camera": _BOOL,
     },
     ["status", "iterations"],
     top=True,

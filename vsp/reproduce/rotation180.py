@@ -51,6 +51,12 @@ def reproduce(mode: str = "ideal", figures: Path | None = None, quick: bool = Fa
     _lines(res, runs["rotation180-lines"])
     _hybrid(res, runs["rotation180-hybrid"])
     _notes(res, runs, unbounded)
+    res.verdict_from_checks("IBVS L(s(t)): the points go straight to the principal point and the camera retreats "
+                            "along the optical axis without turning (toward infinity)", "IBVS with L(s(t))")
+    res.verdict_from_checks("IBVS L(s*): the camera moves toward the target and the features leave the image",
+                            "IBVS with L(s*)")
+    res.verdict_from_checks("lines (rho, theta): rho stays 0, theta from 180 deg to 0 by a pure rotation", "lines:")
+    res.verdict_from_checks("2 1/2 D: rotates in place", "2 1/2 D:")
     if figures is not None:
         from vsp.reproduce import plots
 
@@ -78,7 +84,9 @@ def _notes(res: ClaimResult, runs: dict[str, RecordedRun], unbounded: RecordedRu
         f"{cur.summary.iterations} iterations, {res.value('ibvs_current_max_distance'):.3g} m from the target. "
         f"{lifted} In continuous time every point would reach the principal point at t = ln 2 / lambda = "
         f"{math.log(2) / lam:.2f} s (s(t) = -s0 + 2 s0 exp(-lambda t)) with Z infinite; the sampled loop gets within "
-        f"{res.value('ibvs_current_closest_px'):.3g} px of it.")
+        f"{res.value('ibvs_current_closest_px'):.3g} px of it. (docs/laws.md quotes the same start in the default "
+        "scenario, gain 0.8: 11.5 m after 27 frames; here the gain is "
+        f"{lam:g}.)")
     des = runs["rotation180-ibvs-desired"]
     res.notes.append(
         f"IBVS with L(s*): a pure forward translation; the run ends when a corner leaves the image at "
