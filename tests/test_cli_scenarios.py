@@ -14,8 +14,8 @@ from vsp.scenario import Scenario, load_scenario, loads_scenario
 from vsp.scenarios import builtin_names, resolve
 
 #: Summary fields that depend on the machine, not on the run.
-TIMING = {"loop_rate_hz", "recording", "achieved_rate_hz", "latency_ms", "stages_ms", "recorder", "wall_s",
-          "duration_s"}
+TIMING = {"loop_rate_hz", "recording", "achieved_rate_hz", "latency_ms", "latency_world_ms", "latency_controller_ms",
+          "stages_ms", "recorder", "wall_s", "duration_s"}
 
 
 def _keys(cls: typing.Any, prefix: str = "") -> set[str]:
