@@ -17,6 +17,7 @@
 #include "arrays.hpp"
 #include "homography.hpp"
 #include "numeric_guard.hpp"
+#include "planar_pose.hpp"
 #include "pose.hpp"
 #include "refine.hpp"
 #include "tracker.hpp"
@@ -258,6 +259,38 @@ py::tuple estimate_pose(const py::handle &object_points, const py::handle &image
   return py::make_tuple(to_numpy(r.cMo), r.residual_px);
 }
 
+using CDoubles = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+std::string shape_of(const py::array &a)
+{
+  std::string s = "(";
+  for (py::ssize_t i = 0; i < a.ndim(); ++i) s += (i ? ", " : "") + std::to_string(a.shape(i));
+  return s + ")";
+}
+
+// N runs of a planar target's pose in one call: float64 C-contiguous inputs are read in place (others converted).
+py::tuple planar_poses(const CDoubles &points_o, const CDoubles &xy)
+{
+  if (points_o.ndim() != 2 || points_o.shape(1) != 3) {
+    throw py::value_error("points_o: expected shape (m, 3), got " + shape_of(points_o));
+  }
+  if (xy.ndim() != 3 || xy.shape(2) != 2 || xy.shape(1) != points_o.shape(0)) {
+    throw py::value_error("xy: expected shape (N, " + std::to_string(points_o.shape(0)) + ", 2), got " +
+                          shape_of(xy));
+  }
+  const py::ssize_t n = xy.shape(0);
+  py::array_t<double> cMo({n, py::ssize_t(4), py::ssize_t(4)});
+  py::array_t<int32_t> status(n);
+  const double *p = points_o.data(), *q = xy.data();
+  double *out = cMo.mutable_data();
+  int32_t *st = status.mutable_data();
+  {
+    py::gil_scoped_release release;
+    vsp::planar_poses(p, static_cast<size_t>(points_o.shape(0)), q, static_cast<size_t>(n), out, st);
+  }
+  return py::make_tuple(cMo, status);
+}
+
 py::list estimate_pose_hypotheses(const py::handle &object_points, const py::handle &image_points, double px,
                                   double py_, double u0, double v0)
 {
@@ -466,6 +499,9 @@ PYBIND11_MODULE(_core, m)
         py::arg("py"), py::arg("u0"), py::arg("v0"));
   m.def("estimate_pose_hypotheses", &estimate_pose_hypotheses, py::arg("object_points"), py::arg("image_points"),
         py::arg("px"), py::arg("py"), py::arg("u0"), py::arg("v0"));
+  m.def("planar_poses", &planar_poses, py::arg("points_o"), py::arg("xy"));
+  m.attr("PLANAR_POSE_STEP_TOL") = vsp::kPlanarPoseStepTol;
+  m.attr("PLANAR_POSE_MAX_ITERATIONS") = vsp::kPlanarPoseMaxIterations;
   m.def("estimate_homography", &estimate_homography, py::arg("p_star"), py::arg("p"), py::arg("method") = "dlt",
         py::arg("threshold") = 2.0, py::arg("max_iterations") = 2000, py::arg("confidence") = 0.999,
         py::arg("seed") = 0);

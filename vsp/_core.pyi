@@ -271,6 +271,36 @@ def estimate_pose_hypotheses(
         ambiguous from these corners alone.
     """
 
+#: Gauss-Newton of :func:`planar_poses` stops after a step below this (max |v|, m and rad).
+PLANAR_POSE_STEP_TOL: float
+#: Gauss-Newton steps of :func:`planar_poses` at most.
+PLANAR_POSE_MAX_ITERATIONS: int
+
+def planar_poses(
+    points_o: NDArray[np.float64], xy: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
+    """Poses of a planar target for N runs in one call (the method: :mod:`vsp.features.planar_pose`).
+
+    Each run is computed on its own (its result does not depend on the batch), without the GIL. float64
+    C-contiguous arrays are read in place; other real arrays are converted first. Unlike the other functions here,
+    non-finite points are not an error: their run fails (status 2).
+
+    Parameters
+    ----------
+    points_o:
+        (m, 3) model points in the target frame, z = 0.
+    xy:
+        (N, m, 2) their normalized image coordinates in each run (a wrong shape -> ``ValueError``).
+
+    Returns
+    -------
+    cMo : (N, 4, 4) float64
+        The pose of each run; all nan where it failed.
+    status : (N,) int32
+        0: a pose; 1: fewer than 4 points; 2: the points do not determine a pose in front of the camera (collinear,
+        behind it, a singular system, or not finite).
+    """
+
 def estimate_homography(
     p_star: ArrayLike,
     p: ArrayLike,
