@@ -269,8 +269,12 @@ std::string shape_of(const py::array &a)
 }
 
 // N runs of a planar target's pose in one call: float64 C-contiguous inputs are read in place (others converted).
-py::tuple planar_poses(const CDoubles &points_o, const CDoubles &xy)
+py::tuple planar_poses(const CDoubles &points_o, const CDoubles &xy, double step_tol, int max_iterations)
 {
+  if (!(step_tol >= 0.0)) throw py::value_error("step_tol: expected a number >= 0, got " + std::to_string(step_tol));
+  if (max_iterations < 0) {
+    throw py::value_error("max_iterations: expected an integer >= 0, got " + std::to_string(max_iterations));
+  }
   if (points_o.ndim() != 2 || points_o.shape(1) != 3) {
     throw py::value_error("points_o: expected shape (m, 3), got " + shape_of(points_o));
   }
@@ -286,7 +290,8 @@ py::tuple planar_poses(const CDoubles &points_o, const CDoubles &xy)
   int32_t *st = status.mutable_data();
   {
     py::gil_scoped_release release;
-    vsp::planar_poses(p, static_cast<size_t>(points_o.shape(0)), q, static_cast<size_t>(n), out, st);
+    vsp::planar_poses(p, static_cast<size_t>(points_o.shape(0)), q, static_cast<size_t>(n), {step_tol, max_iterations},
+                      out, st);
   }
   return py::make_tuple(cMo, status);
 }
@@ -499,9 +504,8 @@ PYBIND11_MODULE(_core, m)
         py::arg("py"), py::arg("u0"), py::arg("v0"));
   m.def("estimate_pose_hypotheses", &estimate_pose_hypotheses, py::arg("object_points"), py::arg("image_points"),
         py::arg("px"), py::arg("py"), py::arg("u0"), py::arg("v0"));
-  m.def("planar_poses", &planar_poses, py::arg("points_o"), py::arg("xy"));
-  m.attr("PLANAR_POSE_STEP_TOL") = vsp::kPlanarPoseStepTol;
-  m.attr("PLANAR_POSE_MAX_ITERATIONS") = vsp::kPlanarPoseMaxIterations;
+  m.def("planar_poses", &planar_poses, py::arg("points_o"), py::arg("xy"), py::arg("step_tol"),
+        py::arg("max_iterations"));
   m.def("estimate_homography", &estimate_homography, py::arg("p_star"), py::arg("p"), py::arg("method") = "dlt",
         py::arg("threshold") = 2.0, py::arg("max_iterations") = 2000, py::arg("confidence") = 0.999,
         py::arg("seed") = 0);

@@ -179,9 +179,9 @@ void move_target(Pose &pose, const double v[6])
 
 // Gauss-Newton from pose: v = -(L^T L)^-1 L^T e, cMo <- exp(v)^-1 cMo. False when the target gets behind the
 // camera or a step is not finite.
-bool refine(const double *P, const double *xy, size_t m, Pose &pose)
+bool refine(const double *P, const double *xy, size_t m, GaussNewtonStop stop, Pose &pose)
 {
-  for (int it = 0; it < kPlanarPoseMaxIterations; ++it) {
+  for (int it = 0; it < stop.max_iterations; ++it) {
     std::array<double, 36> LtL{};
     std::array<double, 6> Lte{};
     for (size_t i = 0; i < m; ++i) {
@@ -210,14 +210,15 @@ bool refine(const double *P, const double *xy, size_t m, Pose &pose)
       step = std::max(step, std::fabs(v[k]));
     }
     move_target(pose, v);
-    if (step < kPlanarPoseStepTol) break;
+    if (step < stop.step_tol) break;
   }
   return true;
 }
 
 } // namespace
 
-void planar_poses(const double *points_o, size_t m, const double *xy, size_t n_runs, double *cMo, int32_t *status)
+void planar_poses(const double *points_o, size_t m, const double *xy, size_t n_runs, GaussNewtonStop stop,
+                  double *cMo, int32_t *status)
 {
   const double nan = std::numeric_limits<double>::quiet_NaN();
   if (m < 4) {
@@ -230,7 +231,7 @@ void planar_poses(const double *points_o, size_t m, const double *xy, size_t n_r
     const double *run_xy = xy + 2 * m * j;
     double *out = cMo + 16 * j;
     Pose pose;
-    if (!initial_pose(frame, run_xy, m, pose) || !refine(points_o, run_xy, m, pose)) {
+    if (!initial_pose(frame, run_xy, m, pose) || !refine(points_o, run_xy, m, stop, pose)) {
       std::fill(out, out + 16, nan);
       status[j] = kPlanarPoseDegenerate;
       continue;

@@ -14,12 +14,15 @@ enum PlanarPoseStatus : int {
   kPlanarPoseDegenerate = 2,   // the points do not determine a pose in front of the camera (or are not finite)
 };
 
-constexpr int kPlanarPoseMaxIterations = 20; // Gauss-Newton steps at most
-constexpr double kPlanarPoseStepTol = 1e-8;  // a run stops after a step below this (max |v|, m and rad)
+struct GaussNewtonStop {
+  double step_tol;    // a run stops after a step below this (max |v|, m and rad)
+  int max_iterations; // Gauss-Newton steps at most
+};
 
 // points_o: m x 3 (row-major, target frame, z = 0); xy: n_runs x m x 2 (normalized coordinates); cMo: n_runs x 4 x 4
 // (row-major, written; all nan for a run that fails); status: n_runs (written). Each run is computed on its own, so
 // its result does not depend on the others. Touches no Python object (call it without the GIL).
-void planar_poses(const double *points_o, size_t m, const double *xy, size_t n_runs, double *cMo, int32_t *status);
+void planar_poses(const double *points_o, size_t m, const double *xy, size_t n_runs, GaussNewtonStop stop,
+                  double *cMo, int32_t *status);
 
 } // namespace vsp

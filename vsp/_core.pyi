@@ -271,13 +271,8 @@ def estimate_pose_hypotheses(
         ambiguous from these corners alone.
     """
 
-#: Gauss-Newton of :func:`planar_poses` stops after a step below this (max |v|, m and rad).
-PLANAR_POSE_STEP_TOL: float
-#: Gauss-Newton steps of :func:`planar_poses` at most.
-PLANAR_POSE_MAX_ITERATIONS: int
-
 def planar_poses(
-    points_o: NDArray[np.float64], xy: NDArray[np.float64]
+    points_o: NDArray[np.float64], xy: NDArray[np.float64], step_tol: float, max_iterations: int
 ) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
     """Poses of a planar target for N runs in one call (the method: :mod:`vsp.features.planar_pose`).
 
@@ -291,6 +286,9 @@ def planar_poses(
         (m, 3) model points in the target frame, z = 0.
     xy:
         (N, m, 2) their normalized image coordinates in each run (a wrong shape -> ``ValueError``).
+    step_tol, max_iterations:
+        A run's Gauss-Newton stops after a step below ``step_tol`` (max of |v|, m and rad), or after
+        ``max_iterations`` steps (negative values -> ``ValueError``).
 
     Returns
     -------

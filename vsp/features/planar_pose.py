@@ -23,12 +23,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp import _core
-
 Array = NDArray[np.float64]
 
-STEP_TOL: float = _core.PLANAR_POSE_STEP_TOL
-MAX_ITERATIONS: int = _core.PLANAR_POSE_MAX_ITERATIONS
+STEP_TOL = 1e-8
+MAX_ITERATIONS = 20
 
 #: The native status codes of :func:`vsp._core.planar_poses`.
 _TOO_FEW_POINTS = 1
@@ -45,7 +43,9 @@ def planar_poses(points_o: Array, xy: Array) -> tuple[Array, NDArray[np.object_]
     """
     P = np.ascontiguousarray(points_o, dtype=float)
     xy = np.ascontiguousarray(xy, dtype=float)
-    cMo, status = _core.planar_poses(P, xy)
+    from vsp._core import planar_poses as native  # loaded at first use
+
+    cMo, status = native(P, xy, STEP_TOL, MAX_ITERATIONS)
     failed = np.full(len(status), "", dtype=object)
     failed[status == _TOO_FEW_POINTS] = f"pose estimation needs at least 4 points, got {xy.shape[1]}"
     failed[status == _DEGENERATE] = _NOT_IN_FRONT
