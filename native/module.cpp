@@ -268,9 +268,34 @@ std::string shape_of(const py::array &a)
   return s + ")";
 }
 
-// N runs of a planar target's pose in one call: float64 C-contiguous inputs are read in place (others converted).
-py::tuple planar_poses(const CDoubles &points_o, const CDoubles &xy, double step_tol, int max_iterations)
+// A real-valued array as float64 C-contiguous: the array itself when it is one (no copy), else a converted copy.
+CDoubles real_array(const py::handle &obj, const char *name)
 {
+  py::object as_array;
+  try {
+    as_array = py::module_::import("numpy").attr("asarray")(obj);
+  } catch (const py::error_already_set &) {
+    throw py::type_error(std::string(name) + ": expected a real-valued array");
+  }
+  py::dtype dt = py::reinterpret_borrow<py::array>(as_array).dtype();
+  const char kind = dt.kind();
+  if (kind != 'f' && kind != 'i' && kind != 'u') {
+    throw py::type_error(std::string(name) + ": expected a real-valued array, got dtype " +
+                         py::str(dt).cast<std::string>());
+  }
+  CDoubles arr = CDoubles::ensure(as_array);
+  if (!arr) {
+    PyErr_Clear();
+    throw py::type_error(std::string(name) + ": expected a real-valued array");
+  }
+  return arr;
+}
+
+// N runs of a planar target's pose in one call: float64 C-contiguous inputs are read in place (others converted).
+py::tuple planar_poses(const py::handle &points_o_, const py::handle &xy_, double step_tol, int max_iterations)
+{
+  const CDoubles points_o = real_array(points_o_, "points_o");
+  const CDoubles xy = real_array(xy_, "xy");
   if (!(step_tol >= 0.0)) throw py::value_error("step_tol: expected a number >= 0, got " + std::to_string(step_tol));
   if (max_iterations < 0) {
     throw py::value_error("max_iterations: expected an integer >= 0, got " + std::to_string(max_iterations));

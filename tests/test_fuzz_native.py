@@ -487,6 +487,46 @@ def test_pose_of_real_views_from_any_pose_is_rigid_or_a_python_error(view):
                 assert residual >= 0.0
 
 
+@st.composite
+def planar_batches(draw: st.DrawFn) -> tuple[Any, Any]:
+    """Model points (m, 3) and N runs of image points (N, m, 2) (mostly: then only their values are bad, if
+    anything), else unrelated arrays or junk."""
+    if draw(st.booleans()):  # views of a planar target, maybe noisy, maybe from behind or edge-on
+        rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+        m, runs = draw(st.integers(3, 10)), draw(st.integers(1, 4))
+        P = np.column_stack([rng.uniform(-0.1, 0.1, (m, 2)), np.zeros(m)])
+        tz = draw(st.sampled_from([0.5, 2.0, 0.01, -1.0]))
+        poses = [pose_from_tu((0.0, 0.0, tz), rng.normal(0.0, 0.8, 3)) for _ in range(runs)]
+        xy = np.array([(P @ c[:3, :3].T + c[:3, 3]) for c in poses])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = xy[..., :2] / xy[..., 2:3] + rng.normal(0.0, draw(st.sampled_from([0.0, 1e-3])), (runs, m, 2))
+        return P, xy
+    P = draw(points(3, max_rows=10))
+    if draw(st.integers(0, 4)) == 0 or not isinstance(P, np.ndarray) or P.ndim != 2:
+        return P, draw(st.one_of(arrays_any(), st.sampled_from(JUNK)))
+    runs = draw(st.integers(0, 4))
+    dtypes = st.sampled_from([np.float64, np.float64, np.float32, np.int32])
+    return P, draw(arrays_any(shape=(runs, P.shape[0], 2), dtypes=dtypes))
+
+
+@fuzz(800)
+@given(planar_batches(), st.sampled_from([1e-8, 0.0, 1.0, np.inf, np.nan, -1.0]), st.sampled_from([20, 0, 1, -3]))
+def test_planar_poses_are_rigid_poses_or_nan_with_a_status_or_a_python_error(batch, step_tol, max_iterations):
+    P, xy = batch
+    result = attempt(core.planar_poses, P, xy, step_tol, max_iterations)
+    if result is not None:
+        cMo, status = result
+        n = np.asarray(xy).shape[0]
+        assert cMo.shape == (n, 4, 4) and cMo.dtype == np.float64
+        assert status.shape == (n,) and status.dtype == np.int32 and set(status.tolist()) <= {0, 1, 2}
+        for j in range(n):
+            event(f"planar_poses: status {status[j]}")
+            if status[j] == 0:
+                check_pose(cMo[j])
+            else:
+                assert np.isnan(cMo[j]).all()
+
+
 # -- homography ---------------------------------------------------------------------------------------------------
 
 
@@ -673,4 +713,4 @@ def test_the_fuzz_budget_is_at_least_ten_thousand_cases():
     """Issue 8 asks for >= 10,000 cases in the suite: the sum of the property tests' max_examples (at scale 1)."""
     budgets = [f._hypothesis_internal_use_settings.max_examples for name, f in globals().items()
                if name.startswith("test_") and hasattr(f, "_hypothesis_internal_use_settings")]
-    assert len(budgets) == 13 and sum(budgets) >= 10_000 * FUZZ_SCALE
+    assert len(budgets) == 14 and sum(budgets) >= 10_000 * FUZZ_SCALE

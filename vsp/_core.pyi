@@ -277,7 +277,8 @@ def planar_poses(
     """Poses of a planar target for N runs in one call (the method: :mod:`vsp.features.planar_pose`).
 
     Each run is computed on its own (its result does not depend on the batch), without the GIL. float64
-    C-contiguous arrays are read in place; other real arrays are converted first. Unlike the other functions here,
+    C-contiguous arrays are read in place; other integer or float arrays are converted first (any other dtype ->
+    ``TypeError``). Unlike the other functions here,
     non-finite points are not an error: their run fails (status 2).
 
     Parameters
