@@ -278,8 +278,7 @@ def planar_poses(
 
     Each run is computed on its own (its result does not depend on the batch), without the GIL. float64
     C-contiguous arrays are read in place; other integer or float arrays are converted first (any other dtype ->
-    ``TypeError``). Unlike the other functions here,
-    non-finite points are not an error: their run fails (status 2).
+    ``TypeError``). Unlike the other functions here, non-finite points are not an error: their run fails (status 2).
 
     Parameters
     ----------
