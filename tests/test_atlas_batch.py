@@ -52,7 +52,7 @@ def test_batched_comparison_runs_equal_the_same_runs_alone_for_every_law_and_err
     assert moved == [], f"runs moved across a threshold by batched arithmetic: {moved}"
     assert worst <= FLOAT_TOLERANCE
     assert {r["law"] for r in batched} == {law.label for law in sweep.laws}
-    assert {r["outcome"] for r in batched} >= {"converged", "left_image"}  # runs that end in different classes
+    assert {r["outcome"] for r in batched} >= {"converged", "target_lost"}  # runs that end in different classes
 
 
 def test_a_runs_result_does_not_depend_on_its_batch() -> None:

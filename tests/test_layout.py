@@ -103,7 +103,8 @@ def test_the_summary_schema_declares_every_field_of_the_run_summary():
     from vsp.pipeline.summary import RunSummary
 
     assert set(schemas.SUMMARY["properties"]) == {f.name for f in fields(RunSummary)}
-    assert len(schemas.SUMMARY["properties"]) == 27
+    # 27 fields, the latency parts and the world statistics (1.3), point_behind_camera (1.4)
+    assert len(schemas.SUMMARY["properties"]) == 31
     scenario = schemas.SCENARIO["properties"]["scenario"]
     assert set(scenario["properties"]) == set(_scenario("ibvs").to_dict())
 

@@ -15,6 +15,13 @@ import pytest
 
 from vsp.cli import main
 from vsp.reproduce import reproduce_claim
+from vsp.reproduce.d_star_bound import (
+    condition_on_grid,
+    coupling_candidates,
+    finite_difference_closed_loop,
+    implied_coupling_constant,
+    ratio_interval_for_constant,
+)
 from vsp.reproduce.result import ClaimResult
 from vsp.reproduce.stability import (
     closed_loop_matrix,
@@ -101,11 +108,42 @@ def test_claim3_the_pbvs_pose_is_noise_sensitive_but_the_closed_loop_averages_th
 
 
 # -- claim 4 --------------------------------------------------------------------------------------------------------
-def test_claim4_2half_d_converges_under_20_and_50pc_calibration_errors_and_a_rough_d_star():
+def test_claim4_2half_d_converges_under_20pc_calibration_errors_and_a_rough_d_star():
     r = claim(4)
-    for case in ("exact", "coarse", "bad", "rough-depth"):
+    for case in ("exact", "coarse", "rough-depth"):
         assert r.value(f"{case}_status") == "converged", case
         assert v(4, f"{case}_min_margin") > 0.0, case  # the target stayed in view
+
+
+def test_claim4_under_50pc_errors_2half_d_converges_only_with_the_image_border_ignored():
+    """Table 1's displacement: with the bad calibration a corner leaves the image (by about a pixel); the law itself
+    converges when the points are still measured outside the image."""
+    r = claim(4)
+    assert str(r.value("bad_status")).startswith("target_lost")
+    assert r.value("bad_continue_status") == "converged"
+    assert -20.0 < v(4, "bad_min_margin") < 0.0
+
+
+def test_claim4_the_classical_laws_on_the_same_scene_ibvs_current_converges_ibvs_desired_and_pbvs_lose_the_target():
+    """Seed 003 says IBVS and PBVS fail on this displacement; on vsp's scene IBVS with L(s(t)) converges under every
+    calibration with the target well inside the image, L(s*) and PBVS lose a corner."""
+    runs = claim(4).data["classical"]
+    for cal in ("exact", "coarse", "bad"):
+        assert runs["ibvs-current"][cal][0].summary.status == "converged", cal
+        assert runs["ibvs-current"][cal][0].summary.min_border_margin_px > 50.0, cal
+        for law in ("ibvs-desired", "pbvs"):
+            assert runs[law][cal][0].summary.status == "target_lost", (law, cal)
+    verdicts = {row.seed: row.verdict for row in claim(4).verdicts}
+    assert verdicts["IBVS fails on this displacement"] == "partly"
+    assert verdicts["PBVS fails on this displacement"] == "reproduced"
+
+
+def test_claim4_the_coarse_reference_path_is_not_straight_looking():
+    """Seed 003: the coarse path 'looks like a straight line'; measured, it leaves the segment by tens of percent."""
+    assert v(4, "exact_reference_relative") < 1.0  # %
+    assert v(4, "coarse_reference_relative") > 15.0  # %
+    verdicts = {row.seed: row.verdict for row in claim(4).verdicts}
+    assert verdicts["coarse calibration: the reference point's path 'looks like a straight line'"] == "contradicts"
 
 
 def test_claim4_with_exact_calibration_the_reference_point_moves_on_a_straight_image_line():
@@ -143,14 +181,50 @@ def test_claim5_interval_function_on_the_papers_example_and_its_algebra():
         d_star_interval_m(0.364, 0.0)
 
 
+def test_claim5_the_laws_closed_loop_is_the_derived_q_by_finite_differences():
+    """Step 1 of the derivation: de/dt = -lambda Q e with Q = [[nu I, (1 - nu) L_vw L_w^-1], [0, I]], checked
+    against the 2 1/2 D law itself (its command applied for 1 us, its task error differentiated)."""
+    from vsp.reproduce.runs import paper_scenario
+
+    base = paper_scenario("hybrid-d-star")
+    for nu in (0.2, 1.0, 5.0):
+        s = base.replace(errors={**base.to_dict()["errors"], "depth_factor": nu})
+        measured, predicted = finite_difference_closed_loop(s, s.pose.initial.cMo)
+        np.testing.assert_allclose(measured, predicted, atol=1e-5 * np.abs(predicted).max())
+    # and a wrong Q would be seen: the prediction with nu = 1 differs from the law's with nu = 5
+    s = base.replace(errors={**base.to_dict()["errors"], "depth_factor": 5.0})
+    measured, _ = finite_difference_closed_loop(s, s.pose.initial.cMo)
+    _, wrong = finite_difference_closed_loop(base.replace(errors={**base.to_dict()["errors"], "depth_factor": 1.0}),
+                                             s.pose.initial.cMo)
+    assert np.abs(measured - wrong).max() > 1e-2 * np.abs(wrong).max()
+
+
+def test_claim5_condition_32_on_a_grid_holds_exactly_between_the_reconstructed_bounds():
+    lo, hi = d_star_ratio_interval(0.364)
+    ratios = np.array([0.9 * lo, 0.99 * lo, 1.01 * lo, 1.0, 0.99 * hi, 1.01 * hi, 1.1 * hi])
+    values = condition_on_grid(ratios, 0.364, radii=3, angles=16, rotations=6)
+    assert list(values > 0.0) == [False, False, True, True, True, False, False]
+
+
+def test_claim5_the_printed_example_implies_a_looser_coupling_constant_than_the_tight_one():
+    """0.24 and 4.22 solve eq. (37) for K of about 1.63-1.66; the tight sup of |L_vw|^2 on the 20 deg cone is 1.415."""
+    assert implied_coupling_constant(4.22) == pytest.approx(1.628, abs=1e-3)
+    assert implied_coupling_constant(0.24) == pytest.approx(1.662, abs=1e-3)
+    assert coupling_candidates(0.364)["spectral"] == pytest.approx(1.0 + 3 * 0.364**2 + 0.364**4, rel=1e-6)
+    assert ratio_interval_for_constant(implied_coupling_constant(4.22))[0] == pytest.approx(1 / 4.22)
+    assert claim(5).verdicts[0].verdict == "partly"
+
+
 def test_claim5_runs_inside_the_interval_converge():
     r = claim(5)
     runs = r.data["sweep"]
-    lo, hi = d_star_ratio_interval(0.364)
+    lo, hi = 0.24, 4.22  # the printed interval (inside the reconstructed one)
     inside = [x for x in runs if lo < x.ratio < hi and x.outcome != "invalid_start"]
     assert len(inside) >= 6
     assert all(x.outcome == "converged" for x in inside), [(x.ratio, x.pose, x.outcome) for x in inside]
-    assert r.holds
+    held = {c.statement.split(" (")[0].split(":")[0]: c.holds for c in r.checks}
+    assert held["the derivation"] and held["every run with nu inside the printed interval"]
+    assert not held["the printed example"]  # 0.24 - 4.22 is not the reconstructed 0.217 - 4.61
 
 
 # -- claim 6 --------------------------------------------------------------------------------------------------------
@@ -170,6 +244,24 @@ def test_claim6_the_plan_with_intrinsic_errors_differs_from_the_exact_one_at_its
     np.testing.assert_allclose(wrong[0], exact[0], atol=1e-6)  # the same initial and desired images
     np.testing.assert_allclose(wrong[-1], exact[-1], atol=1e-6)
     assert v(6, "plan_difference_max") > 10.0  # px: hypothesis H1 holds only approximately (see the document)
+
+
+def test_claim6_the_final_phase_converges_under_focal_errors_at_the_rate_its_gain_and_the_errors_give():
+    """After the plan the law servoes on s* with L(s^*, Z^*), the taught depths (it used the plan's last depths,
+    from a homography normal that the calibration errors turn by ~40 deg, and drifted). With 20 % focal and d*
+    errors the linearized loop's smallest eigenvalue is ~0.4: the fitted decay is that times the final gain."""
+    r = claim(6)
+    assert r.value("planned-focal-errors_status") == "converged"
+    assert v(6, "planned-focal-errors_min_margin") > 0.0
+    k = float(str(r.value("planned-focal-errors_final_decay")).split()[0])
+    parts = str(r.value("planned-focal-errors_final_predicted")).split(";")
+    gain, eig, predicted = (float(x.split()[0]) for x in parts)
+    assert eig > 0.2 and 0.5 * predicted < k < 1.5 * predicted
+    # exact intrinsics (d* error only): the error decays at the final gain
+    k_exact = float(str(r.value("planned_final_decay")).split()[0])
+    assert k_exact == pytest.approx(gain, rel=0.3)
+    # the shipped 20 % errors (principal point too): IBVS's own loop at the goal has an eigenvalue <= 0
+    assert float(str(r.value("planned-errors_final_predicted")).split(";")[1]) < 0.05
 
 
 # -- claim 7 --------------------------------------------------------------------------------------------------------
@@ -220,6 +312,33 @@ def test_vsp_reproduce_writes_the_document_the_figure_and_the_numbers(tmp_path, 
     record = json.loads((tmp_path / "figures" / "claim1.json").read_text())
     assert record["modes"]["ideal"]["holds"] is True
     assert "figures/claim1-rotation180.png" in doc
+
+
+def test_the_summary_has_a_row_per_verdict_and_a_table_per_section():
+    """The report's summary is generic: every claim's verdict rows, grouped by the claim modules' SUMMARY_SECTION;
+    a claim without verdicts gets one row from its checks."""
+    from vsp.reproduce.report import DEFAULT_SECTION, render
+    from vsp.reproduce.result import Verdict
+
+    def record(n: int, section: str, verdicts: list[dict[str, str]], checks: list[bool]) -> dict:
+        mode = {"elapsed_s": 1.0, "holds": all(checks), "quantities": [], "notes": [], "figures": [],
+                "checks": [{"statement": f"s{k}", "holds": h, "detail": ""} for k, h in enumerate(checks)],
+                "verdicts": verdicts}
+        return {"number": n, "slug": f"c{n}", "title": f"claim {n}", "seeds": "[000]", "claim": "c", "method": "m",
+                "section": section, "scenarios": [], "vsp_version": "0", "date": "d", "modes": {"ideal": mode}}
+
+    rows = [dict(seed="the seed says 0.24", measured="vsp 0.217", check="derivation", verdict="partly"),
+            dict(seed="IBVS fails", measured="converged", check="run", verdict="contradicts")]
+    doc = render([record(1, DEFAULT_SECTION, rows, [True]), record(2, DEFAULT_SECTION, [], [True, False]),
+                  record(8, "New claims", [dict(seed="x", measured="y", check="z", verdict="reproduced")], [True])])
+    summary = doc.split("## Summary")[1].split('<a id="claim-1">')[0]
+    assert f"### {DEFAULT_SECTION}" in summary and "### New claims" in summary
+    assert "| the seed says 0.24 | vsp 0.217 | derivation | **partly** |" in summary
+    assert "| IBVS fails | converged | run | **contradicts** |" in summary
+    assert "1/2 checks hold | **partly** |" in summary  # the claim without verdicts
+    assert summary.index("### New claims") > summary.index("**contradicts**")
+    with pytest.raises(ValueError, match="verdict"):
+        Verdict("a", "b", "c", "holds")
 
 
 @pytest.mark.parametrize("bad, message", [("9", "no claim 9"), ("1,x", "'x' is not a claim number"), (",", "at least")])

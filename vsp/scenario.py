@@ -125,7 +125,10 @@ class ErrorsSection:
 
     ``intrinsics_factor``: the controller's (px, py, u0, v0) are the true ones times these; ``depth_factor``: the
     controller's d^* (or Z^*) is the true one times this; ``pixel_noise_std``: Gaussian noise (px) on measured
-    features; ``image_noise_std`` and ``blur_sigma``: on rendered frames (grey levels, pixels); ``seed``.
+    features; ``image_noise_std`` and ``blur_sigma``: on rendered frames (grey levels, pixels); ``seed``;
+    ``robot_rotation_deg`` and ``robot_scale``: the simulated robot executes robot_scale (dR v, dR w) for the
+    commanded screw (v, w), dR the rotation of theta-u ``robot_rotation_deg`` (a wrong hand-eye rotation, a wrong
+    velocity scale: errors in the robot Jacobian).
     """
 
     intrinsics_factor: tuple[float, float, float, float] = field(
@@ -136,6 +139,8 @@ class ErrorsSection:
     image_noise_std: float = field(default=0.0, metadata=non_negative())
     blur_sigma: float = field(default=0.0, metadata=non_negative())
     seed: int = field(default=0, metadata=non_negative())
+    robot_rotation_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    robot_scale: float = field(default=1.0, metadata=positive())
 
 
 @dataclass(frozen=True)
@@ -169,13 +174,16 @@ class SafetySection:
 
     ``max_condition_number``: an interaction matrix worse conditioned stops the run ("singular");
     ``max_target_distance_m``: a target farther than this stops the run ("diverged");
-    ``max_linear_velocity``, ``max_angular_velocity``: saturation of the command (m/s, rad/s; 0 = none).
+    ``max_linear_velocity``, ``max_angular_velocity``: saturation of the command (m/s, rad/s; 0 = none);
+    ``watchdog_periods``: a robot that receives no fresh command for this many frame periods commands zero velocity
+    (the simulated world's watchdog in real time, and what a driver of a real arm should do).
     """
 
     max_condition_number: float = field(default=1e6, metadata=positive())
     max_target_distance_m: float = field(default=10.0, metadata=positive())
     max_linear_velocity: float = field(default=0.0, metadata=non_negative())
     max_angular_velocity: float = field(default=0.0, metadata=non_negative())
+    watchdog_periods: int = field(default=3, metadata=_range(1, 1000))
 
 
 @dataclass(frozen=True)
@@ -188,7 +196,8 @@ class PlanningSection:
     attractive potential (the repulsive one has weight 1); ``step``: planner step eps in Y; ``max_steps``: planner
     gives up after this many steps; ``duration_s``: time the planned trajectories take; ``final_gain``: gain of
     the servo on the final s* once the plan has ended; ``feed_forward``: ds*/dt by the seed's backward difference
-    (s*_k - s*_{k-1})/dt or by the forward one (s*_{k+1} - s*_k)/dt.
+    (s*_k - s*_{k-1})/dt or by the forward one (s*_{k+1} - s*_k)/dt; ``repulsive``: false switches the image-border
+    potential off (seed 002's Fig. 4c ablation: planned points may leave the image).
     """
 
     target: Literal["known", "planar"] = "known"
@@ -200,6 +209,19 @@ class PlanningSection:
     duration_s: float = field(default=10.0, metadata=positive())
     final_gain: float = field(default=0.3, metadata=gain_range())
     feed_forward: Literal["backward", "forward"] = "backward"
+    repulsive: bool = True
+
+
+@dataclass(frozen=True)
+class BroydenSection:
+    """``[broyden]``: law ``ibvs-broyden``, IBVS with the interaction matrix estimated online (seed 001).
+
+    ``alpha``: update rate in (0, 1] of the rank-one rule L += alpha (ds - L dq) dq^T / |dq|^2; ``min_motion``: no
+    update while the commanded displacement |dq| (m and rad together) is below this.
+    """
+
+    alpha: float = field(default=0.1, metadata=_range(0.0, 1.0, lo_open=True))
+    min_motion: float = field(default=1e-6, metadata=non_negative())
 
 
 @dataclass(frozen=True)
@@ -260,6 +282,7 @@ class Scenario:
     safety: SafetySection = SafetySection()
     planning: PlanningSection = PlanningSection()
     occlusion: OcclusionSection = OcclusionSection()
+    broyden: BroydenSection = BroydenSection()
 
     @property
     def dt(self) -> float:

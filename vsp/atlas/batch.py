@@ -25,11 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp.atlas.outcome import CONVERGED, DIVERGED, ITERATION_LIMIT, LEFT_IMAGE, LOCAL_MINIMUM, SINGULAR
+from vsp.atlas.outcome import CONVERGED, DIVERGED, LOCAL_MINIMUM, MAX_ITERATIONS, SINGULAR, TARGET_LOST
 from vsp.control.base import ControlLaw, Goal
 from vsp.control.task import BatchCommand, BatchedLaw, empty_command
 from vsp.features.observation import BatchObservation, Observation
 from vsp.geometry import move_target, pose_error
+from vsp.robot.actuation import actuation_matrix
 from vsp.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -155,6 +156,8 @@ def run_batch(
     max_iterations = s0.max_iterations
     centroid_o = points.mean(axis=0)
     patience = int(local_minimum_patience)
+    # errors in the robot Jacobian (errors.robot_*): the screw the robot executes, shared by the batch's runs
+    actuation = actuation_matrix(s0.errors.robot_rotation_deg, s0.errors.robot_scale)
     law0 = make_law(s0, goal)
     batch_law = law0 if isinstance(law0, BatchedLaw) and law0.batchable else None
     batched = batch_law is not None
@@ -213,7 +216,7 @@ def run_batch(
             done = lost.copy()
             outcome = np.full(n, "", dtype=object)
             reason = np.full(n, "", dtype=object)
-            outcome[lost] = LEFT_IMAGE
+            outcome[lost] = TARGET_LOST
             reason[lost & ~in_front] = "a target point is behind the camera"
             reason[lost & in_front] = "a target point left the image"
             go = np.flatnonzero(~lost)
@@ -269,7 +272,7 @@ def run_batch(
                 done[go] = singular | converged | local_min | not_finite
                 move = go[~done[go]]
                 if len(move):
-                    v_move = v[~done[go]]
+                    v_move = v[~done[go]] if actuation is None else v[~done[go]] @ actuation.T
                     state.cMo[move], M = move_target(state.cMo[move], v_move, dt)
                     state.path[move] += np.sqrt(np.einsum("ij,ij->i", M[:, :3, 3], M[:, :3, 3]))
                     tm = state.cMo[move, :3, 3]
@@ -281,7 +284,7 @@ def run_batch(
                     done[move[far]] = True
             state.k = state.k + 1
             limit = ~done & (state.k >= max_iterations)
-            outcome[limit] = ITERATION_LIMIT
+            outcome[limit] = MAX_ITERATIONS
             done |= limit
             if done.any():
                 retire(done, outcome, list(reason), iterations)

@@ -24,6 +24,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from vsp.pipeline.loop import ServoLoop
+from vsp.pipeline.processes import ProcessServoLoop
 from vsp.recorder import Recorder
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
@@ -79,6 +80,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--no-probe", action="store_true",
         help="skip the machine measurements of each real-time configuration: the empty paced loop run before it "
         "and the stall watch during it (which attributes drops and latency to the machine's stalls)",
+    )
+    p.add_argument(
+        "--in-process", action="store_true",
+        help="real time with the world and the recorder in this process (the loop thread renders, a thread "
+        "records), as before issue 15; default: each in its own process",
     )
     p.set_defaults(func=_main)
 
@@ -139,13 +145,18 @@ def _scheduler(fifo: int | None) -> Iterator[None]:
 
 
 def _cpu_seconds() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
+    """CPU seconds of this process and of its reaped children (the world and recorder processes of a run are
+    reaped when it ends; the stall watch after the measurement)."""
+    total = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        r = resource.getrusage(who)
+        total += r.ru_utime + r.ru_stime
+    return total
 
 
 def run_one(
     base: Scenario, width: int, height: int, rate_hz: float | None, seconds: float, supersample: int,
-    decimate: float | None, out_dir: Path, fifo: int | None = None, probe: bool = True,
+    decimate: float | None, out_dir: Path, fifo: int | None = None, probe: bool = True, in_process: bool = False,
 ) -> dict[str, Any]:
     """One configuration; returns its row.
 
@@ -165,11 +176,18 @@ def run_one(
     if not realtime:
         s = s.replace(max_iterations=max(200, int(round(seconds * 500))))
     path = out_dir / f"bench_{width}x{height}_{'batch' if not realtime else f'{rate_hz:g}hz'}.mcap"
-    recorder = Recorder(path)
+    processes = realtime and not in_process
+    recorder = None if processes else Recorder(path)
     try:
-        loop = ServoLoop(
-            s, recorder, realtime=realtime, max_duration_s=seconds if realtime else None, supersample=supersample
-        )
+        with _scheduler(fifo):  # the world and recorder processes inherit the scheduler
+            loop: ServoLoop = (
+                ProcessServoLoop(s, path, realtime=True, max_duration_s=seconds, supersample=supersample)
+                if processes
+                else ServoLoop(
+                    s, recorder, realtime=realtime, max_duration_s=seconds if realtime else None,
+                    supersample=supersample,
+                )
+            )
         times = FrameTimes.attach(loop)
         watch = StallWatch() if (realtime and probe) else None
         with _scheduler(fifo), (watch if watch is not None else contextlib.nullcontext()):
@@ -177,7 +195,8 @@ def run_one(
             summary = loop.run()
             wall, cpu = time.perf_counter() - wall0, _cpu_seconds() - cpu0
     finally:
-        recorder.close()
+        if recorder is not None:
+            recorder.close()
     in_stalls, p99_clear, hit = None, None, None
     index, captured, commanded = times.arrays()
     if watch is not None and rate_hz is not None and len(index):
@@ -192,16 +211,18 @@ def run_one(
     row: dict[str, Any] = {
         "size": f"{width}x{height}",
         "mode": "realtime" if realtime else "batch",
-        "target_hz": rate_hz,
-        "achieved_hz": summary.achieved_rate_hz if realtime else summary.loop_rate_hz,
-        "processed": summary.frames,
-        "captured": summary.frames_captured,
-        "dropped": summary.dropped_frames,
-        "latency_p50_ms": lat.get("p50"),
-        "latency_p99_ms": lat.get("p99"),
-        "latency_max_ms": lat.get("max"),
-        "stages_ms": {k: v.get("mean") for k, v in st.items()},
-        "stages_p99_ms": {k: v.get("p99") for k, v in st.items()},
+        # The names of the run summary's fields (RunSummary): target_rate_hz, achieved_rate_hz, frames, ...
+        "target_rate_hz": rate_hz,
+        "achieved_rate_hz": summary.achieved_rate_hz if realtime else summary.loop_rate_hz,
+        "frames": summary.frames,
+        "frames_captured": summary.frames_captured,
+        "dropped_frames": summary.dropped_frames,
+        "latency_ms": {k: lat.get(k) for k in ("p50", "p99", "max")},
+        "stages_ms": {k: dict(v) for k, v in st.items()},
+        "latency_world_ms": {k: summary.latency_world_ms.get(k) for k in ("p50", "p99")},
+        "latency_controller_ms": {k: summary.latency_controller_ms.get(k) for k in ("p50", "p99")},
+        "processes": "world, recorder" if processes else "one",
+        "watchdog_trips": (summary.world or {}).get("watchdog_trips"),
         "cpu_percent": 100.0 * cpu / wall if wall > 0 else math.nan,
         "cpu_ms_per_frame": 1e3 * cpu / summary.frames if summary.frames else math.nan,
         "record_mb_s": size_mb / wall if wall > 0 else math.nan,
@@ -233,12 +254,13 @@ def _target(row: dict[str, Any], width: int, height: int, rate_hz: float | None)
         goal = BATCH_TARGET_HZ.get((width, height))
         if goal is None:
             return None, None
-        return f">= {goal:g} it/s", bool(row["achieved_hz"] >= goal)
+        return f">= {goal:g} it/s", bool(row["achieved_rate_hz"] >= goal)
     if (width, height, rate_hz) not in REALTIME_TARGETS:
         return None, None
     period_ms = 1e3 / rate_hz
-    p99 = row["latency_p99_ms"]
-    return f"0 drops, p99 < {period_ms:.2f} ms", bool(row["dropped"] == 0 and p99 is not None and p99 < period_ms)
+    p99 = row["latency_ms"]["p99"]
+    met = row["dropped_frames"] == 0 and p99 is not None and p99 < period_ms
+    return f"0 drops, p99 < {period_ms:.2f} ms", bool(met)
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
@@ -250,14 +272,16 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| size | target Hz | achieved Hz | processed | dropped (in machine stalls) | machine stalls: n, total / "
         "longest ms | empty loop: dropped, late p99 / max ms "
-        "| latency p50 / p99 / max ms | p99 ms of frames clear of stalls (frames hit) "
+        "| latency p50 / p99 / max ms | world / controller p99 ms | p99 ms of frames clear of stalls (frames hit) "
         "| acquire | detect | features | law | robot | record ms | CPU % | CPU ms/frame | rec MB/s | target | met |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
-        st = r["stages_ms"]
+        st = {k: v.get("mean") for k, v in r["stages_ms"].items()}
+        lat = r["latency_ms"]
         met = "" if r["met"] is None else ("yes" if r["met"] else "**no**")
-        dropped = f"{r['dropped']}" + ("" if r.get("dropped_in_stalls") is None else f" ({r['dropped_in_stalls']})")
+        in_stalls = r.get("dropped_in_stalls")
+        dropped = f"{r['dropped_frames']}" + ("" if in_stalls is None else f" ({in_stalls})")
         stalls = (
             "-" if r.get("stalls") is None
             else f"{r['stalls']}, {f(r['stalls_total_ms'], 0)} / {f(r['stalls_longest_ms'], 1)}"
@@ -271,9 +295,10 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             else f"{r['idle_dropped']}, {f(r['idle_late_p99_ms'], 2)} / {f(r['idle_late_max_ms'], 2)}"
         )
         lines.append(
-            f"| {r['size']} | {'batch' if r['target_hz'] is None else f(r['target_hz'], 0)} "
-            f"| {f(r['achieved_hz'])} | {r['processed']} | {dropped} | {stalls} | {idle} "
-            f"| {f(r['latency_p50_ms'], 2)} / {f(r['latency_p99_ms'], 2)} / {f(r['latency_max_ms'], 2)} | {clear} "
+            f"| {r['size']} | {'batch' if r['target_rate_hz'] is None else f(r['target_rate_hz'], 0)} "
+            f"| {f(r['achieved_rate_hz'])} | {r['frames']} | {dropped} | {stalls} | {idle} "
+            f"| {f(lat['p50'], 2)} / {f(lat['p99'], 2)} / {f(lat['max'], 2)} "
+            f"| {f(r['latency_world_ms'].get('p99'), 2)} / {f(r['latency_controller_ms'].get('p99'), 2)} | {clear} "
             f"| {f(st['acquire'], 2)} | {f(st['detect'], 2)} | {f(st['features'], 2)} | {f(st['law'], 2)} "
             f"| {f(st['robot'], 2)} | {f(st['record'], 2)} | {f(r['cpu_percent'], 0)} | {f(r['cpu_ms_per_frame'], 2)} "
             f"| {f(r['record_mb_s'], 1)} "
@@ -302,7 +327,7 @@ def _main(args: argparse.Namespace) -> int:
             if not args.json:
                 print(f"running {w}x{h} {'batch' if r is None else f'{r:g} Hz'} ...", file=sys.stderr, flush=True)
             rows.append(run_one(base, w, h, r, args.seconds, args.supersample, args.decimate, out_dir, args.fifo,
-                                  probe=not args.no_probe))
+                                  probe=not args.no_probe, in_process=args.in_process))
     if args.json:
         json.dump(_finite_or_none(rows), sys.stdout)
         sys.stdout.write("\n")

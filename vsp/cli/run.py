@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -21,7 +21,11 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
+from vsp.cli.options import add_set_option
+from vsp.cli.status import StatusLine, run_status
+from vsp.overrides import nest, override_scenario
 from vsp.pipeline.loop import RunSummary, SetupError, StopRequest, TargetLost, run_scenario
+from vsp.pipeline.processes import run_in_processes
 from vsp.recorder.output import check_output, default_output
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve
@@ -49,11 +53,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="replace the recording at --out if it exists (it stays intact until the new one has its first frame)",
     )
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
+    add_set_option(p, "change a scenario key, dotted, e.g. gain=1.2, camera.rate_hz=60, "
+                   "errors.intrinsics_factor=[1.1,0.9,1,1] (repeatable; values are TOML; validated like the file)")
     p.add_argument(
         "--realtime",
         action="store_true",
         help="pace the synthetic camera (or a video/image folder) by the wall clock at camera.rate_hz, newest frame "
-        "wins, dropped frames counted (default: batch, every frame, as fast as possible, deterministic)",
+        "wins, dropped frames counted; the simulated world and the recorder run in their own processes "
+        "(default: batch, every frame, as fast as possible, deterministic)",
     )
     frames = p.add_mutually_exclusive_group()
     frames.add_argument(
@@ -89,27 +96,54 @@ def _frame_source(args: argparse.Namespace, scenario: Scenario) -> FrameSource |
     return None
 
 
-def format_summary(s: RunSummary) -> str:
-    """The readable summary ``vsp run`` prints."""
+def _finite(x: float | None) -> bool:
+    return x is not None and math.isfinite(x)
 
-    def f(x: float | None, unit: str, scale: float = 1.0, digits: int = 3) -> str:
-        return "n/a" if x is None or not math.isfinite(x) else f"{x * scale:.{digits}f} {unit}"
+
+def _length(x: float) -> str:
+    """A length in mm below a metre, in m above."""
+    return f"{x * 1e3:.3f} mm" if abs(x) < 1.0 else f"{x:.3f} m"
+
+
+def format_summary(s: RunSummary) -> str:
+    """The readable summary ``vsp run`` prints. A line whose values are all unknown (a video, folder or camera
+    source has no ground truth) is left out; a paced run says how it kept real time."""
+
+    def f(x: float | None, unit: str, digits: int = 3) -> str:
+        return "n/a" if x is None or not math.isfinite(x) else f"{x:.{digits}f} {unit}"
 
     lines = [
         f"scenario {s.scenario!r} law {s.law}: {s.status} after {s.iterations} iterations"
         + (f" ({s.reason})" if s.reason else ""),
         f"  final image error     {f(s.final_error_px, 'px')}",
-        f"  final pose error      {f(s.final_translation_error_m, 'mm', 1e3)}, {f(s.final_rotation_error_deg, 'deg')}",
-        f"  min border margin     {f(s.min_border_margin_px, 'px', digits=1)}",
-        f"  camera path length    {f(s.camera_path_length_m, 'm')}",
-        f"  target distance       {f(s.min_target_distance_m, 'm')} .. {f(s.max_target_distance_m, 'm')}",
-        f"  loop rate             {f(s.loop_rate_hz, 'Hz', digits=1)}",
-        f"  recording             {s.recording}",
     ]
+    if _finite(s.final_translation_error_m) or _finite(s.final_rotation_error_deg):
+        t_err = _length(s.final_translation_error_m) if _finite(s.final_translation_error_m) else "n/a"
+        lines.append(f"  final pose error      {t_err}, {f(s.final_rotation_error_deg, 'deg')}")
+    if _finite(s.min_border_margin_px):
+        lines.append(f"  min border margin     {f(s.min_border_margin_px, 'px', digits=1)}")
+    if _finite(s.camera_path_length_m):
+        lines.append(f"  camera path length    {_length(s.camera_path_length_m)}")
+    if _finite(s.min_target_distance_m) or _finite(s.max_target_distance_m):
+        lines.append(f"  target distance       {f(s.min_target_distance_m, 'm')} .. {f(s.max_target_distance_m, 'm')}")
+    if s.lost_frames:
+        lines.append(f"  target lost           {s.lost_frames} frames (zero velocity sent)")
+    if s.realtime:
+        lines.append(f"  real time             {f(s.achieved_rate_hz, 'Hz', digits=1)} achieved of "
+                     f"{f(s.target_rate_hz, 'Hz', digits=1)}; {s.dropped_frames} of {s.frames_captured} frames "
+                     "dropped")
+        lat = s.latency_ms
+        p50, p99, worst = (f(lat.get(k), "ms", 1) for k in ("p50", "p99", "max"))
+        lines.append(f"  latency               p50 {p50}, p99 {p99}, max {worst} (frame capture to command)")
+    else:
+        lines.append(f"  loop rate             {f(s.loop_rate_hz, 'Hz', digits=1)} (batch: as fast as it goes)")
+    lines.append(f"  recording             {s.recording}")
     return "\n".join(lines)
 
 
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: The live view's sink factory in the recorder process of a real-time run.
+LIVE_SINK = "vsp.live.server:recorder_process_sink"
 
 
 @contextlib.contextmanager
@@ -138,12 +172,19 @@ def stop_on_signals(stop: StopRequest) -> Iterator[dict[str, int]]:
 
 def _main(args: argparse.Namespace) -> int:
     path = resolve(args.scenario)
-    scenario = load_scenario(path)
+    scenario = override_scenario(load_scenario(path), nest(args.settings), f"{path} with --set")
     out = args.out if args.out is not None else default_output(scenario.name)
     check_output(out, force=args.force)  # refused now, before any work: nothing is created or changed
     if args.max_duration is not None and not args.max_duration > 0:
         raise ValueError(f"--max-duration must be > 0 s, got {args.max_duration}")
     live = _start_live(args.live)
+    if live is not None and args.realtime:
+        # Real time: the server runs in the recorder process, on the port just checked (and printed).
+        from vsp.live.server import ADDRESS_ENV
+
+        os.environ[ADDRESS_ENV] = f"{live.host}:{live.port}"
+        live.close()
+        live = None
     try:
         return _run(args, path, scenario, out, live)
     finally:
@@ -165,13 +206,26 @@ def _start_live(address: str | None) -> LiveServer | None:
 def _run(args: argparse.Namespace, path: Path, scenario: Scenario, out: Path, live: LiveServer | None) -> int:
     source = _frame_source(args, scenario)
     stop = StopRequest()
+    line = StatusLine(sys.stderr, enabled=not args.quiet)
+    verbose = bool(args.verbose)
     try:
-        with stop_on_signals(stop) as received:
+        with stop_on_signals(stop) as received, line:
             try:
-                summary = run_scenario(
-                    scenario, out, realtime=args.realtime, stop_request=stop, source=source,
-                    max_duration_s=args.max_duration, sink=live, force=args.force,
-                )
+                # Real time: the simulated world (or the given frame source) and the recorder in their own
+                # processes (docs/realtime.md), the live view streaming from the recorder process at the address
+                # checked and printed in _main; batch: one process, deterministic (the faster here).
+                progress = (lambda p: line.update(run_status(p, verbose))) if line.enabled else None
+                if args.realtime:
+                    summary = run_in_processes(
+                        scenario, out, realtime=True, stop_request=stop, source=source,
+                        max_duration_s=args.max_duration, sinks=(LIVE_SINK,) if args.live is not None else (),
+                        force=args.force, progress=progress,
+                    )
+                else:
+                    summary = run_scenario(
+                        scenario, out, realtime=False, stop_request=stop, source=source,
+                        max_duration_s=args.max_duration, sink=live, force=args.force, progress=progress,
+                    )
             except TargetLost as e:  # the scenario's desired pose shows too little to teach the goal from
                 raise TargetLost(f"{path}: pose.desired: {e}") from None
             except SetupError as e:  # a law or a stage refused the scenario's settings
@@ -180,8 +234,7 @@ def _run(args: argparse.Namespace, path: Path, scenario: Scenario, out: Path, li
         if source is not None:
             source.close()
     if args.json:
-        json.dump(summary.to_json(), sys.stdout)
-        sys.stdout.write("\n")
+        sys.stdout.write(summary.to_json() + "\n")
     else:
         print(format_summary(summary))
     sys.stdout.flush()

@@ -32,6 +32,7 @@ LAWS: tuple[LawSpec, ...] = (
     LawSpec("hybrid", "vsp.control.hybrid", "2 1/2 D: a reference point, its log-depth and theta u"),
     LawSpec("hybrid-t", "vsp.control.hybrid_t", "2 1/2 D, second form: the translation and theta u_z"),
     LawSpec("planned", "vsp.control.planned", "IBVS tracking image trajectories planned at the first frame"),
+    LawSpec("ibvs-broyden", "vsp.control.broyden", "IBVS on the image points, the interaction matrix estimated online"),
 )
 LAW_NAMES: tuple[str, ...] = tuple(law.name for law in LAWS)
 

@@ -152,6 +152,47 @@ def annotations_message(
     return msg
 
 
+Style = tuple[tuple[float, float, float, float], float]
+MEASURED_STYLE: Style = ((0.1, 0.9, 0.2, 1.0), 6.0)
+DESIRED_STYLE: Style = ((0.95, 0.15, 0.1, 1.0), 6.0)
+PLANNED_STYLE: Style = ((0.2, 0.4, 1.0, 0.8), 1.5)
+
+
+def timestamp_field(t_ns: int) -> bytes:
+    """``timestamp`` as field 1 of a message (its tag, its length, the google.protobuf.Timestamp)."""
+    msg = PointsAnnotation()
+    msg.timestamp.FromNanoseconds(t_ns)
+    return msg.SerializeToString()
+
+
+def points_body(points: Array, kind: int, style: Style) -> bytes:
+    """A ``PointsAnnotation`` without its timestamp (its fields 2 onwards)."""
+    rgba, size = style
+    a = PointsAnnotation()
+    a.type = kind  # type: ignore[assignment]
+    a.thickness = size
+    a.outline_color.r, a.outline_color.g, a.outline_color.b, a.outline_color.a = rgba
+    for u, v in np.asarray(points, dtype=float).reshape(-1, 2):
+        p = a.points.add()
+        p.x, p.y = float(u), float(v)
+    return a.SerializeToString()
+
+
+def annotations_bytes(t_ns: int, bodies: list[bytes]) -> bytes:
+    """The serialized :func:`annotations_message` from its annotations' bodies (:func:`points_body`), the same bytes.
+
+    A ``foxglove.ImageAnnotations`` serializes as its ``points`` entries (field 2) then its timestamp (field 5);
+    each ``PointsAnnotation`` as its timestamp (field 1) then the rest: bodies that do not change from frame to frame
+    (the desired points, the planned paths) can be serialized once and reused.
+    """
+    stamp = timestamp_field(t_ns)
+    out: list[bytes] = []
+    for body in bodies:
+        out += [b"\x12", _varint(len(stamp) + len(body)), stamp, body]
+    out += [b"\x2a", stamp[1:]]  # ImageAnnotations.timestamp is field 5: the same Time message, another tag
+    return b"".join(out)
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # Decoding
 

@@ -180,8 +180,17 @@ WRITER_STATS = _obj(
     [],
 )
 
+#: The world process's statistics (:class:`vsp.pipeline.processes.ProcessServoLoop`).
+WORLD_STATS = _obj(
+    {
+        "process": _BOOL, "lockstep": _BOOL, "frames_published": _NAT, "frames_skipped_ring_full": _NAT,
+        "watchdog_trips": _NAT, "watchdog_periods": _NAT,
+    },
+    [],
+)
+
 _P3 = ("p50", "p99", "max")
-#: The run summary (:class:`vsp.pipeline.summary.RunSummary`, ``to_json``: non-finite numbers are null).
+#: The run summary (:class:`vsp.pipeline.summary.RunSummary`, ``to_dict``: non-finite numbers are null).
 SUMMARY = _obj(
     {
         "status": _STR,
@@ -209,14 +218,17 @@ SUMMARY = _obj(
         "dropped_frames": _NAT,
         "lost_frames": _NAT,
         "latency_ms": _keys(_P3, _NUM_OR_NULL),
+        "latency_world_ms": _keys((*_P3, "mean"), _NUM_OR_NULL, required=False),
+        "latency_controller_ms": _keys((*_P3, "mean"), _NUM_OR_NULL, required=False),
         "stages_ms": _keys(STAGES, _keys((*_P3, "mean"), _NUM_OR_NULL)),
         "recorder": {"anyOf": [WRITER_STATS, {"type": "null"}]},
+        "world": {"anyOf": [WORLD_STATS, {"type": "null"}]},
+        "point_behind_camera": _BOOL,
     },
     ["status", "iterations"],
     top=True,
 )
 
-_VEC6_OR_EMPTY = {"type": "array", "items": _NUM, "maxItems": 6}
 _INT_OR_NULL = {"type": ["integer", "null"]}
 #: One damaged region of a recording (:class:`vsp.recorder.reader.Damage`).
 _DAMAGE = _obj(
@@ -234,7 +246,7 @@ READ_REPORT = _obj(
     [],
 )
 _STOP = _obj({"frame": _INT, "outcome": _STR, "reason": _STR}, ["frame", "outcome"])
-#: The replay's result (:class:`vsp.replay.replay.ReplayResult`, ``to_json``, with ``status`` and ``iterations``).
+#: The replay's result (:class:`vsp.replay.replay.ReplayResult`, ``to_dict``, with ``status`` and ``iterations``).
 REPLAY_SUMMARY = _obj(
     {
         "status": _STR,
@@ -246,8 +258,16 @@ REPLAY_SUMMARY = _obj(
         "frames_replayed": _NAT,
         "commands_compared": _NAT,
         "identical": _BOOL,
-        "max_abs_diff": _VEC6_OR_EMPTY,
+        "matches": _BOOL,
+        "tolerance": _NUM,
+        "velocity_scale": _NUM,
+        "max_diff": _NUM_OR_NULL,
+        "max_diff_relative": _NUM_OR_NULL,
+        "max_diff_frame": _INT_OR_NULL,
+        "max_diff_component": {"type": ["string", "null"]},
+        "max_abs_diff": {"type": "array", "items": _NUM_OR_NULL, "maxItems": 6},
         "first_differing_frame": _INT_OR_NULL,
+        "first_frame_beyond_tolerance": _INT_OR_NULL,
         "features_compared": _NAT,
         "features_identical": _BOOL,
         "first_features_differing_frame": _INT_OR_NULL,

@@ -44,6 +44,37 @@ log = logging.getLogger(__name__)
 LOOP_SWITCH_INTERVAL_S = 5e-4
 
 
+@dataclass(frozen=True)
+class Progress:
+    """What a progress hook (``ServoLoop(progress=...)``) is given after each frame, off the latency path.
+
+    Attributes
+    ----------
+    iterations, max_iterations:
+        Frames processed so far, and the scenario's limit.
+    frame, t:
+        The frame's index and time (s).
+    error_px:
+        Its largest feature error (NaN when nothing was measured).
+    dropped_frames, lost_frames:
+        So far: frames captured but not processed, frames processed with the target lost.
+    wall_s:
+        Seconds on the loop's clock since the run started.
+    """
+
+    iterations: int
+    max_iterations: int
+    frame: int
+    t: float
+    error_px: float
+    dropped_frames: int
+    lost_frames: int
+    wall_s: float
+
+
+ProgressHook = Callable[[Progress], None]
+
+
 class StopRequest:
     """Asks a running loop to stop before its next frame, with status ``"interrupted"``.
 
@@ -103,6 +134,8 @@ class RunState:
     stats: RunStats = field(default_factory=RunStats)
     # Per-frame timings as packed doubles (8 bytes a value, not a float object each: long runs stay small).
     latency_ms: array = field(default_factory=lambda: array("d"))
+    latency_world_ms: array = field(default_factory=lambda: array("d"))
+    latency_controller_ms: array = field(default_factory=lambda: array("d"))
     stages_ms: dict[str, array] = field(default_factory=lambda: {k: array("d") for k in STAGES})
 
 
@@ -127,7 +160,7 @@ class Driver:
         Close the source when the run ends.
     tap:
         Where the run's records go (:class:`~vsp.recorder.base.RecordingTap`; None: not recorded).
-    max_duration_s, stop_request:
+    max_duration_s, stop_request, progress:
         As :class:`~vsp.pipeline.loop.ServoLoop` takes them.
     """
 
@@ -145,9 +178,11 @@ class Driver:
         tap: RecordingTap | None = None,
         max_duration_s: float | None = None,
         stop_request: StopRequest | None = None,
+        progress: ProgressHook | None = None,
     ) -> None:
         self.scenario = scenario
         self.process = process
+        self.progress = progress
         self.source = source
         self.robot = robot
         self.target = target
@@ -169,14 +204,24 @@ class Driver:
             try:
                 self._loop(run)
             except BaseException as e:
-                run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
-                run.reason = f"{type(e).__name__}: {e}"
-                try:
-                    self._finish(run, failing=True)
-                except BaseException as e2:  # the original error matters more
-                    log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
-                raise
+                ending = self._ending(e)
+                if ending is None:
+                    run.status = "interrupted" if isinstance(e, KeyboardInterrupt) else "error"
+                    run.reason = f"{type(e).__name__}: {e}"
+                    try:
+                        self._finish(run, failing=True)
+                    except BaseException as e2:  # the original error matters more
+                        log.error("could not finish the run cleanly after %s: %s", run.reason, e2)
+                    raise
+                run.status, run.reason = ending
+                log.error("run ended: %s: %s", run.status, run.reason)
         return self._finish(run, failing=False)
+
+    def _ending(self, e: BaseException) -> tuple[str, str] | None:
+        """The status and reason of a run that ``e`` ends cleanly (a process of the run failing, see
+        :mod:`vsp.pipeline.processes`), or None: ``e`` is an error, re-raised (one process has none of the former)."""
+        return None
+
 
     def _rate_hz(self) -> float:
         return float(self.source.rate_hz)
@@ -239,8 +284,14 @@ class Driver:
             else:
                 stages["record"] = 0.0
             run.latency_ms.append(latency_ms)
+            # The two parts: the camera's own delay (capture -> available), then the controller's (-> command).
+            available = frame.available_wall if frame.available_wall is not None else t_got
+            run.latency_world_ms.append((available - capture) * 1e3)
+            run.latency_controller_ms.append((t_cmd - available) * 1e3)
             for k in STAGES:
                 run.stages_ms[k].append(stages[k])
+            if self.progress is not None:
+                self._report(run, frame, step, perf() - run.wall_start)
             if step.done:
                 run.status, run.reason = step.outcome, step.reason
                 return
@@ -255,6 +306,17 @@ class Driver:
                     )
                     return
         run.status, run.reason = "max_iterations", ""
+
+    def _report(self, run: RunState, frame: Frame, step: StepResult, wall_s: float) -> None:
+        """Hand the progress hook this frame's :class:`Progress`; a hook that raises is logged and dropped (a
+        status display must not end a run)."""
+        assert self.progress is not None
+        try:
+            self.progress(Progress(run.iterations, self.scenario.max_iterations, frame.index, frame.t,
+                                   float(step.error_px), run.dropped, run.lost, wall_s))
+        except Exception as e:
+            log.warning("progress hook failed, no more progress reports this run: %s", e)
+            self.progress = None
 
     def _finish(self, run: RunState, failing: bool) -> RunSummary:
         """Stop the robot, drain the writer, write the summary; raise what went wrong unless already failing."""
@@ -298,6 +360,7 @@ class Driver:
         captured = run.last_frame.index - run.first_index + 1 if run.last_frame is not None else 0
         latency = percentiles(run.latency_ms)
         latency.pop("mean")
+        latency_world, latency_controller = percentiles(run.latency_world_ms), percentiles(run.latency_controller_ms)
         path = self.tap.path if self.tap is not None else None
         return RunSummary(
             status=run.status,
@@ -306,6 +369,7 @@ class Driver:
             final_translation_error_m=t_err,
             final_rotation_error_deg=r_err,
             min_border_margin_px=stats.min_margin,
+            point_behind_camera=stats.behind_camera,
             camera_path_length_m=self.robot.path_length_m if isinstance(self.robot, TrackedRobot) else math.nan,
             max_target_distance_m=stats.max_dist,
             min_target_distance_m=stats.min_dist,
@@ -325,6 +389,8 @@ class Driver:
             dropped_frames=run.dropped,
             lost_frames=run.lost,
             latency_ms=latency,
+            latency_world_ms=latency_world,
+            latency_controller_ms=latency_controller,
             stages_ms={k: percentiles(v) for k, v in run.stages_ms.items()},
             recorder=writer_stats.to_json() if writer_stats is not None else None,
         )

@@ -3,6 +3,7 @@ the run metadata of a recording."""
 
 from __future__ import annotations
 
+import json
 import math
 import platform
 from dataclasses import asdict, dataclass, field
@@ -25,9 +26,16 @@ class RunSummary:
     Real-time fields: ``realtime`` (paced by the wall clock) and ``target_rate_hz``; ``achieved_rate_hz`` (processed
     frames per second between the first and the last command); ``frames`` processed and ``frames_captured`` by the
     source (``dropped_frames`` = captured but not processed: the loop was still busy when a newer one came);
-    ``latency_ms`` (frame capture to command: p50, p99, max); ``stages_ms`` (per stage: p50, p99, max, mean);
-    ``recorder`` (how the writer thread kept up, see :class:`~vsp.recorder.writer.WriterStats`). ``lost_frames``:
-    frames processed with the target lost (zero velocity sent, see ``occlusion.lost_timeout_s``).
+    ``latency_ms`` (frame capture to command: p50, p99, max) and its two parts, ``latency_world_ms`` (capture to
+    the frame being available to the controller: the camera's own delay, the rendering in simulation) and
+    ``latency_controller_ms`` (available to command), each p50, p99, max, mean; ``stages_ms`` (per stage: p50, p99,
+    max, mean); ``recorder`` (how the recorder kept up, see :class:`~vsp.recorder.writer.WriterStats`);
+    ``world`` (the world in its own process: frames published, frames it could not write because the recorder held
+    every ring slot, watchdog trips; None in one process). ``lost_frames``: frames processed with the target lost
+    (zero velocity sent, see ``occlusion.lost_timeout_s``).
+
+    ``min_border_margin_px`` is the smallest border margin over the frames where every target point was in front of
+    the camera (a point behind it has no pixel); ``point_behind_camera`` says whether some frame had one behind it.
     """
 
     status: str
@@ -55,11 +63,20 @@ class RunSummary:
     dropped_frames: int = 0
     lost_frames: int = 0
     latency_ms: dict[str, float | None] = field(default_factory=dict)
+    latency_world_ms: dict[str, float | None] = field(default_factory=dict)
+    latency_controller_ms: dict[str, float | None] = field(default_factory=dict)
     stages_ms: dict[str, dict[str, float | None]] = field(default_factory=dict)
     recorder: dict[str, Any] | None = None
+    world: dict[str, Any] | None = None
+    point_behind_camera: bool = False
 
-    def to_json(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data, JSON-ready (a non-finite number is None): what ``/vsp/summary`` holds."""
         return finite_or_none(asdict(self))
+
+    def to_json(self) -> str:
+        """The JSON text of :meth:`to_dict` (what ``vsp run --json`` prints)."""
+        return json.dumps(self.to_dict(), allow_nan=False)
 
 
 def nan_to_none(x: float) -> float | None:
@@ -79,10 +96,11 @@ def percentiles(values: Sequence[float]) -> dict[str, float | None]:
 @dataclass
 class RunStats:
     """What the summary says of the geometry of a run: the last pixel error, the range of the law's condition
-    number, and (from the ground truth, when the source knows it) the smallest border margin and the target's
-    distance range."""
+    number, and (from the ground truth, when the source knows it) the smallest border margin over the frames with
+    every point in front of the camera, whether a point was ever behind it, and the target's distance range."""
 
     min_margin: float = math.inf
+    behind_camera: bool = False
     max_dist: float = -math.inf
     min_dist: float = math.inf
     cond_min: float = math.inf
@@ -104,7 +122,7 @@ class RunStats:
             uv = intrinsics.to_pixels(xy)
             self.min_margin = min(self.min_margin, intrinsics.border_margin(uv))
         else:
-            self.min_margin = min(self.min_margin, -math.inf)
+            self.behind_camera = True
         dist = float(np.linalg.norm(cMo[:3, :3] @ target.centroid + cMo[:3, 3]))
         self.max_dist = max(self.max_dist, dist)
         self.min_dist = min(self.min_dist, dist)

@@ -20,6 +20,7 @@ from vsp.layout import payloads, topics
 from vsp.pipeline.step import StepResult
 from vsp.pipeline.summary import RunSummary
 from vsp.recorder import Recorder
+from vsp.recorder.frame_record import FrameRecord, FrameWriter, RunConstants
 from vsp.recorder.writer import BackgroundWriter, WriterStats
 from vsp.scenario import Scenario
 from vsp.source.base import IdleWindow
@@ -66,6 +67,8 @@ class RecordingTap:
         self.queue_bytes = queue_bytes
         self.writer: BackgroundWriter | None = None
         self._plan_recorded = False  # law "planned": its plan goes into the recording once
+        self._planned_key: object = None  # the plan whose image paths were last handed over
+        self._frame_writer: FrameWriter | None = None
 
     # -- the RecordingTap protocol (vsp.recorder.base) ---------------------------------------------------------------
     @property
@@ -130,9 +133,53 @@ class RecordingTap:
 
     def write_summary(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
         """The summary message and the ``recorder`` metadata record (after the writer thread has finished)."""
-        self.recorder.write_json(topics.SUMMARY, t_ns, summary.to_json())
+        self.recorder.write_json(topics.SUMMARY, t_ns, summary.to_dict())
         if writer_stats is not None:
             self.recorder.metadata("recorder", {k: json.dumps(v) for k, v in writer_stats.to_json().items()})
+
+    def constants(self) -> RunConstants:
+        """What every frame's messages share (encoded once per run)."""
+        occlusion = self.scenario.occlusion
+        empty = not (occlusion.occluders or occlusion.blank)
+        return RunConstants(
+            camera=self.calibration, intrinsics=self.goal.intrinsics, target=self.goal.target,
+            uv_star=self.goal.uv_star, law=self.law.name, occlusion=None if empty else occlusion,
+        )
+
+    def frame_record(
+        self,
+        t_ns: int,
+        step: StepResult,
+        wMc: np.ndarray | None,
+        dropped_before: int,
+        dropped_total: int,
+        latency_ms: float,
+        stages: dict[str, float],
+        queue_frames: int,
+    ) -> FrameRecord:
+        """The frame as the recorder needs it (:class:`~vsp.recorder.frame_record.FrameRecord`)."""
+        frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
+        law = self.law
+        planned, changed, plan_msg = None, False, None
+        if isinstance(law, PlanningLaw):
+            # The planned paths change only when the law (re)plans: handed over then, not every frame.
+            plan_key = getattr(law, "plan", None)
+            if plan_key is not self._planned_key or plan_key is None:
+                self._planned_key = plan_key
+                planned, changed = law.planned_image_paths(), True
+            plan_msg = law.plan_record() if not self._plan_recorded else None
+            self._plan_recorded = self._plan_recorded or plan_msg is not None
+        return FrameRecord(
+            t_ns=t_ns, frame=frame.index, t=frame.t, wMc=wMc, cMo_true=frame.cMo_true, indices=obs.indices,
+            uv=obs.uv, tag_ids=[int(i) for i in detections.ids], tracker_path=detections.path, error=cmd.error,
+            velocity=step.velocity, status=cmd.status, condition_number=cmd.condition_number, error_px=step.error_px,
+            outcome=step.outcome, plan=plan_msg, tracking=cmd.extras.get("tracking"), planned=planned,
+            planned_changed=changed,
+            timing={
+                "stages_ms": stages, "latency_ms": latency_ms, "dropped_before": dropped_before,
+                "dropped_total": dropped_total, "queue_frames": queue_frames,
+            },
+        )
 
     def submit_frame(
         self,
@@ -147,75 +194,20 @@ class RecordingTap:
     ) -> float:
         """Hand the frame's messages to the writer thread; returns the milliseconds that took (the record stage)."""
         t0 = time.perf_counter()
-        rec = self.recorder
-        frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
-        cam, goal, law_name = self.calibration, self.goal, self.law.name
-        velocity, error_px, outcome = step.velocity, step.error_px, step.outcome
-        planned, plan_msg = None, None
-        if isinstance(self.law, PlanningLaw):
-            planned = self.law.planned_image_paths()
-            plan_msg = self.law.plan_record() if not self._plan_recorded else None
-            self._plan_recorded = self._plan_recorded or plan_msg is not None
-        tracking = cmd.extras.get("tracking")
-        queue_frames = writer.queued_frames()
+        if self._frame_writer is None:
+            self._frame_writer = FrameWriter(self.recorder, self.constants())
+        frame_writer = self._frame_writer
+        record = self.frame_record(
+            t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, writer.queued_frames()
+        )
+        image, obs = step.frame.image, step.observation
 
         def write_frame() -> Iterator[None]:
             # A generator: the writer may pause at each yield while the loop is busy (see BackgroundWriter).
-            if frame.image is not None:
-                rec.image(t_ns, frame.image)
-                yield
-            rec.calibration(t_ns, cam)
-            rec.annotations(t_ns, obs.uv, goal.uv_star, planned)
-            yield
-            if wMc is not None:
-                rec.transform(topics.TF_CAMERA, t_ns, topics.FRAME_WORLD, topics.FRAME_CAMERA, wMc)
-            if frame.cMo_true is not None:
-                rec.transform(topics.TF_TARGET, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET, frame.cMo_true)
-            if len(obs.indices) >= 4:
-                try:
-                    cMo_est = obs.pose()
-                except Exception as e:  # a degenerate view: no estimate this frame
-                    log.debug("frame %d: no pose estimate (%s)", frame.index, e)
-                else:
-                    rec.transform(
-                        topics.TF_TARGET_ESTIMATED, t_ns, topics.FRAME_CAMERA, topics.FRAME_TARGET_ESTIMATED, cMo_est
-                    )
-            yield
-            rec.write_json(
-                topics.FEATURES,
-                t_ns,
-                payloads.features_payload(
-                    frame.index, frame.t, obs.indices, detections.ids, obs.uv, goal.uv_star, detections.path
-                ),
-            )
-            yield
-            rec.write_json(topics.ERROR, t_ns, payloads.error_payload(frame.index, frame.t, cmd.error, error_px))
-            if plan_msg is not None:
-                rec.write_json(topics.PLAN, t_ns, plan_msg)
-            if tracking is not None:
-                rec.write_json(topics.TRACKING, t_ns, payloads.tracking_payload(frame.index, frame.t, tracking))
-            rec.write_json(
-                topics.COMMAND,
-                t_ns,
-                payloads.command_payload(
-                    frame.index, frame.t, velocity, cmd.status, cmd.condition_number, law_name, outcome
-                ),
-            )
+            return frame_writer.messages(record, image, obs)
 
-        nbytes = frame.image.nbytes if frame.image is not None else 0
-        writer.submit(write_frame, nbytes=nbytes, frame=True)
+        writer.submit(write_frame, nbytes=image.nbytes if image is not None else 0, frame=True)
         record_ms = (time.perf_counter() - t0) * 1e3
-        stages_ms = {**stages, "record": record_ms}
-
-        def write_timing() -> None:
-            rec.write_json(
-                topics.TIMING,
-                t_ns,
-                payloads.timing_payload(
-                    frame.index, frame.t, stages_ms, latency_ms, dropped_before, dropped_total, queue_frames,
-                    writer.last_lag_ms, writer.last_job_ms,
-                ),
-            )
-
-        writer.submit(write_timing)
+        record.timing["stages_ms"] = {**stages, "record": record_ms}
+        writer.submit(lambda: frame_writer.timing(record, writer.last_lag_ms, writer.last_job_ms))
         return record_ms

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import IO, Any, Callable, Protocol
 
 import numpy as np
+from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 from google.protobuf.message import Message
 from mcap.records import Channel, Schema
 from mcap.records import Message as McapMessage
@@ -117,7 +118,9 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self.closed = False
         self._calibration_cache: tuple[CameraIntrinsics, bytes] | None = None
-        #: Called with every message written, after it is in the file (a live view's tap, vsp.recorder.sink).
+        self._annotation_cache: dict[str, tuple[bytes, list[bytes]]] = {}
+        #: Called with every message written, after it is in the file (a live view's tap, vsp.recorder.sink; in the
+        #: recorder process of a real-time run, see docs/realtime.md).
         #: A sink that raises is removed (logged): a viewer never stops a recording.
         self.sinks: list[Sink] = []
 
@@ -175,7 +178,7 @@ class Recorder:
 
     @staticmethod
     def schema_of(topic: str) -> tuple[str, str]:
-        """(schema name, message encoding) of a topic, e.g. ``("vsp.Command", "json")``."""
+        """(schema name, message encoding) of a topic vsp writes, e.g. ``("vsp.Command", "json")``."""
         if topic in _JSON_TOPICS:
             return _JSON_TOPICS[topic], "json"
         return _PROTO_TOPICS[topic].DESCRIPTOR.full_name, "protobuf"
@@ -183,6 +186,10 @@ class Recorder:
     def write_json(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
         """A vsp JSON message (validated by ``vsp check`` against its schema)."""
         self._write(topic, t_ns, json.dumps(message, allow_nan=False, separators=(",", ":")).encode())
+
+    def write_json_text(self, topic: str, t_ns: int, text: str) -> None:
+        """A vsp JSON message already serialized as :meth:`write_json` would (``payloads.compact_json``)."""
+        self._write(topic, t_ns, text.encode())
 
     def write_proto(self, topic: str, t_ns: int, message: Message) -> None:
         self._write(topic, t_ns, message.SerializeToString())
@@ -240,8 +247,25 @@ class Recorder:
         desired: np.ndarray | None,
         planned: list[np.ndarray] | None = None,
     ) -> None:
-        """Detected corners (green points), desired features (red points) and planned paths (blue lines)."""
-        self.write_proto(topics.ANNOTATIONS, t_ns, foxglove.annotations_message(t_ns, measured, desired, planned))
+        """Detected corners (green points), desired features (red points) and planned paths (blue lines): the bytes
+        of :func:`vsp.layout.foxglove.annotations_message`, with the desired points and the planned paths (the same
+        every frame) serialized once and reused."""
+        bodies = []
+        if measured is not None and len(measured):
+            bodies.append(foxglove.points_body(measured, PointsAnnotation.POINTS, foxglove.MEASURED_STYLE))
+        if desired is not None and len(desired):
+            bodies += self._cached_bodies("desired", [desired], PointsAnnotation.POINTS, foxglove.DESIRED_STYLE)
+        if planned:
+            bodies += self._cached_bodies("planned", planned, PointsAnnotation.LINE_STRIP, foxglove.PLANNED_STYLE)
+        self._write(topics.ANNOTATIONS, t_ns, foxglove.annotations_bytes(t_ns, bodies))
+
+    def _cached_bodies(self, kind: str, arrays: list[np.ndarray], shape: int, style: foxglove.Style) -> list[bytes]:
+        key = b"|".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in arrays)
+        cached = self._annotation_cache.get(kind)
+        if cached is None or cached[0] != key:
+            cached = (key, [foxglove.points_body(a, shape, style) for a in arrays])
+            self._annotation_cache[kind] = cached
+        return cached[1]
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         """An MCAP metadata record (string keys and values)."""
