@@ -154,7 +154,7 @@ class BatchObservation:
         reason each failed ('' where it did not; the pose is then nan).
 
         A planar target (every model point at z = 0, vsp's tag boards) gets :func:`vsp.features.planar_pose.
-        planar_poses`, all runs in a few array calls; any other runs :meth:`Observation.pose` (vpPose) run by run.
+        planar_poses`, all runs in one native call; any other runs :meth:`Observation.pose` (vpPose) run by run.
         """
         if "cMo" not in self._cache:
             points = self.points_o
