@@ -4,7 +4,7 @@
     python3 recordings/regenerate.py            # every example
     python3 recordings/regenerate.py ibvs       # one of them
 
-Each example NAME is ``vsp run recordings/NAME.toml --out recordings/NAME.mcap``. The reference values the tests
+Each example NAME is ``vsp run recordings/NAME.toml --out recordings/NAME.mcap --force``. The reference values the tests
 compare the extraction with (``recordings/reference.json``) are read here with the plain ``mcap`` library and
 ``json``, independently of :mod:`vsp.analysis`, so that a reader bug cannot hide in its own reference.
 """
@@ -84,7 +84,7 @@ def regenerate(name: str) -> dict[str, Any]:
     scenario = HERE / f"{name}.toml"
     out = HERE / f"{name}.mcap"
     with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):  # the run's JSON summary
-        code = main(["run", str(scenario), "--out", str(out), "--json"])
+        code = main(["run", str(scenario), "--out", str(out), "--json", "--force"])  # it regenerates its own files
     if code not in (0, 1):
         raise SystemExit(f"vsp run {scenario} failed (exit {code})")
     return reference_values(out)

@@ -68,7 +68,7 @@ def test_a_point_behind_the_camera_is_reported_apart_and_the_margin_stays_that_o
     assert summary.status == "target_lost"
     assert summary.point_behind_camera is True
     assert math.isfinite(summary.min_border_margin_px) and summary.min_border_margin_px < 0.0
-    payload = json.loads(json.dumps(summary.to_json()))
+    payload = json.loads(summary.to_json())
     assert payload["min_border_margin_px"] == summary.min_border_margin_px
     import jsonschema
 
