@@ -185,8 +185,12 @@ def test_corrupted_chunk_loses_only_its_frames_and_reading_goes_on_after_it(tmp_
 
 
 def test_a_single_flipped_bit_loses_one_chunk_not_the_rest_of_the_file(tmp_path):
+    with open(IBVS, "rb") as f:
+        summary = make_reader(f).get_summary()
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    c = chunks[len(chunks) // 2]  # a chunk in the middle of the file: one bit of its compressed records flipped
     data = bytearray(IBVS.read_bytes())
-    data[len(data) // 2] ^= 0x01
+    data[c.chunk_start_offset + c.chunk_length // 2] ^= 0x01
     bad = tmp_path / "bit.mcap"
     bad.write_bytes(bytes(data))
     rec = load_recording(bad)
