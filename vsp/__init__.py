@@ -66,22 +66,5 @@ def __getattr__(name: str) -> Any:
     return value
 
 
-__all__ = [
-    "load_scenario",
-    "run",
-    "load_recording",
-    "replay",
-    "Scenario",
-    "ScenarioError",
-    "RunSummary",
-    "StopRequest",
-    "AprilTagDetector",
-    "apriltag_families",
-    "decompose_homography",
-    "estimate_homography",
-    "estimate_pose",
-    "estimate_pose_hypotheses",
-    "refine_tag_corners",
-    "visp_version",
-    "__version__",
-]
+#: Built from the two tables above, so that each public name is written once.
+__all__ = [*_API, "replay", *sorted(_NATIVE), "__version__"]
