@@ -293,7 +293,7 @@ def test_a_failing_run_is_named_and_the_finished_runs_are_kept(tmp_path: Path, m
         law = make_law(scenario, goal)
         if scenario.errors.seed == SweepRunner(sweep).run_seed(6):
             law.compute = lambda obs, t: 1 / 0  # type: ignore[method-assign]
-            law.compute_batch = lambda obs, t: 1 / 0  # the batched form of the same law
+            law.compute_batch = lambda obs, t, state: 1 / 0  # the batched form of the same law
         return law
 
     monkeypatch.setattr(runner_module, "make_law", flaky)

@@ -3,6 +3,8 @@
 Specifications:
 - every law of the shipped ``comparison`` sweep, with and without calibration errors: batched == alone (same
   outcome class, same iteration count, final errors within 1e-9 px; a run moved across a threshold is listed);
+- so is every law of the registry with the per-run state it keeps (the homography's plane normal for every law that
+  takes the homography, the planned law's plans, Broyden's estimated matrix), with noise and calibration errors;
 - a run's result does not depend on its batch: batch sizes 1, 3 and 256 give the same rows;
 - a batched law's ``compute_batch`` rows equal its live ``compute`` on each run, noise and all;
 - the planar pose of N runs equals the truth on exact points and vpPose's estimate on noisy ones (to its precision).
@@ -54,6 +56,78 @@ def test_batched_comparison_runs_equal_the_same_runs_alone_for_every_law_and_err
     assert worst <= FLOAT_TOLERANCE
     assert {r["law"] for r in batched} == {law.label for law in sweep.laws}
     assert {r["outcome"] for r in batched} >= {"converged", "target_lost"}  # runs that end in different classes
+
+
+EVERY_LAW_AND_STATE = """
+name = "every-law-and-state"
+scenario = "default"
+seed = 3
+[overrides]
+gain = 3.0
+max_iterations = 90
+tolerance_px = 0.5
+[poses]
+count = 16
+distance_m = [0.4, 0.8]
+rotation_deg = [0.0, 90.0]
+axis_tilt_deg = [0.0, 40.0]
+lateral_m = [0.0, 0.03]
+[[laws]]
+label = "ibvs-homography"
+law = "ibvs"
+depth = "homography"
+[[laws]]
+label = "ibvs-lines-homography"
+law = "ibvs-lines"
+depth = "homography"
+[[laws]]
+label = "pbvs-homography"
+law = "pbvs"
+depth = "homography"
+[[laws]]
+label = "hybrid-homography-border"
+law = "hybrid"
+depth = "homography"
+reference_point = "nearest_border"
+[[laws]]
+label = "hybrid-t-homography"
+law = "hybrid-t"
+depth = "homography"
+[[laws]]
+label = "planned-planar-forward"
+law = "planned"
+planning = { target = "planar", duration_s = 1.0, feed_forward = "forward", final_gain = 2.0 }
+[[laws]]
+label = "planned-known"
+law = "planned"
+planning = { duration_s = 1.0, final_gain = 2.0 }
+[[laws]]
+label = "broyden"
+law = "ibvs-broyden"
+broyden = { alpha = 0.5 }
+[[errors]]
+label = "calibration-noise"
+intrinsics_factor = [1.1, 1.1, 1.05, 0.95]
+depth_factor = 1.2
+pixel_noise_std = 0.3
+"""
+
+
+def test_every_law_with_per_run_state_gives_the_same_runs_batched_and_alone() -> None:
+    sweep = loads_sweep(EVERY_LAW_AND_STATE)
+    runner = SweepRunner(sweep)
+    indices = list(range(sweep.n_runs))  # 16 starts x 9 laws = 144 runs
+    # 16 runs of a law step together: the first to end are kept (frozen) until an eighth of the batch has ended,
+    # so the others are stepped on a selection of the law's state, written back
+    batched = runner.run_many(indices)
+    alone = [runner.run(i) for i in indices]
+    moved, worst = _differences(batched, alone)
+    assert moved == [], f"runs moved across a threshold by batched arithmetic: {moved}"
+    assert worst <= FLOAT_TOLERANCE
+    assert {r["law"] for r in batched} == {law.label for law in sweep.laws}
+    # the states were used: the runs servoed (a run that never moved would agree trivially)
+    assert all(r["camera_path_length_m"] > 0.0 for r in batched)
+    assert sum(r["outcome"] == "converged" for r in batched) >= 0.8 * len(batched)
 
 
 def test_a_runs_result_does_not_depend_on_its_batch() -> None:
@@ -129,6 +203,33 @@ def test_compute_batch_rows_equal_the_live_compute_of_each_run(
         assert batch.reason[5] == "depth <= 0"
 
 
+@pytest.mark.parametrize("law_name", ["hybrid", "hybrid-t"])
+@pytest.mark.parametrize("reference_point", ["centroid", "nearest_border", 1])
+@pytest.mark.parametrize("depth", ["pose", "true"])
+def test_2_1_2_d_compute_batch_rows_equal_the_live_compute_of_each_run(
+    default_scenario: Scenario, law_name: str, reference_point: str | int, depth: str
+) -> None:
+    scenario = default_scenario.replace(features="ideal", law=law_name, depth=depth, reference_point=reference_point)
+    goal = teach_goal(scenario)
+    law = make_law(scenario, goal)
+    rng = np.random.default_rng(13)
+    points = goal.target.points
+    poses = np.repeat(scenario.pose.initial.cMo[None], 6, axis=0)
+    poses[:, :3, 3] += rng.normal(0.0, 0.03, (6, 3))
+    xy, _ = project_points(poses, points)
+    uv = scenario.camera.intrinsics.to_pixels(xy) + rng.normal(0.0, 0.3, xy.shape)
+    uv[5] = uv[5, 0]  # every corner at one pixel: no pose estimate for run 5
+    indices = np.arange(len(points), dtype=np.int64)
+    batch = law.compute_batch(BatchObservation(indices, uv, goal.intrinsics, goal.target, cMo_true=poses), 0.0)
+    for j in range(len(poses)):
+        one = law.compute(Observation(indices, uv[j], goal.intrinsics, goal.target, cMo_true=poses[j]), 0.0)
+        assert np.array_equal(one.velocity, batch.velocity[j]) and one.status == batch.status[j]
+        assert np.array_equal(one.error, batch.error[j])
+    assert all(batch.ok[:5]) and all(np.any(batch.velocity[:5] != 0.0, axis=1))
+    if depth == "pose":
+        assert batch.status[5] == "singular" and "pose" in batch.reason[5] and np.all(batch.velocity[5] == 0.0)
+
+
 def test_lines_batch_stops_only_the_run_whose_edge_collapses_to_a_point(default_scenario: Scenario) -> None:
     scenario = default_scenario.replace(features="ideal", law="ibvs-lines", depth="true")
     goal = teach_goal(scenario)
@@ -150,7 +251,7 @@ def test_pbvs_compute_batch_rows_equal_the_live_compute_of_each_run(default_scen
     scenario = default_scenario.replace(features="ideal", law="pbvs", depth=depth)
     goal = teach_goal(scenario)
     law = make_law(scenario, goal)
-    assert isinstance(law, BatchedLaw) and law.batchable
+    assert isinstance(law, BatchedLaw)
     rng = np.random.default_rng(8)
     points = goal.target.points
     poses = np.repeat(scenario.pose.initial.cMo[None], 6, axis=0)

@@ -175,16 +175,18 @@ def _law_task(law: Hybrid | PBVS) -> tuple[Callable[[np.ndarray], np.ndarray], C
         if isinstance(law, PBVS):
             cdRc, cdtc, _ = law.relative_pose(BatchObservation.of(obs))
             return law.features(cdRc, cdtc)[0]
-        pp = law.partial_pose(obs)
-        return law.task_error(law.reference(obs, pp), pp)
+        batch = BatchObservation.of(obs)
+        pp = law.partial_poses(batch)
+        return law.task_error(law.references(batch, pp), pp)[0]
 
     def matrix(cMo: np.ndarray) -> np.ndarray:
         obs = _observation(cMo)
         if isinstance(law, PBVS):
             return law.interaction_matrix(law.relative_pose(BatchObservation.of(obs))[0])[0]
-        pp = law.partial_pose(obs)
-        ref = law.reference(obs, pp)
-        return law.interaction_matrix(ref, pp, ref.rho * pp.d_star)
+        batch = BatchObservation.of(obs)
+        pp = law.partial_poses(batch)
+        ref = law.references(batch, pp)
+        return law.interaction_matrix(ref, pp, ref.rho * pp.d_star)[0]
 
     return error, matrix
 

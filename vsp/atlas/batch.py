@@ -8,10 +8,12 @@ every iteration, in the loop's order) and move the camera by ``cMo <- exp(v dt)^
 (N, n, 3) points, (N, n, 2) pixels, (N, 4, 4) poses. A run that ends is retired at once and its slot refilled from
 the queue, so the batch stays full until the queue is empty.
 
-Laws with a batched form (:class:`vsp.control.task.BatchedLaw` whose ``batchable`` holds: IBVS on points with the
-true, pose or desired depth) get the whole batch in one ``compute_batch`` call (:mod:`vsp.control.task` inverts the
-(N, 2n, 6) stack); every other law is called run by run, each run with its own law object (its own plan, its own
-homography normal), through its live ``compute``. Either way a run's result depends only on its own inputs: its
+Every law of the registry is a :class:`vsp.control.task.BatchedLaw`: the whole batch goes to one ``compute_batch``
+call (:mod:`vsp.control.task` inverts the (N, k, 6) stack). What a law keeps of a run between steps (the plane normal
+its homography observed, its plan, its estimated matrix) is that run's rows of the law's
+:class:`vsp.run_states.RunStates`, kept here next to the engine's own per-run arrays: appended when runs join,
+selected for the runs stepped, dropped when they leave. Work a law does run by run (a homography and its
+decomposition, a plan) is a loop inside its batched step. A run's result depends only on its own inputs: its
 scenario, its start and its noise generator (seeded per run); the batch it shares is arithmetic on separate rows.
 :func:`run_batch` with one run is the per-run engine (``vsp.atlas.runner.run_ideal``).
 """
@@ -27,10 +29,11 @@ from numpy.typing import NDArray
 
 from vsp.atlas.outcome import CONVERGED, DIVERGED, LOCAL_MINIMUM, MAX_ITERATIONS, SINGULAR, TARGET_LOST
 from vsp.control.base import ControlLaw, Goal
-from vsp.control.task import BatchCommand, BatchedLaw, empty_command
-from vsp.features.observation import BatchObservation, Observation
+from vsp.control.task import BatchedLaw
+from vsp.features.observation import BatchObservation
 from vsp.geometry import move_target, pose_errors
 from vsp.robot.actuation import actuation_matrix
+from vsp.run_states import RunStates
 from vsp.scenario import Scenario
 
 Array = NDArray[np.float64]
@@ -80,7 +83,7 @@ class _State:
         self.slow = np.zeros((0, patience))
         self.slow_count = np.zeros(0, dtype=np.int64)
         self.rngs: list[np.random.Generator] = []
-        self.laws: list[ControlLaw] = []
+        self.law_state: RunStates | None = None  # the law's per-run state (None: it keeps none)
         # A run that ends is frozen (inactive) with its end until the next compaction drops it.
         self.active = np.zeros(0, dtype=bool)
         self.end_outcome = np.zeros(0, dtype=object)
@@ -91,7 +94,7 @@ class _State:
         return len(self.slot)
 
     def extend(self, slots: list[int], cMo: list[Array], rngs: list[np.random.Generator],
-               laws: list[ControlLaw]) -> None:
+               law_state: RunStates | None) -> None:
         """Append new runs (one array copy per state field for all of them)."""
         m = len(slots)
         self.slot.extend(slots)
@@ -102,7 +105,8 @@ class _State:
         self.slow = np.concatenate([self.slow, np.zeros((m, self.slow.shape[1]))])
         self.slow_count = np.concatenate([self.slow_count, np.zeros(m, dtype=np.int64)])
         self.rngs.extend(rngs)
-        self.laws.extend(laws)
+        if law_state is not None:
+            self.law_state = law_state if self.law_state is None else self.law_state.appended(law_state)
         self.active = np.concatenate([self.active, np.ones(m, dtype=bool)])
         self.end_outcome = np.concatenate([self.end_outcome, np.full(m, "", dtype=object)])
         self.end_reason = np.concatenate([self.end_reason, np.full(m, "", dtype=object)])
@@ -111,8 +115,8 @@ class _State:
     def keep(self, keep: NDArray[np.bool_]) -> None:
         self.slot = [s for s, k in zip(self.slot, keep, strict=True) if k]
         self.rngs = [r for r, k in zip(self.rngs, keep, strict=True) if k]
-        if self.laws:
-            self.laws = [law for law, k in zip(self.laws, keep, strict=True) if k]
+        if self.law_state is not None:
+            self.law_state = self.law_state.select(keep)
         self.k, self.cMo = self.k[keep], self.cMo[keep]
         self.slow, self.slow_count = self.slow[keep], self.slow_count[keep]
         self.active, self.end_iterations = self.active[keep], self.end_iterations[keep]
@@ -171,9 +175,9 @@ def run_batch(
     patience = int(local_minimum_patience)
     # errors in the robot Jacobian (errors.robot_*): the screw the robot executes, shared by the batch's runs
     actuation = actuation_matrix(s0.errors.robot_rotation_deg, s0.errors.robot_scale)
-    law0 = make_law(s0, goal)
-    batch_law = law0 if isinstance(law0, BatchedLaw) and law0.batchable else None
-    batched = batch_law is not None
+    law = make_law(s0, goal)  # the runs differ in their start and noise seed only: one law steps them all
+    if not isinstance(law, BatchedLaw):
+        raise TypeError(f"law {s0.law!r} has no batched form (vsp.control.task.BatchedLaw)")
 
     results: list[RunOutcome | None] = [None] * len(scenarios)
     state = _State(patience)
@@ -186,9 +190,8 @@ def run_batch(
         if not len(take):
             return
         queue = take.stop
-        laws = [] if batched else [law0 if i == 0 else make_law(scenarios[i], goal) for i in take]
         state.extend(list(take), [starts[i] for i in take],
-                     [np.random.default_rng(scenarios[i].errors.seed) for i in take], laws)
+                     [np.random.default_rng(scenarios[i].errors.seed) for i in take], law.initial_state(len(take)))
 
     def retire() -> None:
         """Write the results of the runs that ended, drop them from the batch and refill it."""
@@ -242,13 +245,15 @@ def run_batch(
                 if noise_std > 0.0:
                     for r, j in enumerate(go):
                         uv_go[r] = uv_go[r] + state.rngs[j].normal(0.0, noise_std, uv_go[r].shape)
-                if batched:
-                    obs = BatchObservation(indices, uv_go, ctrl, target, cMo_true=state.cMo[go])
-                    assert batch_law is not None
-                    cmd = batch_law.compute_batch(obs, (state.k[go] * dt).astype(float))
+                obs = BatchObservation(indices, uv_go, ctrl, target, cMo_true=state.cMo[go])
+                t_go = (state.k[go] * dt).astype(float)
+                law_state = state.law_state
+                if law_state is None or len(go) == n:
+                    cmd = law.compute_batch(obs, t_go, law_state)
                 else:
-                    t_run = (state.k * dt).astype(float)
-                    cmd = _per_run(state.laws, go, uv_go, indices, ctrl, target, state.cMo, t_run, scenario_gain)
+                    stepped = law_state.select(go)
+                    cmd = law.compute_batch(obs, t_go, stepped)
+                    law_state.assign(go, stepped)
                 d = uv_go - uv_star
                 error_px = _over_rows(np.maximum, np.abs(d))
                 state.error_px[go] = error_px
@@ -323,23 +328,3 @@ def _over_rows(ufunc: np.ufunc, a: Array) -> Array:
 def _over_points(ufunc: np.ufunc, uv: Array) -> Array:
     """``ufunc.reduce`` of (N, m, 2) pixels over their m points: (N, 2) (see :func:`_over_rows`)."""
     return ufunc.reduce(np.ascontiguousarray(uv.transpose(1, 0, 2)))
-
-
-def _per_run(
-    laws: list[ControlLaw], go: NDArray[np.intp], uv: Array, indices: NDArray[np.int64], ctrl: object, target: object,
-    cMo: Array, t: Array, scenario_gain: float,
-) -> BatchCommand:
-    """The commands of laws without a batched form: each run's own law object, called through its live ``compute``."""
-    cmd = empty_command(len(go), 2 * len(indices))
-    for r, j in enumerate(go):
-        obs = Observation(indices, uv[r], ctrl, target, cMo_true=cMo[j].copy())  # type: ignore[arg-type]
-        c = laws[j].compute(obs, float(t[j]))
-        ok = c.status == "ok"
-        cmd.velocity[r] = c.velocity
-        cmd.condition_number[r] = c.condition_number
-        cmd.ok[r] = ok
-        cmd.status[r] = c.status
-        cmd.gain[r] = float(c.extras.get("gain", scenario_gain)) if ok else scenario_gain
-        if not ok:
-            cmd.reason[r] = str(c.extras.get("reason", c.status))
-    return cmd

@@ -12,8 +12,9 @@ from numpy.typing import NDArray
 
 from vsp.camera import CameraIntrinsics
 from vsp.control.gain import Gain
-from vsp.control.task import BatchCommand, pinv_batch, solve_task
-from vsp.features.observation import Observation
+from vsp.control.task import BatchCommand, BatchedLaw, pinv_batch, solve_task
+from vsp.features.observation import BatchObservation, Observation
+from vsp.run_states import RunStates
 from vsp.target import TargetModel
 
 Array = NDArray[np.float64]
@@ -134,6 +135,29 @@ class ControlLaw(Protocol):
     def reset(self) -> None:
         """Forget state kept between frames (nothing by default)."""
         return None
+
+
+class BatchedControlLaw(ControlLaw, BatchedLaw):
+    """A law written over the batch dimension (:meth:`compute_batch`); its live :meth:`compute` is the N = 1 case,
+    with the state of its one run (:meth:`initial_state`) kept between frames and forgotten by :meth:`reset`."""
+
+    _live_state: RunStates | None = None
+    _live_started: bool = False
+
+    def reset(self) -> None:
+        self._live_started = False
+        self._live_state = None
+
+    @property
+    def live_state(self) -> RunStates | None:
+        """The state of the live loop's run (None before its first frame, or for a law that keeps none)."""
+        return self._live_state
+
+    def compute(self, obs: Observation, t: float) -> Command:
+        """The command of one frame: :meth:`compute_batch` for a batch of one run."""
+        if not self._live_started:
+            self._live_state, self._live_started = self.initial_state(1), True
+        return single_command(self.compute_batch(BatchObservation.of(obs), t, self._live_state))
 
 
 @runtime_checkable

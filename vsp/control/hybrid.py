@@ -17,6 +17,10 @@ v = -lambda L^-1 e (seed 000, eq. (11)-(12)); L^-1 is upper triangular and never
 
 The partial pose's source is the scenario's ``depth`` key: ``"homography"`` (unknown planar target, the seeds' case),
 ``"pose"`` (known target) or ``"true"`` (simulation).
+
+The law is written over a leading batch dimension (:meth:`Hybrid.compute_batch`: (N, 6) errors, (N, 6, 6) matrices,
+:func:`vsp.control.task.solve_task`); the live ``compute`` is its N = 1 case. The homography source keeps each run's
+observed plane normal (:class:`vsp.features.partial_pose.ObservedNormals`).
 """
 
 from __future__ import annotations
@@ -25,16 +29,18 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, servo_command
-from vsp.control.pbvs import check_partial_pose_source, metric_scale
-from vsp.features.extended_point import extended_point_interaction_matrix
-from vsp.features.observation import Observation
-from vsp.features.partial_pose import DegenerateGeometry, PartialPose, PartialPoseEstimator
-from vsp.features.reference_point import ReferencePoint, check_reference_point, select_reference_point
+from vsp.control.base import BatchedControlLaw, Goal, ServoSettings
+from vsp.control.pbvs import check_partial_pose_source, metric_scales
+from vsp.control.task import BatchCommand, solve_task
+from vsp.features.extended_point import rotation_block, translation_block
+from vsp.features.observation import BatchObservation
+from vsp.features.partial_pose import PartialPoseEstimator, PartialPoses
+from vsp.features.reference_point import ReferencePoints, check_reference_point, select_reference_points
 from vsp.features.thetau import thetau_interaction_matrix
+from vsp.run_states import RunStates
 
 
-class Hybrid(ControlLaw):
+class Hybrid(BatchedControlLaw):
     """2 1/2 D: v = -lambda L^-1 (x - x*, y - y*, log(Z/Z*), theta u).
 
     Parameters
@@ -62,41 +68,58 @@ class Hybrid(ControlLaw):
         self.reference_point = reference_point
         self._xy_star = goal.xy_star
         self._partial_pose = PartialPoseEstimator(depth, goal.uv_star, goal.cdMo, goal.cdMo_true)
+        st = settings
+        self._task = (st.gain, st.max_condition_number, st.max_linear_velocity, st.max_angular_velocity)
 
-    def reset(self) -> None:
-        self._partial_pose.reset()
+    def initial_state(self, n: int) -> RunStates | None:
+        return self._partial_pose.initial_state(n)
 
-    def partial_pose(self, obs: Observation) -> PartialPose:
-        """This frame's partial pose from the law's source (raises DegenerateGeometry when there is none)."""
-        return self._partial_pose.estimate(obs)
+    def partial_poses(self, obs: BatchObservation, state: RunStates | None = None) -> PartialPoses:
+        """This frame's partial poses from the law's source (``failed`` says which runs have none)."""
+        return self._partial_pose.estimate_batch(obs, state)
 
-    def reference(self, obs: Observation, pp: PartialPose) -> ReferencePoint:
-        return select_reference_point(self.reference_point, obs, self._xy_star, pp)
+    def references(self, obs: BatchObservation, pp: PartialPoses) -> ReferencePoints:
+        return select_reference_points(self.reference_point, obs, self._xy_star, pp)
 
-    def task_error(self, ref: ReferencePoint, pp: PartialPose) -> np.ndarray:
-        """e = (x - x*, y - y*, log(Z/Z*), theta u)."""
-        return np.concatenate([ref.xy - ref.xy_star, [np.log(ref.depth_ratio)], pp.thetau])
+    def task_error(self, ref: ReferencePoints, pp: PartialPoses) -> np.ndarray:
+        """(N, 6) e = (x - x*, y - y*, log(Z/Z*), theta u)."""
+        return np.concatenate([ref.xy - ref.xy_star, np.log(ref.depth_ratio)[:, None], pp.thetau], axis=1)
 
     @staticmethod
-    def interaction_matrix(ref: ReferencePoint, pp: PartialPose, Z: float) -> np.ndarray:
-        """L = [[L_v / Z, L_vw], [0, L_w]] (6, 6)."""
-        top = extended_point_interaction_matrix(float(ref.xy[0]), float(ref.xy[1]), Z)
-        bottom = np.hstack([np.zeros((3, 3)), thetau_interaction_matrix(pp.thetau)])
-        return np.vstack([top, bottom])
+    def interaction_matrix(ref: ReferencePoints, pp: PartialPoses, Z: np.ndarray) -> np.ndarray:
+        """(N, 6, 6) L = [[L_v / Z, L_vw], [0, L_w]] for (N,) reference depths Z."""
+        x, y = ref.xy[:, 0], ref.xy[:, 1]
+        L = np.zeros((len(Z), 6, 6))
+        L[:, :3, :3] = translation_block(x, y) / Z[:, None, None]
+        L[:, :3, 3:] = rotation_block(x, y)
+        L[:, 3:, 3:] = thetau_interaction_matrix(pp.thetau)
+        return L
 
-    def compute(self, obs: Observation, t: float) -> Command:
-        try:
-            pp = self.partial_pose(obs)
-            ref = self.reference(obs, pp)
-        except DegenerateGeometry as e:
-            return Command.stop(np.zeros(6), "singular", reason=str(e))
-        Z = ref.rho * metric_scale(pp, self.goal)
-        if not (np.isfinite(Z) and Z > 0.0 and ref.depth_ratio > 0.0):
-            return Command.stop(np.zeros(6), "singular", reason="depth <= 0", depth=float(Z))
-        error = self.task_error(ref, pp)
-        extras = {"reference_point": -1 if ref.index is None else ref.index, "reference_depth": float(Z)}
-        return servo_command(self.interaction_matrix(ref, pp, Z), error, self.settings, **extras)
+    def compute_batch(
+        self, obs: BatchObservation, t: np.ndarray | float = 0.0, state: RunStates | None = None
+    ) -> BatchCommand:
+        """The commands of N runs: runs without a partial pose, or whose reference point is not in front of the
+        camera, are stopped (``"singular"``, zero task error)."""
+        pp = self.partial_poses(obs, state)
+        failed = pp.failed != ""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ref = self.references(obs, pp)
+            Z = Z_measured = ref.rho * metric_scales(pp, self.goal)
+            behind = ~failed & ~(np.isfinite(Z) & (Z > 0.0) & (ref.depth_ratio > 0.0))
+            stopped = failed | behind
+            if stopped.any():
+                Z = np.where(stopped, 1.0, Z)
+                ref = ReferencePoints(ref.index, np.where(stopped[:, None], ref.xy_star, ref.xy), ref.xy_star,
+                                      np.where(stopped, 1.0, ref.depth_ratio), ref.rho, ref.measured)
+            error = self.task_error(ref, pp)
+        cmd = solve_task(self.interaction_matrix(ref, pp, Z), error, *self._task)
+        cmd.stop(failed, "singular", pp.failed[failed])
+        cmd.stop(behind, "singular", "depth <= 0")
+        cmd.error[stopped] = 0.0
+        cmd.extras.update(reference_point=ref.index, reference_depth=np.where(failed, np.nan, Z_measured),
+                          reference_xy=ref.xy)
+        return cmd
 
 
-def make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> BatchedControlLaw:
     return Hybrid(goal, ServoSettings.from_scenario(scenario), scenario.depth, scenario.reference_point)

@@ -25,14 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import ControlLaw, Goal, ServoSettings
+from vsp.control.base import BatchedControlLaw, Goal, ServoSettings
 from vsp.control.hybrid import Hybrid
-from vsp.control.pbvs import metric_scale
+from vsp.control.pbvs import metric_scales
 from vsp.features.extended_point import rotation_block, translation_block
-from vsp.features.partial_pose import PartialPose
-from vsp.features.reference_point import ReferencePoint
+from vsp.features.partial_pose import PartialPoses
+from vsp.features.reference_point import ReferencePoints
 from vsp.features.thetau import thetau_interaction_matrix
-from vsp.features.translation import translation_interaction_matrix
 
 
 class HybridT(Hybrid):
@@ -40,21 +39,22 @@ class HybridT(Hybrid):
 
     name = "hybrid-t"
 
-    def task_error(self, ref: ReferencePoint, pp: PartialPose) -> np.ndarray:
-        """e = (c*tc (m), x - x*, y - y*, theta u_z)."""
-        t = pp.cdtc_over_d * metric_scale(pp, self.goal)
-        return np.concatenate([t, ref.xy - ref.xy_star, [pp.thetau[2]]])
+    def task_error(self, ref: ReferencePoints, pp: PartialPoses) -> np.ndarray:
+        """(N, 6) e = (c*tc (m), x - x*, y - y*, theta u_z)."""
+        t = pp.cdtc_over_d * metric_scales(pp, self.goal)[:, None]
+        return np.concatenate([t, ref.xy - ref.xy_star, pp.thetau[:, 2:3]], axis=1)
 
     @staticmethod
-    def interaction_matrix(ref: ReferencePoint, pp: PartialPose, Z: float) -> np.ndarray:
-        """L = [[c*Rc, 0], [J_v / Z, J_w]] (6, 6)."""
-        x, y = float(ref.xy[0]), float(ref.xy[1])
-        J_v = translation_block(x, y)
-        J_v[2] = 0.0
-        J_w = rotation_block(x, y)
-        J_w[2] = thetau_interaction_matrix(pp.thetau)[2]
-        return np.vstack([translation_interaction_matrix(pp.cdRc), np.hstack([J_v / Z, J_w])])
+    def interaction_matrix(ref: ReferencePoints, pp: PartialPoses, Z: np.ndarray) -> np.ndarray:
+        """(N, 6, 6) L = [[c*Rc, 0], [J_v / Z, J_w]] for (N,) reference depths Z."""
+        x, y = ref.xy[:, 0], ref.xy[:, 1]
+        L = np.zeros((len(Z), 6, 6))
+        L[:, :3, :3] = pp.cdRc
+        L[:, 3:5, :3] = translation_block(x, y)[:, :2] / Z[:, None, None]
+        L[:, 3:5, 3:] = rotation_block(x, y)[:, :2]
+        L[:, 5, 3:] = thetau_interaction_matrix(pp.thetau)[:, 2]
+        return L
 
 
-def make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> BatchedControlLaw:
     return HybridT(goal, ServoSettings.from_scenario(scenario), scenario.depth, scenario.reference_point)

@@ -13,7 +13,8 @@ Depth Z(t) (scenario key ``depth``): ``"true"`` (simulation only), ``"pose"`` (p
 eq. (5), d^* the controller's estimate) or ``"desired"`` (the constant Z^*).
 
 The law is written over a leading batch dimension (:meth:`IBVSPoints.compute_batch`: (N, m, 2) points, (N, 2m, 6)
-matrices, :func:`vsp.control.task.solve_task`); the live :meth:`IBVSPoints.compute` is its N = 1 case.
+matrices, :func:`vsp.control.task.solve_task`); the live ``compute`` is its N = 1 case. The homography depth keeps
+each run's observed plane normal (:class:`vsp.features.partial_pose.ObservedNormals`).
 """
 
 from __future__ import annotations
@@ -22,12 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, single_command
+from vsp.control.base import BatchedControlLaw, Goal, ServoSettings
 from vsp.control.registry import DEPTHS, INTERACTIONS
-from vsp.control.task import BatchCommand, BatchedLaw, pinv_batch, solve_task
-from vsp.features.observation import BatchObservation, Observation
-from vsp.features.partial_pose import DegenerateGeometry, PartialPoseEstimator
+from vsp.control.task import BatchCommand, pinv_batch, solve_task
+from vsp.features.observation import BatchObservation
+from vsp.features.partial_pose import PartialPoseEstimator
 from vsp.features.points import point_interaction_matrix
+from vsp.run_states import RunStates
 
 
 def check_interaction_and_depth(interaction: str, depth: str) -> None:
@@ -38,7 +40,7 @@ def check_interaction_and_depth(interaction: str, depth: str) -> None:
         raise ValueError(f"depth must be one of {', '.join(DEPTHS)}, got {depth!r}")
 
 
-class IBVSPoints(ControlLaw, BatchedLaw):
+class IBVSPoints(BatchedControlLaw):
     """v = -lambda L^+ (s - s*) on the target's points.
 
     Parameters
@@ -75,8 +77,8 @@ class IBVSPoints(ControlLaw, BatchedLaw):
         self.depth = depth
         self._xy_star = goal.xy_star
         self._Z_star = goal.Z_star
-        self._L_star_all = point_interaction_matrix(self._xy_star, self._Z_star)
-        self._L_star_inverse = pinv_batch(self._L_star_all[None])
+        self.L_star_all = point_interaction_matrix(self._xy_star, self._Z_star)
+        self._L_star_inverse = pinv_batch(self.L_star_all[None])
         st = self.settings
         self._task = (st.gain, st.max_condition_number, st.max_linear_velocity, st.max_angular_velocity)
         self._partial_pose = (
@@ -84,84 +86,63 @@ class IBVSPoints(ControlLaw, BatchedLaw):
             else None
         )
 
-    def reset(self) -> None:
-        if self._partial_pose is not None:
-            self._partial_pose.reset()
+    def initial_state(self, n: int) -> RunStates | None:
+        """The homography depth keeps each run's observed plane normal; the other sources keep nothing."""
+        return None if self._partial_pose is None else self._partial_pose.initial_state(n)
 
-    @property
-    def batchable(self) -> bool:
-        """True when :meth:`compute_batch` serves this law: it keeps no state between frames (the homography depth
-        keeps the plane normal of its run, so that law is stepped run by run)."""
-        return self._partial_pose is None
-
-    def depths(self, obs: Observation) -> np.ndarray:
-        """Z(t) of the measured points from the law's depth source."""
+    def depths(self, obs: BatchObservation, state: RunStates | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(N, m) Z(t) of the measured points from the law's depth source and (N,) why a run has none ('' where it
+        has; its depths are then nan): the homography's Z = (Z/Z*) (Z*/d*) d^* with the controller's d^*."""
         if self.depth == "homography":
             assert self._partial_pose is not None
-            pp = self._partial_pose.estimate(obs)
-            xy_star = self._xy_star[obs.indices]
-            return pp.depth_ratio(xy_star) * pp.rho_star(xy_star) * self.goal.d_star
+            pp = self._partial_pose.estimate_batch(obs, state)
+            xy_star = self._xy_star[obs.indices][None]
+            Z = pp.depth_ratio(xy_star) * pp.rho_star(xy_star) * self.goal.d_star
+            return np.where((pp.failed != "")[:, None], np.nan, Z), pp.failed
         return obs.depths(self.depth, self._Z_star)
 
-    def interaction_matrix(self, obs: Observation) -> np.ndarray:
-        """The (2m, 6) matrix the law inverts for the points seen in ``obs``."""
-        L_star = self._L_star_all[_rows(obs.indices)]
-        if self.interaction == "desired":
-            return L_star
-        Z = self.depths(obs)
-        if np.any(~np.isfinite(Z)) or np.any(Z <= 0.0):
-            raise _NonPositiveDepth(Z)
-        L = point_interaction_matrix(obs.xy, Z)
-        return L if self.interaction == "current" else 0.5 * (L + L_star)
-
-    def compute(self, obs: Observation, t: float) -> Command:
-        """The N = 1 case of :meth:`compute_batch` (the homography depth estimated here, with the law's state)."""
-        batch = BatchObservation.of(obs)
-        if self._partial_pose is None or self.interaction == "desired":
-            return single_command(self._command(batch))
-        try:
-            Z = self.depths(obs)[None]
-        except DegenerateGeometry as e:
-            error = (obs.xy - self._xy_star[obs.indices]).reshape(-1)
-            return Command.stop(error, "singular", reason=str(e))
-        return single_command(self._command(batch, Z, np.full(1, "", dtype=object)))
-
-    def compute_batch(self, obs: BatchObservation, t: np.ndarray | float = 0.0) -> BatchCommand:
-        """The commands of N runs (``batchable`` laws only): ``v = -lambda L^+ (s - s*)`` for each."""
-        if not self.batchable:
-            raise ValueError("IBVS with depth = 'homography' keeps per-run state: step it run by run")
-        return self._command(obs)
-
-    def _command(
-        self, obs: BatchObservation, Z: np.ndarray | None = None, no_depth: np.ndarray | None = None
-    ) -> BatchCommand:
+    def interaction_matrices(
+        self, obs: BatchObservation, state: RunStates | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, 2m, 6) the matrices the law inverts for the points seen in ``obs``, (N,) why a run has none ('' where
+        it has: no depth, or a depth <= 0) and (N,) the smallest depth of a run stopped for a depth <= 0 (nan
+        elsewhere)."""
         idx = obs.indices
         n = len(obs)
-        error = (obs.xy - self._xy_star[idx]).reshape(n, -1)
-        L_star = self._L_star_all[_rows(idx)] if len(idx) != len(self._xy_star) else self._L_star_all
+        none = np.full(n, "", dtype=object)
+        L_star = self.L_star_all[_rows(idx)] if len(idx) != len(self._xy_star) else self.L_star_all
         if self.interaction == "desired":
-            if len(idx) != len(self._xy_star):
-                return solve_task(np.broadcast_to(L_star, (n,) + L_star.shape), error, *self._task)
-            # L(s*, Z*) is constant: inverted once (the same pseudo-inverse, bit for bit, as inverting it each time)
-            return solve_task(L_star[None], error, *self._task, inverse=self._L_star_inverse)
-        if Z is None:
-            Z, no_depth = obs.depths(self.depth, self._Z_star)
-        assert no_depth is not None
+            return np.broadcast_to(L_star, (n,) + L_star.shape), none, np.full(n, np.nan)
+        Z, no_depth = self.depths(obs, state)
         with np.errstate(invalid="ignore"):
             bad = np.asarray(~(Z > 0.0).all(axis=1))  # nan compares False
+        reason, min_depth = no_depth, np.full(n, np.nan)
         if bad.any():
-            no_pose = no_depth != ""
-            bad_depth = bad & ~no_pose
+            bad_depth = bad & (no_depth == "")
             min_depth = np.where(bad_depth, np.min(Z, axis=1), np.nan)
+            reason = np.where(bad_depth, "depth <= 0", no_depth)
             Z = np.where(bad[:, None], 1.0, Z)
         L = point_interaction_matrix(obs.xy, Z)
         if self.interaction == "mean":
             L = 0.5 * (L + L_star)
+        return L, reason, min_depth
+
+    def compute_batch(
+        self, obs: BatchObservation, t: np.ndarray | float = 0.0, state: RunStates | None = None
+    ) -> BatchCommand:
+        """The commands of N runs: ``v = -lambda L^+ (s - s*)`` for each."""
+        idx = obs.indices
+        n = len(obs)
+        error = (obs.xy - self._xy_star[idx]).reshape(n, -1)
+        if self.interaction == "desired" and len(idx) == len(self._xy_star):
+            # L(s*, Z*) is constant: inverted once (the same pseudo-inverse, bit for bit, as inverting it each time)
+            return solve_task(self.L_star_all[None], error, *self._task, inverse=self._L_star_inverse)
+        L, reason, min_depth = self.interaction_matrices(obs, state)
         cmd = solve_task(L, error, *self._task)
-        if bad.any():
-            cmd.stop(no_pose, "singular", no_depth[no_pose])
-            cmd.stop(bad_depth, "singular", "depth <= 0")
-            if bad_depth.any():
+        stopped = reason != ""
+        if stopped.any():
+            cmd.stop(stopped, "singular", reason[stopped])
+            if not np.isnan(min_depth).all():
                 cmd.extras["min_depth"] = min_depth
         return cmd
 
@@ -171,13 +152,7 @@ def _rows(indices: np.ndarray) -> np.ndarray:
     return np.stack([2 * indices, 2 * indices + 1], axis=1).reshape(-1)
 
 
-class _NonPositiveDepth(Exception):
-    def __init__(self, depths: np.ndarray) -> None:
-        super().__init__("depth <= 0")
-        self.depths = depths
-
-
-def make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> BatchedControlLaw:
     return IBVSPoints(
         goal,
         interaction=scenario.interaction,

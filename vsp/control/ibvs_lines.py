@@ -16,8 +16,8 @@ Under a 180 deg rotation about the optical axis every rho stays and every theta 
 pure rotation about the optical axis (seed 001, Fig. 3).
 
 The law is written over a leading batch dimension (:meth:`IBVSLines.compute_batch`: (N, m, 2) lines, (N, 2m, 6)
-matrices, :func:`vsp.control.task.solve_task`); the live :meth:`IBVSLines.compute` is its N = 1 case, and the
-homography depth (which keeps its run's plane normal between frames) feeds its plane to the same code.
+matrices, :func:`vsp.control.task.solve_task`); the live ``compute`` is its N = 1 case. The homography depth keeps
+each run's observed plane normal (:class:`vsp.features.partial_pose.ObservedNormals`).
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, single_command
+from vsp.control.base import BatchedControlLaw, Goal, ServoSettings
 from vsp.control.ibvs import check_interaction_and_depth
-from vsp.control.task import BatchCommand, BatchedLaw, solve_task
+from vsp.control.task import BatchCommand, solve_task
 from vsp.features.lines import (
     DEGENERATE_LINE,
     line_error,
@@ -38,13 +38,14 @@ from vsp.features.lines import (
     plane_in_camera,
     target_edges,
 )
-from vsp.features.observation import BatchObservation, Observation
-from vsp.features.partial_pose import DegenerateGeometry, PartialPoseEstimator
+from vsp.features.observation import BatchObservation
+from vsp.features.partial_pose import PartialPoseEstimator
+from vsp.run_states import RunStates
 
 _BEHIND = "depth <= 0 (camera on or behind the target plane)"
 
 
-class IBVSLines(ControlLaw, BatchedLaw):
+class IBVSLines(BatchedControlLaw):
     """v = -lambda L^+ (s - s*) on the (rho, theta) lines of the tags' edges.
 
     Parameters
@@ -81,14 +82,9 @@ class IBVSLines(ControlLaw, BatchedLaw):
         st = settings
         self._task = (st.gain, st.max_condition_number, st.max_linear_velocity, st.max_angular_velocity)
 
-    def reset(self) -> None:
-        if self._partial_pose is not None:
-            self._partial_pose.reset()
-
-    @property
-    def batchable(self) -> bool:
-        """True unless the plane comes from the homography (which keeps its run's plane normal between frames)."""
-        return self._partial_pose is None
+    def initial_state(self, n: int) -> RunStates | None:
+        """The homography keeps each run's observed plane normal; the other sources keep nothing."""
+        return None if self._partial_pose is None else self._partial_pose.initial_state(n)
 
     def _lines(self, indices: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         position = {int(i): j for j, i in enumerate(indices)}
@@ -99,17 +95,16 @@ class IBVSLines(ControlLaw, BatchedLaw):
         lines, degenerate = line_parameters_batch(p1, p2)
         return keep_a, lines, degenerate
 
-    def homography_plane(self, obs: Observation) -> np.ndarray:
-        """(A, B, C, D) of the target plane in the current camera frame from the homography (n = R n*, d = r d^*),
-        with the law's kept plane normal (raises DegenerateGeometry when there is none)."""
-        assert self._partial_pose is not None
-        pp = self._partial_pose.estimate(obs)
-        return np.concatenate([pp.n, [-pp.r * self.goal.d_star]])
-
-    def _planes(self, obs: BatchObservation) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 4) planes from the pose sources or the desired plane, and (N,) why a run has none ('' if it has)."""
+    def planes(self, obs: BatchObservation, state: RunStates | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 4) planes (A, B, C, D) of the target in the current camera frames, and (N,) why a run has none ('' if
+        it has): from the pose sources; from the homography, n = R n* and d = r d^* with the controller's d^*
+        (``state``: the runs' kept normals); or the desired plane."""
         n = len(obs)
         none = np.full(n, "", dtype=object)
+        if self.depth == "homography":
+            assert self._partial_pose is not None
+            pp = self._partial_pose.estimate_batch(obs, state)
+            return np.concatenate([pp.n, -pp.r[:, None] * self.goal.d_star], axis=1), pp.failed
         if self.depth == "true":
             if obs.cMo_true is None:
                 raise ValueError("depth = 'true' needs a simulated source that knows the true pose")
@@ -120,27 +115,13 @@ class IBVSLines(ControlLaw, BatchedLaw):
                 return plane_in_camera(cMo), failed
         return np.broadcast_to(self._plane_star, (n, 4)), none
 
-    def compute(self, obs: Observation, t: float) -> Command:
-        """The N = 1 case of :meth:`compute_batch` (the homography plane estimated here, with the law's state)."""
-        batch = BatchObservation.of(obs)
-        if self.batchable or self.interaction == "desired":
-            return single_command(self._command(batch))
-        try:
-            plane = self.homography_plane(obs)[None]
-        except DegenerateGeometry as e:
-            keep, lines, _ = self._lines(obs.indices, batch.xy)
-            error = line_error(lines[0], self._lines_star[keep])
-            return Command.stop(error, "singular", reason=str(e))
-        return single_command(self._command(batch, plane, np.full(1, "", dtype=object)))
+    def compute_batch(
+        self, obs: BatchObservation, t: np.ndarray | float = 0.0, state: RunStates | None = None
+    ) -> BatchCommand:
+        """The commands of N runs: ``v = -lambda L^+ (s - s*)`` on the edges' lines."""
+        return self._command(obs, state)
 
-    def compute_batch(self, obs: BatchObservation, t: np.ndarray | float = 0.0) -> BatchCommand:
-        """The commands of N runs (``batchable`` laws only): ``v = -lambda L^+ (s - s*)`` on the edges' lines."""
-        if not self.batchable:
-            raise ValueError("IBVS on lines with depth = 'homography' keeps per-run state: step it run by run")
-        return self._command(obs)
-
-    def _command(self, obs: BatchObservation, plane: np.ndarray | None = None,
-                 failed: np.ndarray | None = None) -> BatchCommand:
+    def _command(self, obs: BatchObservation, state: RunStates | None) -> BatchCommand:
         keep, lines, degenerate = self._lines(obs.indices, obs.xy)
         error = line_error(lines, self._lines_star[keep])
         rows = np.stack([2 * keep, 2 * keep + 1], axis=1).reshape(-1)
@@ -148,12 +129,11 @@ class IBVSLines(ControlLaw, BatchedLaw):
         n = len(obs)
         no_plane = np.zeros(n, dtype=bool)
         behind = np.zeros(n, dtype=bool)
+        failed: np.ndarray | None = None
         if self.interaction == "desired":
             L = np.broadcast_to(L_star, (n,) + L_star.shape)
         else:
-            if plane is None:
-                plane, failed = self._planes(obs)
-            assert failed is not None
+            plane, failed = self.planes(obs, state)
             no_plane = failed != ""
             with np.errstate(invalid="ignore"):
                 behind = ~no_plane & ~(plane[:, 3] < -1e-12)  # on the plane or behind it (nan compares False)
@@ -173,5 +153,5 @@ class IBVSLines(ControlLaw, BatchedLaw):
         return cmd
 
 
-def make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> BatchedControlLaw:
     return IBVSLines(goal, ServoSettings.from_scenario(scenario), scenario.interaction, scenario.depth)

@@ -15,8 +15,8 @@ current and the desired image, with the controller's intrinsics), ``"true"`` (si
 unknown planar target: c*tc = -R^T (t/d*) d^* with the controller's estimate d^*).
 
 The law is written over a leading batch dimension (:meth:`PBVS.compute_batch`: (N, 4, 4) poses, (N, 6, 6) matrices,
-:func:`vsp.control.task.solve_task`) for the pose sources; the live :meth:`PBVS.compute` is its N = 1 case, and the
-homography source (which keeps the plane normal of its run between frames) feeds its partial pose to the same code.
+:func:`vsp.control.task.solve_task`); the live ``compute`` is its N = 1 case. The homography source keeps each run's
+observed plane normal (:class:`vsp.features.partial_pose.ObservedNormals`).
 """
 
 from __future__ import annotations
@@ -25,12 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from vsp.control.base import Command, ControlLaw, Goal, ServoSettings, single_command
-from vsp.control.task import BatchCommand, BatchedLaw, solve_task
-from vsp.features.observation import BatchObservation, Observation
-from vsp.features.partial_pose import PARTIAL_POSE_SOURCES, DegenerateGeometry, PartialPose, PartialPoseEstimator
+from vsp.control.base import BatchedControlLaw, Goal, ServoSettings
+from vsp.control.task import BatchCommand, solve_task
+from vsp.features.observation import BatchObservation
+from vsp.features.partial_pose import PARTIAL_POSE_SOURCES, PartialPoseEstimator, PartialPoses
 from vsp.features.thetau import thetau_interaction_matrix
 from vsp.geometry import inverse, thetau_from_rotation
+from vsp.run_states import RunStates
 
 
 def check_partial_pose_source(law: str, depth: str) -> None:
@@ -40,12 +41,13 @@ def check_partial_pose_source(law: str, depth: str) -> None:
         )
 
 
-def metric_scale(pp: PartialPose, goal: Goal) -> float:
-    """The d* that turns the partial pose's ratios into metres: known (pose sources) or the controller's d^*."""
-    return pp.d_star if pp.d_star is not None else goal.d_star
+def metric_scales(pp: PartialPoses, goal: Goal) -> np.ndarray:
+    """(N,) the d* that turns each partial pose's ratios into metres: known (pose sources) or the controller's d^*
+    (the homography)."""
+    return np.where(np.isnan(pp.d_star), goal.d_star, pp.d_star)
 
 
-class PBVS(ControlLaw, BatchedLaw):
+class PBVS(BatchedControlLaw):
     """v = -lambda c*Rc^T c*tc, w = -lambda theta u.
 
     Parameters
@@ -69,17 +71,8 @@ class PBVS(ControlLaw, BatchedLaw):
         st = settings
         self._task = (st.gain, st.max_condition_number, st.max_linear_velocity, st.max_angular_velocity)
 
-    def reset(self) -> None:
-        self._partial_pose.reset()
-
-    @property
-    def batchable(self) -> bool:
-        """True for the pose sources; the homography source keeps its run's plane normal between frames."""
-        return self.depth != "homography"
-
-    def partial_pose(self, obs: Observation) -> PartialPose:
-        """This frame's partial pose from the law's source (raises DegenerateGeometry when there is none)."""
-        return self._partial_pose.estimate(obs)
+    def initial_state(self, n: int) -> RunStates | None:
+        return self._partial_pose.initial_state(n)
 
     @staticmethod
     def features(cdRc: np.ndarray, cdtc: np.ndarray) -> np.ndarray:
@@ -95,9 +88,12 @@ class PBVS(ControlLaw, BatchedLaw):
         L[:, 3:, 3:] = thetau_interaction_matrix(thetau_from_rotation(cdRc) if thetau is None else thetau)
         return L
 
-    def relative_pose(self, obs: BatchObservation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(N, 3, 3) c*Rc, (N, 3) c*tc (m) and (N,) why a run has none ('' where it has), from the pose sources:
-        c*Mc = c*Mo oMc with the pose of each run and the desired pose."""
+    def relative_pose(
+        self, obs: BatchObservation, state: RunStates | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, 3, 3) c*Rc, (N, 3) c*tc (m) and (N,) why a run has none ('' where it has): for the pose sources
+        c*Mc = c*Mo oMc with the pose of each run and the desired pose; for the homography c*Rc = R^T and
+        c*tc = -R^T (t/d*) d^* with the controller's d^* (``state``: the runs' kept normals)."""
         if self.depth == "pose":
             cMo, failed = obs.poses()
             cdMo = self.goal.cdMo
@@ -108,24 +104,16 @@ class PBVS(ControlLaw, BatchedLaw):
             assert self.goal.cdMo_true is not None  # the estimator made in __init__ refuses a goal without it
             cdMo = self.goal.cdMo_true
         else:
-            raise ValueError("PBVS with depth = 'homography' keeps per-run state: step it run by run")
+            pp = self._partial_pose.estimate_batch(obs, state)
+            return pp.cdRc, pp.cdtc_over_d * metric_scales(pp, self.goal)[:, None], pp.failed
         cdMc = np.asarray(cdMo, dtype=float) @ inverse(cMo)
         return cdMc[:, :3, :3], cdMc[:, :3, 3], failed
 
-    def compute(self, obs: Observation, t: float) -> Command:
-        """The N = 1 case of :meth:`compute_batch` (the homography source estimated here, with the law's state)."""
-        if self.batchable:
-            return single_command(self.compute_batch(BatchObservation.of(obs), t))
-        try:
-            pp = self.partial_pose(obs)
-        except DegenerateGeometry as e:
-            return Command.stop(np.zeros(6), "singular", reason=str(e))
-        cdtc = pp.cdtc_over_d * metric_scale(pp, self.goal)
-        return single_command(self._command(pp.cdRc[None], cdtc[None], np.full(1, "", dtype=object)))
-
-    def compute_batch(self, obs: BatchObservation, t: np.ndarray | float = 0.0) -> BatchCommand:
-        """The commands of N runs (pose sources)."""
-        return self._command(*self.relative_pose(obs))
+    def compute_batch(
+        self, obs: BatchObservation, t: np.ndarray | float = 0.0, state: RunStates | None = None
+    ) -> BatchCommand:
+        """The commands of N runs."""
+        return self._command(*self.relative_pose(obs, state))
 
     def _command(self, cdRc: np.ndarray, cdtc: np.ndarray, failed: np.ndarray) -> BatchCommand:
         """v = -lambda L^-1 (c*tc, theta u) for (N, 3, 3) c*Rc and (N, 3) c*tc (m); runs with a reason in ``failed``
@@ -139,5 +127,5 @@ class PBVS(ControlLaw, BatchedLaw):
         return cmd
 
 
-def make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> BatchedControlLaw:
     return PBVS(goal, ServoSettings.from_scenario(scenario), scenario.depth)

@@ -28,6 +28,10 @@ Where the start Y_i comes from (``planning.target``):
 - ``"planar"``: the homography between the desired and the initial images, p ~ G p*, H = A^-1 G A decomposed into
   cRc*, ct_c*/d*, n* (seed Section 3, eq. (6)-(7)); the depth estimate d^* is the goal's ``d_star`` (the scenario's
   ``errors.depth_factor`` times the true one).
+
+Each run plans at its first frame (run by run: the planner is an iterative search), then the plans of N runs are
+tracked together (:meth:`PlannedIBVS.compute_batch`, the samples of every run's plan stacked in
+:class:`PlannedRuns`); the live ``compute`` is the N = 1 case.
 """
 
 from __future__ import annotations
@@ -35,14 +39,15 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp.control.base import Command, ControlLaw, Goal, damped_pinv
-from vsp.control.gain import saturate_velocity
-from vsp.features.observation import Observation
+from vsp.control.base import BatchedControlLaw, Goal
+from vsp.control.task import BatchCommand, pinv_batch, solve_task
+from vsp.features.observation import BatchObservation, Observation
 from vsp.features.points import point_interaction_matrix
 from vsp.planning.planner import (
     PlannerSettings,
@@ -53,6 +58,7 @@ from vsp.planning.planner import (
     resample_in_time,
 )
 from vsp.planning.scene import KnownTargetScene, PlanarTargetScene, PlanningScene
+from vsp.run_states import RunStates
 
 log = logging.getLogger(__name__)
 
@@ -64,7 +70,98 @@ MAX_DRAWN_VERTICES = 100
 VELOCITY_HEADROOM = 0.8  # planned velocities use at most this fraction of the [safety] saturation bounds
 
 
-class PlannedIBVS(ControlLaw):
+@dataclass
+class PlannedRuns(RunStates):
+    """Each run's plan: the samples of its timed plan stacked over the runs, padded to the longest (the padding is
+    never read: :meth:`at` holds a plan at its own last sample).
+
+    Attributes
+    ----------
+    planned:
+        (N,) True once the run has its plan.
+    t_start:
+        (N,) the run's time at its first frame (the plan's t = 0).
+    plan:
+        (N,) the :class:`~vsp.planning.planner.TimedPlan` of each run (None before), for the recording.
+    planning_time_s:
+        (N,) how long planning took (nan before).
+    planning_error:
+        (N,) why the last attempt to plan failed ('' if none did).
+    length:
+        (N,) samples in each run's plan (0 before).
+    t, xy, depth:
+        (N, K) sample times, (N, K, n, 2) planned normalized coordinates, (N, K, n) planned depths.
+    """
+
+    planned: NDArray[np.bool_]
+    t_start: Array
+    plan: NDArray[np.object_]
+    planning_time_s: Array
+    planning_error: NDArray[np.object_]
+    length: NDArray[np.int64]
+    t: Array
+    xy: Array
+    depth: Array
+
+    @staticmethod
+    def empty(n: int, n_points: int) -> "PlannedRuns":
+        return PlannedRuns(np.zeros(n, dtype=bool), np.zeros(n), np.full(n, None, dtype=object), np.full(n, np.nan),
+                           np.full(n, "", dtype=object), np.zeros(n, dtype=np.int64), np.zeros((n, 1)),
+                           np.zeros((n, 1, n_points, 2)), np.zeros((n, 1, n_points)))
+
+    def padded(self, k: int) -> "PlannedRuns":
+        """These runs with room for ``k`` samples (a copy if they had fewer)."""
+        extra = k - self.t.shape[1]
+        if extra <= 0:
+            return self
+        pad = [(0, 0), (0, extra)]
+        return PlannedRuns(self.planned, self.t_start, self.plan, self.planning_time_s, self.planning_error,
+                           self.length, np.pad(self.t, pad, mode="edge"), np.pad(self.xy, pad + [(0, 0)] * 2,
+                           mode="edge"), np.pad(self.depth, pad + [(0, 0)], mode="edge"))
+
+    def appended(self, other: "PlannedRuns") -> "PlannedRuns":
+        k = max(self.t.shape[1], other.t.shape[1])
+        return RunStates.appended(self.padded(k), other.padded(k))
+
+    def assign(self, rows: NDArray[Any], other: RunStates) -> None:
+        assert isinstance(other, PlannedRuns)
+        k = max(self.t.shape[1], other.t.shape[1])
+        if k > self.t.shape[1]:
+            grown = self.padded(k)
+            self.t, self.xy, self.depth = grown.t, grown.xy, grown.depth
+        RunStates.assign(self, rows, other.padded(k))
+
+    def store(self, j: int, plan: TimedPlan, t_start: float, planning_time_s: float) -> None:
+        """Make ``plan`` run ``j``'s."""
+        k = len(plan.t)
+        if k > self.t.shape[1]:
+            grown = self.padded(k)
+            self.t, self.xy, self.depth = grown.t, grown.xy, grown.depth
+        self.planned[j], self.t_start[j], self.plan[j] = True, t_start, plan
+        self.planning_time_s[j], self.planning_error[j], self.length[j] = planning_time_s, "", k
+        self.t[j, :k], self.xy[j, :k], self.depth[j, :k] = plan.t, plan.xy, plan.depth
+        self.t[j, k:], self.xy[j, k:], self.depth[j, k:] = plan.t[-1], plan.xy[-1], plan.depth[-1]
+
+    def at(self, tau: Array) -> tuple[Array, Array]:
+        """(N, n, 2) s*(tau) and (N, n) Z*(tau) of each run at its plan time ``tau`` (N,), linearly interpolated
+        between samples, held at the ends (:meth:`vsp.planning.planner.TimedPlan.at` for each run)."""
+        rows = np.arange(len(tau))
+        last = np.maximum(self.length - 1, 0)
+        t0, t_end = self.t[:, 0], self.t[rows, last]
+        dt = np.where(self.length > 1, self.t[:, min(1, self.t.shape[1] - 1)] - t0, 1.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            k = np.clip(np.minimum(np.floor_divide(tau, dt), self.length - 2), 0, None).astype(np.int64)
+            w = (tau - self.t[rows, k]) / dt
+        k1 = np.minimum(k + 1, self.t.shape[1] - 1)
+        xy = (1.0 - w)[:, None, None] * self.xy[rows, k] + w[:, None, None] * self.xy[rows, k1]
+        depth = (1.0 - w)[:, None] * self.depth[rows, k] + w[:, None] * self.depth[rows, k1]
+        start, end = tau <= t0, tau >= t_end
+        xy = np.where(start[:, None, None], self.xy[:, 0], np.where(end[:, None, None], self.xy[rows, last], xy))
+        depth = np.where(start[:, None], self.depth[:, 0], np.where(end[:, None], self.depth[rows, last], depth))
+        return xy, depth
+
+
+class PlannedIBVS(BatchedControlLaw):
     """Plan the image trajectories at the first frame, then track them by IBVS with a feed-forward term.
 
     Parameters
@@ -132,21 +229,39 @@ class PlannedIBVS(ControlLaw):
         self.reset()
 
     # -- state -----------------------------------------------------------------------------------------------------
-    def reset(self) -> None:
-        """Forget the plan: the next frame plans again from what it sees."""
-        self.plan: TimedPlan | None = None
-        self.planning_time_s: float = math.nan
-        self.planning_error: str = ""
-        self._t_start = 0.0
+    def initial_state(self, n: int) -> RunStates:
+        return PlannedRuns.empty(n, len(self.goal.target.points))
+
+    def _live(self, field: str) -> Any:
+        state = self.live_state
+        return getattr(state, field)[0] if isinstance(state, PlannedRuns) else None
+
+    @property
+    def plan(self) -> TimedPlan | None:
+        """The live run's plan (None before its first frame)."""
+        plan: TimedPlan | None = self._live("plan")
+        return plan
+
+    @property
+    def planning_time_s(self) -> float:
+        """How long the live run's planning took (nan before)."""
+        value = self._live("planning_time_s")
+        return math.nan if value is None else float(value)
+
+    @property
+    def planning_error(self) -> str:
+        """Why the live run's last attempt to plan failed ('' if none did)."""
+        return str(self._live("planning_error") or "")
 
     def planned_image_paths(self) -> list[Array] | None:
         """The planned trajectory of every point in pixels, one polyline per point (at most
         ``MAX_DRAWN_VERTICES`` vertices, first and last included, for drawing), or None before planning."""
-        if self.plan is None:
+        plan = self.plan
+        if plan is None:
             return None
-        n = len(self.plan.t)
+        n = len(plan.t)
         keep = np.unique(np.linspace(0, n - 1, min(n, MAX_DRAWN_VERTICES)).round().astype(int))
-        return [self.plan.uv[keep, j].copy() for j in range(self.plan.uv.shape[1])]
+        return [plan.uv[keep, j].copy() for j in range(plan.uv.shape[1])]
 
     def plan_record(self) -> dict[str, Any] | None:
         """The plan as plain data (for the recording), or None before planning."""
@@ -155,7 +270,7 @@ class PlannedIBVS(ControlLaw):
             return None
         return {
             "target": self.target,
-            "t_start": self._t_start,
+            "t_start": float(self._live("t_start")),
             "duration_s": p.duration,
             "dt": self.dt,
             "planning_time_ms": self.planning_time_s * 1e3,
@@ -183,7 +298,8 @@ class PlannedIBVS(ControlLaw):
             decomposition.R, decomposition.t_over_d, decomposition.n_star, self._xy_star, d_star
         )
 
-    def _make_plan(self, obs: Observation, t: float) -> None:
+    def make_plan(self, obs: Observation) -> tuple[TimedPlan, float]:
+        """The plan from the first observation of a run, and the seconds planning took."""
         if not obs.complete:
             raise PlanningError("the first frame must show every target point to plan their trajectories")
         start = time.perf_counter()
@@ -195,13 +311,12 @@ class PlannedIBVS(ControlLaw):
             log.info("plan stretched from %.2f s to %.2f s to stay within the velocity limits", plan.duration,
                      plan.duration * stretch)
             plan = resample_in_time(plan.path, scene, cam, plan.duration * stretch, self.dt)
-        self.planning_time_s = time.perf_counter() - start
-        self.plan = plan
-        self._t_start = float(t)
-        log.info(
+        elapsed = time.perf_counter() - start
+        log.debug(
             "planned %d steps (%d repulsive) in %.1f ms; min planned margin %.1f px",
-            plan.path.steps, plan.path.repulsive_steps, self.planning_time_s * 1e3, plan.min_margin_px,
+            plan.path.steps, plan.path.repulsive_steps, elapsed * 1e3, plan.min_margin_px,
         )
+        return plan, elapsed
 
     def _stretch_for_velocity_limits(self, plan: TimedPlan, scene: PlanningScene) -> float:
         """How much longer the plan must take for its camera velocities to stay within ``VELOCITY_HEADROOM`` of the
@@ -220,66 +335,76 @@ class PlannedIBVS(ControlLaw):
         return stretch
 
     # -- control ---------------------------------------------------------------------------------------------------
-    def compute(self, obs: Observation, t: float) -> Command:
-        idx = obs.indices
-        if self.plan is None:
+    def _plan_new_runs(self, obs: BatchObservation, state: PlannedRuns, t: Array) -> NDArray[np.bool_]:
+        """Plan the runs of ``obs`` that have no plan yet (run by run); (N,) True where planning failed."""
+        failed = np.zeros(len(obs), dtype=bool)
+        for j in np.flatnonzero(~state.planned):
             try:
-                self._make_plan(obs, t)
+                plan, elapsed = self.make_plan(obs.run(int(j)))
             except (PlanningError, ValueError, RuntimeError) as e:
-                self.planning_error = str(e)
-                error = (obs.xy - self._xy_star[idx]).reshape(-1)
-                return Command.stop(error, "planning_failed", reason=f"planning failed: {e}")
-        plan = self.plan
-        assert plan is not None
-        tau = float(t) - self._t_start
+                state.planning_error[j] = str(e)
+                failed[j] = True
+                continue
+            state.store(int(j), plan, float(t[j]), elapsed)
+        return failed
+
+    def compute_batch(
+        self, obs: BatchObservation, t: np.ndarray | float = 0.0, state: RunStates | None = None
+    ) -> BatchCommand:
+        """The commands of N runs, each tracking its own plan (``state``: :meth:`initial_state`, the plans made at
+        each run's first frame)."""
+        if not isinstance(state, PlannedRuns):
+            raise TypeError("the planned law needs each run's PlannedRuns (initial_state)")
+        idx = obs.indices
+        n = len(obs)
+        t = np.broadcast_to(np.asarray(t, dtype=float), (n,))
+        failed = self._plan_new_runs(obs, state, t)
         rows = np.stack([2 * idx, 2 * idx + 1], axis=1).reshape(-1)
-        if tau <= plan.t[-1] + 1e-9:
-            xy_k, Z_k = plan.at(tau)
-            L = point_interaction_matrix(xy_k, Z_k)[rows]
-            error = (obs.xy - xy_k[idx]).reshape(-1)
+        tau = t - state.t_start
+        t_end = state.t[np.arange(n), np.maximum(state.length - 1, 0)]
+        tracking = ~failed & (tau <= t_end + 1e-9)
+        xy_k, Z_k = state.at(tau)
+        # After the plan: L(s*, Z^*) with the taught Z^*, not the plan's last depths: for the planar target those
+        # are rho d^* with the normal n^* of the first homography, which calibration errors can turn by tens of
+        # degrees (depths 1.5-2 times too large on seed 002's scene with 20 % focal errors, and a final loop with
+        # an eigenvalue of negative real part: it drifted instead of converging)
+        xy_k = np.where(tracking[:, None, None], xy_k, self._xy_star)
+        Z_k = np.where(tracking[:, None], Z_k, self._Z_star)
+        L = point_interaction_matrix(xy_k, Z_k)[:, rows]
+        error = (obs.xy - xy_k[:, idx]).reshape(n, -1)
+        P, cond = pinv_batch(L)
+        feed_forward = np.zeros((n, 6))
+        g = np.flatnonzero(tracking)
+        if len(g):
             if self.feed_forward == "backward":  # the seed's estimate (s*_k - s*_{k-1}) / dt, through L(s*_k)
-                xy_prev, _ = plan.at(tau - self.dt)
-                ds = xy_k - xy_prev
-                L_ff = None
+                xy_prev, _ = state.select(g).at(tau[g] - self.dt)
+                ds, P_ff = xy_k[g] - xy_prev, P[g]
             else:  # (s*_{k+1} - s*_k) / dt through L at the middle of the period (second-order accurate)
-                xy_next, _ = plan.at(tau + self.dt)
-                ds = xy_next - xy_k
-                xy_mid, Z_mid = plan.at(tau + 0.5 * self.dt)
-                L_ff = point_interaction_matrix(xy_mid, Z_mid)[rows]
-            ds_dt = ds[idx].reshape(-1) / self.dt
-            gain, phase = self.gain, "tracking"
-        else:
-            # L(s*, Z^*) with the taught Z^*, not the plan's last depths: for the planar target those are
-            # rho d^* with the normal n^* of the first homography, which calibration errors can turn by tens of
-            # degrees (depths 1.5-2 times too large on seed 002's scene with 20 % focal errors, and a final
-            # loop with an eigenvalue of negative real part: it drifted instead of converging)
-            xy_k, Z_k = self._xy_star, self._Z_star
-            L = point_interaction_matrix(xy_k, Z_k)[rows]
-            error = (obs.xy - xy_k[idx]).reshape(-1)
-            ds_dt, L_ff = None, None
-            gain, phase = self.final_gain, "final"
-        cam = self.goal.intrinsics
-        uv_k = cam.to_pixels(xy_k[idx])
-        error_px = obs.uv - uv_k
-        extras: dict[str, Any] = {
-            "tracking": {
-                "phase": phase,
-                "t_plan": tau,
+                ahead = state.select(g)
+                xy_next, _ = ahead.at(tau[g] + self.dt)
+                xy_mid, Z_mid = ahead.at(tau[g] + 0.5 * self.dt)
+                ds, P_ff = xy_next - xy_k[g], pinv_batch(point_interaction_matrix(xy_mid, Z_mid)[:, rows])[0]
+            ds_dt = ds[:, idx].reshape(len(g), -1) / self.dt
+            feed_forward[g] = (P_ff @ ds_dt[:, :, None])[:, :, 0]
+        gain = np.where(tracking, self.gain, self.final_gain)
+        cmd = solve_task(L, error, gain, self.max_condition_number, self.max_linear_velocity,
+                         self.max_angular_velocity, feed_forward=feed_forward, inverse=(P, cond))
+        if failed.any():
+            cmd.error[failed] = (obs.xy[failed] - self._xy_star[idx]).reshape(int(failed.sum()), -1)
+            reasons = np.array([f"planning failed: {e}" for e in state.planning_error[failed]], dtype=object)
+            cmd.stop(failed, "planning_failed", reasons)
+        if n == 1:  # the recording's view of the live run (vsp.Tracking); the atlas records none
+            uv_k = self.goal.intrinsics.to_pixels(xy_k[0, idx])
+            error_px = obs.uv[0] - uv_k
+            cmd.extras["tracking"] = [None if failed[0] else {
+                "phase": "tracking" if tracking[0] else "final",
+                "t_plan": float(tau[0]),
                 "indices": idx.tolist(),
                 "uv_planned": uv_k.tolist(),
                 "error_px": error_px.tolist(),
                 "max_px": float(np.max(np.abs(error_px))) if len(idx) else 0.0,
-            }
-        }
-        L_pinv, cond = damped_pinv(L)
-        if not np.isfinite(cond) or cond > self.max_condition_number:
-            return Command.stop(error, "singular", cond, reason="ill-conditioned interaction matrix", **extras)
-        velocity = -gain * L_pinv @ error
-        if ds_dt is not None:
-            velocity = velocity + (L_pinv if L_ff is None else damped_pinv(L_ff)[0]) @ ds_dt
-        velocity, factor = saturate_velocity(velocity, self.max_linear_velocity, self.max_angular_velocity)
-        extras["saturation"] = factor
-        return Command(velocity, error, cond, "ok", extras)
+            }]
+        return cmd
 
 
 def _d_star(goal: Goal) -> float:
@@ -290,7 +415,7 @@ def _d_star(goal: Goal) -> float:
     return abs(float(goal.cdMo[:3, 2] @ goal.cdMo[:3, 3]))
 
 
-def make(scenario: Any, goal: Goal) -> ControlLaw:
+def make(scenario: Any, goal: Goal) -> BatchedControlLaw:
     p = scenario.planning
     return PlannedIBVS(
         goal,

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from vsp.control.gain import Gain
 from vsp.features.observation import BatchObservation
+from vsp.run_states import RunStates
 
 Array = NDArray[np.float64]
 
@@ -123,7 +124,7 @@ def pinv_batch(L: Array) -> tuple[Array, Array]:
 def solve_task(
     L: Array,
     error: Array,
-    gain: Gain,
+    gain: Gain | Array,
     max_condition_number: float,
     max_linear_velocity: float = 0.0,
     max_angular_velocity: float = 0.0,
@@ -140,7 +141,7 @@ def solve_task(
     error:
         (N, k) task errors.
     gain:
-        The law's gain.
+        The law's gain, or (N,) the lambda of each run (a law whose runs are in different phases).
     feed_forward:
         (N, 6) added to ``-lambda L^+ e`` before the saturation (a planned motion), or None.
     inverse:
@@ -151,7 +152,7 @@ def solve_task(
     P, cond = pinv_batch(L) if inverse is None else inverse
     if len(P) != n:
         P, cond = np.broadcast_to(P, (n,) + P.shape[1:]), np.broadcast_to(cond, (n,)).copy()
-    lam = gain_batch(gain, error)
+    lam = gain_batch(gain, error) if isinstance(gain, Gain) else np.asarray(gain, dtype=float)
     with np.errstate(invalid="ignore", over="ignore"):
         velocity = ((-lam[:, None, None] * P) @ error[:, :, None])[:, :, 0]
         if feed_forward is not None:
@@ -177,13 +178,15 @@ def empty_command(n: int, k: int) -> BatchCommand:
 
 class BatchedLaw(abc.ABC):
     """A law with a batched form: :meth:`compute_batch` gives the commands of N runs at once (the live ``compute`` is
-    its N = 1 case)."""
+    its N = 1 case, :class:`vsp.control.base.BatchedControlLaw`)."""
 
-    @property
-    @abc.abstractmethod
-    def batchable(self) -> bool:
-        """True when :meth:`compute_batch` serves this law's configuration (no per-run state between frames)."""
+    def initial_state(self, n: int) -> RunStates | None:
+        """The state of ``n`` runs that have not started (None: the law keeps nothing between steps)."""
+        return None
 
     @abc.abstractmethod
-    def compute_batch(self, obs: BatchObservation, t: Array | float = 0.0) -> BatchCommand:
-        """The commands for the N runs of ``obs`` at times ``t`` (s since each run's start)."""
+    def compute_batch(
+        self, obs: BatchObservation, t: Array | float = 0.0, state: RunStates | None = None
+    ) -> BatchCommand:
+        """The commands for the N runs of ``obs`` at times ``t`` (s since each run's start); ``state``: the runs'
+        rows of :meth:`initial_state` (updated in place), for a law that keeps one."""

@@ -16,23 +16,34 @@ homography and d^* an estimate of the desired distance to the target plane.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
 
-def translation_block(x: float, y: float) -> Array:
-    """L_v (3, 3): the translational block of (x, y, log Z) times Z."""
-    return np.array([[-1.0, 0.0, x], [0.0, -1.0, y], [0.0, 0.0, -1.0]])
+def translation_block(x: ArrayLike, y: ArrayLike) -> Array:
+    """L_v (3, 3): the translational block of (x, y, log Z) times Z; (N, 3, 3) for (N,) coordinates."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    B = np.zeros(x.shape + (3, 3))
+    B[..., 0, 0] = B[..., 1, 1] = B[..., 2, 2] = -1.0
+    B[..., 0, 2], B[..., 1, 2] = x, y
+    return B
 
 
-def rotation_block(x: float, y: float) -> Array:
-    """L_vw (3, 3): the rotational block of (x, y, log Z)."""
-    return np.array([[x * y, -(1.0 + x * x), y], [1.0 + y * y, -x * y, -x], [-y, x, 0.0]])
+def rotation_block(x: ArrayLike, y: ArrayLike) -> Array:
+    """L_vw (3, 3): the rotational block of (x, y, log Z); (N, 3, 3) for (N,) coordinates."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    B = np.zeros(x.shape + (3, 3))
+    B[..., 0, 0], B[..., 0, 1], B[..., 0, 2] = x * y, -(1.0 + x * x), y
+    B[..., 1, 0], B[..., 1, 1], B[..., 1, 2] = 1.0 + y * y, -x * y, -x
+    B[..., 2, 0], B[..., 2, 1] = -y, x
+    return B
 
 
-def extended_point_interaction_matrix(x: float, y: float, Z: float) -> Array:
-    """(3, 6) interaction matrix of (x, y, log Z) for a point at normalized (x, y) and depth Z > 0."""
-    if not Z > 0.0:
+def extended_point_interaction_matrix(x: ArrayLike, y: ArrayLike, Z: ArrayLike) -> Array:
+    """(3, 6) interaction matrix of (x, y, log Z) for a point at normalized (x, y) and depth Z > 0; (N, 3, 6) for
+    (N,) points."""
+    Z = np.asarray(Z, dtype=float)
+    if not np.all(Z > 0.0):
         raise ValueError(f"depth must be > 0, got {Z!r}")
-    return np.hstack([translation_block(x, y) / Z, rotation_block(x, y)])
+    return np.concatenate([translation_block(x, y) / Z[..., None, None], rotation_block(x, y)], axis=-1)

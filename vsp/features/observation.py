@@ -136,6 +136,16 @@ class BatchObservation:
     def __len__(self) -> int:
         return len(self.uv)
 
+    def select(self, rows: NDArray[np.intp]) -> "BatchObservation":
+        """The batch of the runs ``rows`` (indices), without this batch's cached estimates."""
+        return BatchObservation(self.indices, self.uv[rows], self.intrinsics, self.target,
+                                None if self.cMo_true is None else self.cMo_true[rows])
+
+    def run(self, j: int) -> Observation:
+        """Run ``j``'s observation (a view of its pixels)."""
+        return Observation(self.indices, self.uv[j], self.intrinsics, self.target,
+                           None if self.cMo_true is None else self.cMo_true[j])
+
     @property
     def xy(self) -> Array:
         """(N, m, 2) normalized coordinates computed with the controller's intrinsics."""

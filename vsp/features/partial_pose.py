@@ -19,10 +19,12 @@ and, for a point of the plane whose desired image is p*, ``Z / Z* = (H p*)_z`` a
 - a pose estimate of the known target, current and desired (d* then is known), :func:`partial_pose_from_poses`;
   with ``depth = "true"`` the simulation's true poses.
 
-:class:`PartialPoseEstimator` picks the source a scenario's ``depth`` key names. For the homography it keeps one
-estimate of the plane normal n* (a constant of the desired view): the decomposition's normal from the frame that
-observed it best so far (largest |t/d*|; near the goal t -> 0 and n* is not observable, measurement noise then makes
-the decomposition's normal wander by tens of degrees), and computes every frame's (R, t/d*) from H and that normal.
+:class:`PartialPoses` holds the same for N runs ((N, 3, 3) rotations, ...), the form the laws compute with (the
+live loop's one run is N = 1). :class:`PartialPoseEstimator` picks the source a scenario's ``depth`` key names. For
+the homography it keeps, for each run (:class:`ObservedNormals`), one estimate of the plane normal n* (a constant of
+the desired view): the decomposition's normal from the frame that observed it best so far (largest |t/d*|; near the
+goal t -> 0 and n* is not observable, measurement noise then makes the decomposition's normal wander by tens of
+degrees), and computes every frame's (R, t/d*) from H and that normal.
 The first frame's normal is the physical solution closest to the desired optical axis (the target faces the desired
 camera).
 """
@@ -37,16 +39,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from vsp.camera import CameraIntrinsics
 from vsp.features.homography import HomographyDecomposition
-from vsp.features.observation import DegenerateGeometry, Observation
+from vsp.features.observation import BatchObservation, DegenerateGeometry
 from vsp.geometry import inverse, thetau_from_rotation
+from vsp.run_states import RunStates
 
 Array = NDArray[np.float64]
 
 log = logging.getLogger(__name__)
 
 PARTIAL_POSE_SOURCES = ("homography", "pose", "true")
-
-
 
 
 def _homogeneous(xy: ArrayLike) -> Array:
@@ -82,15 +83,21 @@ class PartialPose:
     d_star: float | None
     source: str
 
+    def batch(self) -> "PartialPoses":
+        """This partial pose as a batch of one."""
+        return PartialPoses(self.R[None], self.t_over_d[None], self.n_star[None], self.H[None],
+                            np.array([np.nan if self.d_star is None else self.d_star]),
+                            np.full(1, "", dtype=object), self.source)
+
     @property
     def n(self) -> Array:
         """The plane normal in the current camera frame, R n*."""
-        return self.R @ self.n_star
+        return self.batch().n[0]
 
     @property
     def r(self) -> float:
         """d / d* = 1 + n^T t / d* (seed 003, eq. (4))."""
-        return float(1.0 + self.n @ self.t_over_d)
+        return float(self.batch().r[0])
 
     @property
     def cdRc(self) -> Array:
@@ -100,45 +107,140 @@ class PartialPose:
     @property
     def cdtc_over_d(self) -> Array:
         """c*tc / d* = -R^T t / d*: the current camera's position in the desired frame, in units of d*."""
-        return -self.R.T @ self.t_over_d
+        return self.batch().cdtc_over_d[0]
 
     @property
     def thetau(self) -> Array:
         """theta u of c*Rc (the rotation feature, see :mod:`vsp.features.thetau`)."""
-        return thetau_from_rotation(self.R.T)
+        return self.batch().thetau[0]
 
     def rho(self, xy: ArrayLike) -> Array:
         """Z / d* of plane points seen at the current normalized coordinates ``xy`` (n, 2) (seed 003, eq. (5))."""
-        return self.r / (_homogeneous(xy) @ self.n)
+        return self.batch().rho(np.asarray(xy, dtype=float).reshape(1, -1, 2))[0]
 
     def rho_star(self, xy_star: ArrayLike) -> Array:
         """Z* / d* of plane points seen at ``xy_star`` (n, 2) in the desired view."""
-        return 1.0 / (_homogeneous(xy_star) @ self.n_star)
+        return self.batch().rho_star(np.asarray(xy_star, dtype=float).reshape(1, -1, 2))[0]
 
     def depth_ratio(self, xy_star: ArrayLike) -> Array:
         """Z / Z* of plane points whose desired images are ``xy_star`` (n, 2): (H p*)_z."""
-        return (_homogeneous(xy_star) @ self.H.T)[:, 2]
+        return self.batch().depth_ratio(np.asarray(xy_star, dtype=float).reshape(1, -1, 2))[0]
 
     def transfer(self, xy_star: ArrayLike) -> Array:
         """Current normalized coordinates (n, 2) of plane points whose desired images are ``xy_star``."""
-        q = _homogeneous(xy_star) @ self.H.T
-        return q[:, :2] / q[:, 2:3]
+        return self.batch().transfer(np.asarray(xy_star, dtype=float).reshape(1, -1, 2))[0]
 
 
-def partial_pose_from_poses(cMo: ArrayLike, cdMo: ArrayLike, source: str = "pose") -> PartialPose:
-    """Partial pose from the current and the desired pose of the target plane z = 0 (known target)."""
-    cMo = np.asarray(cMo, dtype=float)
+@dataclass(frozen=True)
+class PartialPoses:
+    """The partial poses of N runs (:class:`PartialPose` over a leading batch dimension).
+
+    Attributes
+    ----------
+    R, t_over_d, n_star, H:
+        (N, 3, 3) cRc*, (N, 3) c t c* / d*, (N, 3) the unit normal n* in c*, (N, 3, 3) the homography.
+    d_star:
+        (N,) the distance d* (m) where the source knows it, nan where it does not (the homography).
+    failed:
+        (N,) why a run has no partial pose ('' where it has; its arrays are then the identity motion).
+    source:
+        ``"homography"``, ``"pose"`` or ``"true"``.
+
+    Methods taking image points take (N or 1, m, 2) normalized coordinates and return (N, m).
+    """
+
+    R: Array
+    t_over_d: Array
+    n_star: Array
+    H: Array
+    d_star: Array
+    failed: NDArray[np.object_]
+    source: str
+
+    def __len__(self) -> int:
+        return len(self.R)
+
+    @property
+    def n(self) -> Array:
+        """(N, 3) the plane normal in the current camera frame, R n*."""
+        return np.einsum("nij,nj->ni", self.R, self.n_star)
+
+    @property
+    def r(self) -> Array:
+        """(N,) d / d* = 1 + n^T t / d* (seed 003, eq. (4))."""
+        return 1.0 + np.einsum("ni,ni->n", self.n, self.t_over_d)
+
+    @property
+    def cdRc(self) -> Array:
+        """(N, 3, 3) c*Rc = R^T."""
+        return np.swapaxes(self.R, 1, 2)
+
+    @property
+    def cdtc_over_d(self) -> Array:
+        """(N, 3) c*tc / d* = -R^T t / d*."""
+        return -np.einsum("nji,nj->ni", self.R, self.t_over_d)
+
+    @property
+    def thetau(self) -> Array:
+        """(N, 3) theta u of c*Rc."""
+        return thetau_from_rotation(self.cdRc)
+
+    def rho(self, xy: Array) -> Array:
+        """(N, m) Z / d* of plane points seen at the current normalized coordinates ``xy`` (seed 003, eq. (5))."""
+        n = self.n
+        return self.r[:, None] / (xy[..., 0] * n[:, None, 0] + xy[..., 1] * n[:, None, 1] + n[:, None, 2])
+
+    def rho_star(self, xy_star: Array) -> Array:
+        """(N, m) Z* / d* of plane points seen at ``xy_star`` in the desired view."""
+        n = self.n_star
+        return 1.0 / (xy_star[..., 0] * n[:, None, 0] + xy_star[..., 1] * n[:, None, 1] + n[:, None, 2])
+
+    def depth_ratio(self, xy_star: Array) -> Array:
+        """(N, m) Z / Z* of plane points whose desired images are ``xy_star``: (H p*)_z."""
+        return self._image(xy_star, 2)
+
+    def transfer(self, xy_star: Array) -> Array:
+        """(N, m, 2) current normalized coordinates of plane points whose desired images are ``xy_star``."""
+        w = self._image(xy_star, 2)
+        return np.stack([self._image(xy_star, 0) / w, self._image(xy_star, 1) / w], axis=-1)
+
+    def _image(self, xy_star: Array, row: int) -> Array:
+        """(N, m) row ``row`` of H p*."""
+        h = self.H[:, row]
+        return xy_star[..., 0] * h[:, None, 0] + xy_star[..., 1] * h[:, None, 1] + h[:, None, 2]
+
+
+def partial_poses_from_poses(cMo: Array, cdMo: ArrayLike, failed: NDArray[np.object_], source: str) -> PartialPoses:
+    """The partial poses of N runs from their current poses (N, 4, 4) and the desired pose of the target plane
+    z = 0 (known target); runs with a reason in ``failed`` (no pose) get the identity motion."""
     cdMo = np.asarray(cdMo, dtype=float)
+    n_star, d_star = _plane_in_desired(cdMo)
+    bad = failed != ""
+    if bad.any():
+        cMo = np.where(bad[:, None, None], cdMo, cMo)
     cMcd = cMo @ inverse(cdMo)
+    R = cMcd[:, :3, :3]
+    t_over_d = cMcd[:, :3, 3] / d_star
+    H = R + t_over_d[:, :, None] * n_star
+    n = len(R)
+    return PartialPoses(R, t_over_d, np.broadcast_to(n_star, (n, 3)), H, np.full(n, d_star), failed, source)
+
+
+def _plane_in_desired(cdMo: Array) -> tuple[Array, float]:
+    """(n*, d*) of the target plane z = 0 in the desired camera frame, n* pointing from the camera to the plane."""
     n_star = cdMo[:3, 2].copy()
     d_star = float(n_star @ cdMo[:3, 3])
     if d_star < 0.0:
         n_star, d_star = -n_star, -d_star
     if not d_star > 0.0:
         raise DegenerateGeometry("the desired camera lies on the target plane (d* = 0)")
-    R = cMcd[:3, :3].copy()
-    t_over_d = cMcd[:3, 3] / d_star
-    return PartialPose(R, t_over_d, n_star, R + np.outer(t_over_d, n_star), d_star, source)
+    return n_star, d_star
+
+
+def partial_pose_from_poses(cMo: ArrayLike, cdMo: ArrayLike, source: str = "pose") -> PartialPose:
+    """Partial pose from the current and the desired pose of the target plane z = 0 (known target)."""
+    pp = partial_poses_from_poses(np.asarray(cMo, dtype=float)[None], cdMo, np.full(1, "", dtype=object), source)
+    return PartialPose(pp.R[0], pp.t_over_d[0], pp.n_star[0].copy(), pp.H[0], float(pp.d_star[0]), source)
 
 
 def motion_from_homography(H: ArrayLike, n_star: ArrayLike) -> tuple[Array, Array]:
@@ -213,8 +315,21 @@ def partial_pose_from_homography(
     return PartialPose(R, t_over_d, n_star, H, None, "homography"), observability
 
 
+@dataclass
+class ObservedNormals(RunStates):
+    """The homography source's state of each run: the plane normal n* kept from the frame that observed it best so
+    far ((N, 3), nan before the first frame) and how well that frame observed it ((N,) |t/d*|, -1 before)."""
+
+    normal: Array
+    observability: Array
+
+    @staticmethod
+    def empty(n: int) -> "ObservedNormals":
+        return ObservedNormals(np.full((n, 3), np.nan), np.full(n, -1.0))
+
+
 class PartialPoseEstimator:
-    """Per-frame partial pose from the source a scenario's ``depth`` key names.
+    """Per-frame partial poses of N runs from the source a scenario's ``depth`` key names.
 
     Parameters
     ----------
@@ -227,6 +342,9 @@ class PartialPoseEstimator:
         The controller's estimate of the desired pose (source ``"pose"``).
     cdMo_true:
         The true desired pose (source ``"true"``; None otherwise).
+
+    The pose sources are arrays over the batch (one native call estimates every run's pose); the homography is
+    estimated and decomposed run by run (native), each run with its own kept normal (:class:`ObservedNormals`).
     """
 
     def __init__(
@@ -242,39 +360,69 @@ class PartialPoseEstimator:
         self.uv_star = np.asarray(uv_star, dtype=float).reshape(-1, 2)
         self.cdMo = None if cdMo is None else np.asarray(cdMo, dtype=float)
         self.cdMo_true = None if cdMo_true is None else np.asarray(cdMo_true, dtype=float)
-        self._normal: Array | None = None
-        self._normal_observability = -1.0
 
-    def reset(self) -> None:
-        self._normal = None
-        self._normal_observability = -1.0
+    def initial_state(self, n: int) -> ObservedNormals | None:
+        """The state of ``n`` new runs (the homography's kept normal; None for the pose sources)."""
+        return ObservedNormals.empty(n) if self.source == "homography" else None
 
-    def estimate(self, obs: Observation) -> PartialPose:
-        """The partial pose for the points measured in ``obs`` (cached in the observation)."""
+    def estimate_batch(self, obs: BatchObservation, state: RunStates | None = None) -> PartialPoses:
+        """The partial poses of the runs of ``obs`` (cached in the observation); ``state``: their
+        :class:`ObservedNormals` (homography source, updated in place)."""
         key = f"partial_pose:{self.source}"
         if key in obs._cache:
             return obs._cache[key]
         if self.source == "homography":
-            uv_star = self.uv_star[obs.indices]
-            if self._normal is None:
-                own, observability = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics)
-            else:
-                try:
-                    own, observability = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics, self._normal)
-                except DegenerateGeometry:
-                    # This frame's own decomposition is unusable (typically near the goal, where t/d* -> 0);
-                    # the normal kept from a better-observed frame still gives R and t from H.
-                    own, observability = None, -1.0
-            if own is not None and observability > self._normal_observability:
-                pp = own
-                self._normal, self._normal_observability = pp.n_star, observability
-            else:
-                pp, _ = partial_pose_from_homography(uv_star, obs.uv, obs.intrinsics, self._normal, self._normal)
+            if not isinstance(state, ObservedNormals):
+                raise TypeError("the homography source needs each run's ObservedNormals (initial_state)")
+            pp = self._from_homography(obs, state)
         elif self.source == "pose":
-            pp = partial_pose_from_poses(obs.pose(), self.cdMo, "pose")  # type: ignore[arg-type]
+            cMo, failed = obs.poses()
+            pp = partial_poses_from_poses(cMo, self.cdMo, failed, "pose")  # type: ignore[arg-type]
         else:
             if obs.cMo_true is None:
                 raise ValueError("depth = 'true' needs a simulated source that knows the true pose")
-            pp = partial_pose_from_poses(obs.cMo_true, self.cdMo_true, "true")  # type: ignore[arg-type]
+            none = np.full(len(obs), "", dtype=object)
+            pp = partial_poses_from_poses(obs.cMo_true, self.cdMo_true, none, "true")  # type: ignore[arg-type]
         obs._cache[key] = pp
         return pp
+
+    def _from_homography(self, obs: BatchObservation, state: ObservedNormals) -> PartialPoses:
+        n = len(obs)
+        uv_star = self.uv_star[obs.indices]
+        R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+        t_over_d, n_star = np.zeros((n, 3)), np.tile([0.0, 0.0, 1.0], (n, 1))
+        H = R.copy()
+        failed = np.full(n, "", dtype=object)
+        for j in range(n):
+            try:
+                pp = self._one_homography(uv_star, obs.uv[j], obs.intrinsics, state, j)
+            except DegenerateGeometry as e:
+                failed[j] = str(e)
+                continue
+            R[j], t_over_d[j], n_star[j], H[j] = pp.R, pp.t_over_d, pp.n_star, pp.H
+        return PartialPoses(R, t_over_d, n_star, H, np.full(n, np.nan), failed, "homography")
+
+    @staticmethod
+    def _one_homography(
+        uv_star: Array, uv: Array, intrinsics: CameraIntrinsics, state: ObservedNormals, j: int
+    ) -> PartialPose:
+        """Run ``j``'s partial pose from its homography, keeping the normal of its best-observed frame."""
+        kept = state.normal[j]
+        if np.isnan(kept[0]):
+            own, observability = partial_pose_from_homography(uv_star, uv, intrinsics)
+        else:
+            try:
+                own, observability = partial_pose_from_homography(uv_star, uv, intrinsics, kept)
+            except DegenerateGeometry:
+                # This frame's own decomposition is unusable (typically near the goal, where t/d* -> 0);
+                # the normal kept from a better-observed frame still gives R and t from H.
+                own, observability = None, -1.0
+        if own is not None and observability > state.observability[j]:
+            state.normal[j], state.observability[j] = own.n_star, observability
+            return own
+        if own is None:
+            return partial_pose_from_homography(uv_star, uv, intrinsics, kept, kept)[0]
+        # the motion from this frame's homography (the same H: it does not depend on the normal) and the kept normal
+        n_star = kept / np.linalg.norm(kept)
+        R, t_over_d = motion_from_homography(own.H, n_star)
+        return PartialPose(R, t_over_d, n_star, own.H, None, "homography")

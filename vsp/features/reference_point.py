@@ -10,7 +10,8 @@ translational velocity discontinuous, at each change), or a point near the targe
 - ``"nearest_border"``: of the points measured in this frame, the one nearest the image border (in pixels).
 
 The reference point's current image is the measured one when the point is measured (a corner), else its transfer
-through the partial pose's homography, ``p ~ H p*`` (the centroid, or a corner not seen in this frame).
+through the partial pose's homography, ``p ~ H p*`` (the centroid, or a corner not seen in this frame). Selected for
+N runs at once (:func:`select_reference_points`; the live loop's one run is N = 1).
 """
 
 from __future__ import annotations
@@ -20,36 +21,36 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from vsp.features.observation import Observation
-from vsp.features.partial_pose import PartialPose
+from vsp.features.observation import BatchObservation
+from vsp.features.partial_pose import PartialPoses
 
 Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class ReferencePoint:
-    """The reference point in this frame.
+class ReferencePoints:
+    """The reference point of N runs in this frame.
 
     Attributes
     ----------
     index:
-        Index into ``target.points``, or None for the centroid.
+        (N,) index into ``target.points``, -1 for the centroid.
     xy, xy_star:
-        Current and desired normalized coordinates.
+        (N, 2) current and desired normalized coordinates.
     depth_ratio:
-        Z / Z* (from the partial pose).
+        (N,) Z / Z* (from the partial pose).
     rho:
-        Z / d*.
+        (N,) Z / d*.
     measured:
-        True when ``xy`` is the measurement, False when it is the homography transfer.
+        (N,) True where ``xy`` is the measurement, False where it is the homography transfer.
     """
 
-    index: int | None
+    index: NDArray[np.int64]
     xy: Array
     xy_star: Array
-    depth_ratio: float
-    rho: float
-    measured: bool
+    depth_ratio: Array
+    rho: Array
+    measured: NDArray[np.bool_]
 
 
 def check_reference_point(selection: str | int, n_points: int) -> None:
@@ -63,19 +64,18 @@ def check_reference_point(selection: str | int, n_points: int) -> None:
         )
 
 
-def nearest_border_index(obs: Observation) -> int:
-    """Index (into ``target.points``) of the measured point nearest the image border."""
+def nearest_border(obs: BatchObservation) -> NDArray[np.intp]:
+    """(N,) position in ``obs.indices`` of each run's measured point nearest the image border (in pixels)."""
     cam = obs.intrinsics
-    uv = obs.uv
-    margins = np.min(np.column_stack([uv[:, 0], (cam.width - 1) - uv[:, 0], uv[:, 1], (cam.height - 1) - uv[:, 1]]),
-                     axis=1)
-    return int(obs.indices[int(np.argmin(margins))])
+    u, v = obs.uv[..., 0], obs.uv[..., 1]
+    margins = np.minimum(np.minimum(u, (cam.width - 1) - u), np.minimum(v, (cam.height - 1) - v))
+    return np.argmin(margins, axis=1)
 
 
-def select_reference_point(
-    selection: str | int, obs: Observation, xy_star_all: Array, partial_pose: PartialPose
-) -> ReferencePoint:
-    """The reference point for ``selection`` in the frame ``obs``.
+def select_reference_points(
+    selection: str | int, obs: BatchObservation, xy_star_all: Array, partial_pose: PartialPoses
+) -> ReferencePoints:
+    """The reference point for ``selection`` in the frame of each run of ``obs``.
 
     Parameters
     ----------
@@ -86,26 +86,30 @@ def select_reference_point(
     xy_star_all:
         (n, 2) desired normalized coordinates of every target point.
     partial_pose:
-        This frame's partial pose (gives Z/Z*, rho and the transfer of unmeasured points).
+        This frame's partial poses (they give Z/Z*, rho and the transfer of unmeasured points).
     """
     check_reference_point(selection, len(xy_star_all))
+    n = len(obs)
+    rows = np.arange(n)
     if selection == "centroid":
-        index: int | None = None
-        xy_star = xy_star_all.mean(axis=0)
+        index = np.full(n, -1, dtype=np.int64)
+        xy_star = np.broadcast_to(xy_star_all.mean(axis=0), (n, 2))
+        measured = np.zeros(n, dtype=bool)
+        xy = partial_pose.transfer(xy_star[:, None])[:, 0]
     elif selection == "nearest_border":
-        index = nearest_border_index(obs)
+        where = nearest_border(obs)
+        index = obs.indices[where].astype(np.int64)
         xy_star = xy_star_all[index]
+        measured = np.ones(n, dtype=bool)
+        xy = obs.xy[rows, where]
     else:
-        index = int(selection)
-        xy_star = xy_star_all[index]
-    where = np.flatnonzero(obs.indices == index) if index is not None else np.zeros(0, dtype=int)
-    if len(where):
-        xy = obs.xy[int(where[0])]
-        measured = True
-    else:
-        xy = partial_pose.transfer(xy_star[None])[0]
-        measured = False
-    depth_ratio = float(partial_pose.depth_ratio(xy_star[None])[0])
-    rho = depth_ratio * float(partial_pose.rho_star(xy_star[None])[0])
-    return ReferencePoint(index, np.asarray(xy, dtype=float), np.asarray(xy_star, dtype=float), depth_ratio, rho,
-                          measured)
+        corner = int(selection)
+        index = np.full(n, corner, dtype=np.int64)
+        xy_star = np.broadcast_to(xy_star_all[corner], (n, 2))
+        seen = np.flatnonzero(obs.indices == corner)
+        measured = np.full(n, len(seen) > 0)
+        xy = obs.xy[:, int(seen[0])] if len(seen) else partial_pose.transfer(xy_star[:, None])[:, 0]
+    depth_ratio = partial_pose.depth_ratio(xy_star[:, None])[:, 0]
+    rho = depth_ratio * partial_pose.rho_star(xy_star[:, None])[:, 0]
+    return ReferencePoints(index, np.asarray(xy, dtype=float), np.asarray(xy_star, dtype=float), depth_ratio, rho,
+                           measured)

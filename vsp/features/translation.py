@@ -16,5 +16,6 @@ Array = NDArray[np.float64]
 
 
 def translation_interaction_matrix(cdRc: ArrayLike) -> Array:
-    """(3, 6) interaction matrix ``[c*Rc, 0]`` of c*tc."""
-    return np.hstack([np.asarray(cdRc, dtype=float).reshape(3, 3), np.zeros((3, 3))])
+    """(3, 6) interaction matrix ``[c*Rc, 0]`` of c*tc; (N, 3, 6) for (N, 3, 3) rotations."""
+    cdRc = np.asarray(cdRc, dtype=float)
+    return np.concatenate([cdRc, np.zeros(cdRc.shape)], axis=-1)

@@ -192,8 +192,7 @@ def finite_difference_closed_loop(scenario: Scenario, cMo: Array, step: float = 
     def measure(pose: Array) -> tuple[Array, Array, Array]:
         obs = Observation(idx, cam.to_pixels(project_points(pose, P)[0]), goal.intrinsics, goal.target)
         cmd = law.compute(obs, 0.0)
-        pp = law.partial_pose(obs)
-        return cmd.error, cmd.velocity, law.reference(obs, pp).xy
+        return cmd.error, cmd.velocity, np.asarray(cmd.extras["reference_xy"], dtype=float)
 
     e0, v, xy = measure(cMo)
     e1, _, _ = measure(np.linalg.inv(exp_se3(v, step)) @ cMo)
