@@ -21,6 +21,10 @@ one), timed with the process CPU clock (robust to other load on the machine): mi
 inside the law (``law.compute`` or ``law.compute_batch``) and in the engine around it; runs and iterations per second
 per core.
 
+Every law (``--every-law-runs`` runs per law, default 200): each law of the registry with each kind of per-run state
+(the homography's plane normal, plans, Broyden's estimate) through the batch engine, batched and one run at a time,
+iterations per CPU second and whether the two give the same runs.
+
 Target sweep: ``--runs`` runs (default 10,000) of the IBVS variants and of every other law, up to 500 iterations
 each, on the local process pool (``--workers``, default every core): wall clock, and the CPU time of the pool's
 workers (``getrusage(RUSAGE_CHILDREN)``), whose sum divided by the worker count is the wall time the sweep takes on
@@ -48,6 +52,7 @@ from vsp.atlas.engines import run_sweep
 from vsp.atlas.runner import SweepRunner
 from vsp.atlas.sweep import Sweep, load_sweep, loads_sweep
 from vsp.control.registry import make_law
+from vsp.control.task import BatchedLaw
 from vsp.features.points import point_interaction_matrix
 from vsp.geometry import exp_se3, inverse
 
@@ -88,12 +93,12 @@ def per_law(runs_per_law: int) -> list[dict[str, object]]:
             return out
 
         law.compute = timed  # type: ignore[method-assign]
-        compute_batch = getattr(law, "compute_batch", None)  # a batched law (vsp.control.task.BatchedLaw)
-        if compute_batch is not None:
+        if isinstance(law, BatchedLaw):
+            compute_batch = law.compute_batch
 
-            def timed_batch(obs, t):  # type: ignore[no-untyped-def]
+            def timed_batch(obs, t, state=None):  # type: ignore[no-untyped-def]
                 t0 = time.process_time()
-                out = compute_batch(obs, t)
+                out = compute_batch(obs, t, state)
                 law_time[current[0]] += time.process_time() - t0
                 return out
 
@@ -229,6 +234,32 @@ def batch_sizes(sizes: list[int], label: str = "ibvs-current", min_runs: int = 2
     return out
 
 
+def every_law(runs_per_law: int, batch: int) -> list[dict[str, object]]:
+    """Every law variant of ``EVERY_LAW`` through the batch engine, its runs stepped ``batch`` at a time and one at
+    a time (batches of one: the per-run cost of the same code), same runs, same process, CPU time."""
+    sweep = target_sweep(runs_per_law, EVERY_LAW)
+    runner = SweepRunner(sweep)
+    out = []
+    for li, law in enumerate(sweep.laws):
+        runs = [i for i in range(sweep.n_runs) if sweep.run_key(i).law == li]
+        runner.run_many(runs[:4])  # warm-up (goal, imports)
+        for i in runs:
+            runner.pose(sweep.run_key(i).pose)  # starts sampled untimed, once for both
+        timed = {}
+        for size in (batch, 1):
+            t0 = time.process_time()
+            rows = runner.run_many(runs, batch_size=size)
+            timed[size] = (time.process_time() - t0, rows)
+        (cpu_b, rows_b), (cpu_1, rows_1) = timed[batch], timed[1]
+        same = sum((a["outcome"], a["iterations"]) == (b["outcome"], b["iterations"])
+                   for a, b in zip(rows_b, rows_1, strict=True))
+        iters = sum(int(r["iterations"]) for r in rows_b)
+        out.append({"law": law.label, "runs": len(rows_b), "iterations": iters, "batched": iters / cpu_b,
+                    "alone": iters / cpu_1, "ratio": cpu_1 / cpu_b, "same": same,
+                    "converged": sum(r["outcome"] == "converged" for r in rows_b) / max(len(rows_b), 1)})
+    return out
+
+
 def target(runs: int, workers: int | None, laws: str) -> dict[str, object]:
     sweep0 = loads_sweep(TARGET.format(poses=1, laws=laws))
     n_per_pose = len(sweep0.laws) * len(sweep0.errors)
@@ -294,6 +325,37 @@ law = "planned"
 planning = { duration_s = 5.0, final_gain = 1.0 }
 """
 
+#: Every law of the registry with each kind of per-run state (the every-law table).
+EVERY_LAW = ALL_LAWS + """
+[[laws]]
+label = "ibvs-homography"
+law = "ibvs"
+depth = "homography"
+[[laws]]
+label = "pbvs-homography"
+law = "pbvs"
+depth = "homography"
+[[laws]]
+label = "hybrid-homography"
+law = "hybrid"
+depth = "homography"
+[[laws]]
+label = "hybrid-t-homography"
+law = "hybrid-t"
+depth = "homography"
+[[laws]]
+label = "ibvs-lines-homography"
+law = "ibvs-lines"
+depth = "homography"
+[[laws]]
+label = "planned-planar"
+law = "planned"
+planning = { target = "planar", duration_s = 5.0, final_gain = 1.0 }
+[[laws]]
+label = "ibvs-broyden"
+law = "ibvs-broyden"
+"""
+
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -305,6 +367,9 @@ def main() -> int:
     ap.add_argument("--skip-per-law", action="store_true")
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--skip-batch-sizes", action="store_true")
+    ap.add_argument("--skip-every-law", action="store_true")
+    ap.add_argument("--every-law-runs", type=int, default=200, help="runs per law of the every-law table")
+    ap.add_argument("--every-law-batch", type=int, default=1024, help="batch size of the every-law table")
     ap.add_argument("--reference-runs", type=int, default=1000, help="runs per IBVS variant against the naive loop")
     ap.add_argument("--batch-sizes", default="1,10,100,1000,10000")
     ap.add_argument("--batch-law", choices=["ibvs-current", "ibvs-desired", "ibvs-mean"], default="ibvs-current",
@@ -331,6 +396,15 @@ def main() -> int:
         for r in reference(args.reference_runs):
             print(f"| {r['law']} | {r['runs']} | {r['iterations']} | {r['batch']:.0f} | {r['naive']:.0f} | "
                   f"{r['ratio']:.1f}x | {r['many']:.0f} | {r['sample_ms']:.2f} |", flush=True)
+    if not args.skip_every_law:
+        print(f"\nEvery law through the batch engine, {args.every_law_runs} runs each, batched ({args.every_law_batch} "
+              "at a time) and alone (batches of one: the same code per run), serial, CPU time:\n")
+        print("| law | runs | iterations | batched iter/CPU s | alone iter/CPU s | batched / alone | runs with the "
+              "same outcome and iterations | converged |")
+        print("|---|---|---|---|---|---|---|---|")
+        for r in every_law(args.every_law_runs, args.every_law_batch):
+            print(f"| {r['law']} | {r['runs']} | {r['iterations']} | {r['batched']:.0f} | {r['alone']:.0f} | "
+                  f"{r['ratio']:.1f}x | {r['same']} / {r['runs']} | {100 * r['converged']:.0f}% |", flush=True)
     if not args.skip_batch_sizes:
         print(f"\n{args.batch_law} through the batch engine against the batch size, serial, CPU time (each row: "
               f"max({args.batch_min_runs}, batch size) runs):\n")
