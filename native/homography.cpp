@@ -7,6 +7,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "numeric_guard.hpp"
 #include "visp_compat.hpp"
 
 #include <visp3/core/vpColVector.h>
@@ -441,6 +442,69 @@ HomographyDecomposition decompose_homography(const Mat3 &H_in, const double *x_s
                      if (p.violations != q.violations) return p.violations < q.violations;
                      return dot3(p.n_star, n_ref) > dot3(q.n_star, n_ref);
                    });
+  return out;
+}
+
+bool is_rotation(const Mat3 &R)
+{
+  double worst = 0.0;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      double dot = 0.0;
+      for (int k = 0; k < 3; ++k) dot += R[3 * i + k] * R[3 * j + k];
+      worst = std::max(worst, std::fabs(dot - (i == j ? 1.0 : 0.0)));
+    }
+  }
+  const double det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
+                     R[2] * (R[3] * R[7] - R[4] * R[6]);
+  return worst < 1e-6 && det > 0.0;
+}
+
+std::vector<RunHomography> run_homographies(const double *p_star, const double *p, size_t m, size_t n_runs,
+                                            const double intrinsics[4], const double *n_ref)
+{
+  const double px = intrinsics[0], py = intrinsics[1], u0 = intrinsics[2], v0 = intrinsics[3];
+  std::vector<double> x_star(2 * m), x(2 * m);
+  for (size_t i = 0; i < m; ++i) {
+    x_star[2 * i] = (p_star[2 * i] - u0) / px;
+    x_star[2 * i + 1] = (p_star[2 * i + 1] - v0) / py;
+  }
+  std::vector<RunHomography> out(n_runs);
+  for (size_t j = 0; j < n_runs; ++j) {
+    const double *pj = p + 2 * m * j;
+    RunHomography &r = out[j];
+    try {
+      NumericGuard guard;
+      const Mat3 G = homography_dlt(p_star, pj, m);
+      double norm2 = 0.0;
+      for (double g : G) {
+        if (!std::isfinite(g)) throw std::runtime_error("homography estimation failed: non-finite result");
+        norm2 += g * g;
+      }
+      if (!(norm2 > 0.0)) throw std::runtime_error("homography estimation failed: the points determine no homography");
+      // H = A^-1 G A
+      const Mat3 A = {px, 0.0, u0, 0.0, py, v0, 0.0, 0.0, 1.0};
+      const Mat3 A_inv = {1.0 / px, 0.0, -u0 / px, 0.0, 1.0 / py, -v0 / py, 0.0, 0.0, 1.0};
+      const Mat3 H = mul(A_inv, mul(G, A));
+      for (size_t i = 0; i < m; ++i) {
+        x[2 * i] = (pj[2 * i] - u0) / px;
+        x[2 * i + 1] = (pj[2 * i + 1] - v0) / py;
+      }
+      const double *ref = n_ref + 3 * j;
+      r.decomposition = decompose_homography(H, x_star.data(), x.data(), m, std::isnan(ref[0]) ? nullptr : ref);
+      guard.check("homography decomposition");
+      for (const auto &s : r.decomposition.solutions) {
+        if (!is_rotation(s.R)) {
+          throw std::runtime_error("homography decomposition failed: the result is not a rotation (degenerate input)");
+        }
+      }
+      r.ok = !r.decomposition.solutions.empty();
+      if (!r.ok) r.error = "homography decomposition failed: no solution";
+    } catch (const std::exception &e) {
+      r.ok = false;
+      r.error = e.what();
+    }
+  }
   return out;
 }
 

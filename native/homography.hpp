@@ -5,6 +5,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <string>
 #include <vector>
 
 namespace vsp {
@@ -54,5 +55,22 @@ struct HomographyDecomposition {
 // n_ref: optional reference normal (nullptr: the optical axis of c*).
 HomographyDecomposition decompose_homography(const Mat3 &H, const double *x_star, const double *x, std::size_t n,
                                              const double *n_ref);
+
+// True when R is a rotation: orthonormal within 1e-6 and det > 0.
+bool is_rotation(const Mat3 &R);
+
+// One run's homography between its desired and current image: p ~ G p_star estimated by normalised DLT from pixels,
+// H = A^-1 G A with the intrinsics A, decomposed with the run's reference normal; solutions[0] is the best.
+struct RunHomography {
+  bool ok = false;
+  std::string error;  // why ok is false (the exception's message)
+  HomographyDecomposition decomposition;
+};
+
+// The homographies of n_runs runs: p_star (m x 2) the desired pixels shared by the runs, p (n_runs x m x 2) each
+// run's current pixels, intrinsics (px, py, u0, v0), n_ref (n_runs x 3) each run's reference normal (a NaN first
+// entry: the optical axis). Each run on its own (an exception ends that run's estimate only); no Python objects.
+std::vector<RunHomography> run_homographies(const double *p_star, const double *p, std::size_t m,
+                                            std::size_t n_runs, const double intrinsics[4], const double *n_ref);
 
 } // namespace vsp

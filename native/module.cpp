@@ -201,17 +201,7 @@ vsp::Intrinsics intrinsics_from(double px, double py, double u0, double v0)
 // A rotation crossing the boundary is finite and orthonormal with det +1.
 void require_rotation(const vsp::Mat3 &R, const char *what)
 {
-  double worst = 0.0;
-  for (int i = 0; i < 3; ++i) {
-    for (int j = 0; j < 3; ++j) {
-      double dot = 0.0;
-      for (int k = 0; k < 3; ++k) dot += R[3 * i + k] * R[3 * j + k];
-      worst = std::max(worst, std::fabs(dot - (i == j ? 1.0 : 0.0)));
-    }
-  }
-  const double det = R[0] * (R[4] * R[8] - R[5] * R[7]) - R[1] * (R[3] * R[8] - R[5] * R[6]) +
-                     R[2] * (R[3] * R[7] - R[4] * R[6]);
-  if (!(worst < 1e-6) || !(det > 0.0)) {
+  if (!vsp::is_rotation(R)) {
     throw std::runtime_error(std::string(what) + " failed: the result is not a rotation (degenerate input)");
   }
 }
@@ -466,6 +456,56 @@ py::tuple decompose_homography(const py::handle &H, const py::handle &x_star, co
   return py::make_tuple(mat3_to_numpy(d.H), sols, d.pure_rotation);
 }
 
+// The homographies of N runs between their desired and current pixels, decomposed with each run's reference normal
+// (a NaN row: the optical axis); a run whose estimate fails gets ok = False and the reason, the others are kept.
+py::tuple run_homographies(const py::handle &p_star_, const py::handle &p_, double px, double py_, double u0,
+                           double v0, const py::handle &reference_normals_)
+{
+  auto a = vsp::require_points(p_star_, 2, "p_star", 4);
+  const py::ssize_t m = a.shape(0);
+  const CDoubles p = real_array(p_, "p");
+  if (p.ndim() != 3 || p.shape(1) != m || p.shape(2) != 2) {
+    throw py::value_error("p: expected shape (N, " + std::to_string(m) + ", 2), got " + shape_of(p));
+  }
+  const py::ssize_t n = p.shape(0);
+  const CDoubles nref = real_array(reference_normals_, "reference_normals");
+  if (nref.ndim() != 2 || nref.shape(0) != n || nref.shape(1) != 3) {
+    throw py::value_error("reference_normals: expected shape (" + std::to_string(n) + ", 3), got " + shape_of(nref));
+  }
+  const vsp::Intrinsics cam = intrinsics_from(px, py_, u0, v0);
+  const double K[4] = {cam.px, cam.py, cam.u0, cam.v0};
+  std::vector<vsp::RunHomography> rs;
+  {
+    py::gil_scoped_release release;
+    rs = vsp::run_homographies(a.data(), p.data(), static_cast<size_t>(m), static_cast<size_t>(n), K, nref.data());
+  }
+  py::array_t<bool> ok(n), pure(n);
+  py::array_t<int> violations(n);
+  py::array_t<double> H({n, py::ssize_t(3), py::ssize_t(3)}), R({n, py::ssize_t(3), py::ssize_t(3)});
+  py::array_t<double> t({n, py::ssize_t(3)}), n_star({n, py::ssize_t(3)});
+  bool *o = ok.mutable_data(), *q = pure.mutable_data();
+  int *v = violations.mutable_data();
+  double *h = H.mutable_data(), *r = R.mutable_data(), *tt = t.mutable_data(), *nn = n_star.mutable_data();
+  py::list errors;
+  for (py::ssize_t j = 0; j < n; ++j) {
+    const vsp::RunHomography &run = rs[static_cast<size_t>(j)];
+    o[j] = run.ok;
+    errors.append(run.error);
+    const vsp::HomographyDecomposition &d = run.decomposition;
+    q[j] = run.ok && d.pure_rotation;
+    v[j] = run.ok ? d.solutions[0].violations : 0;
+    for (int k = 0; k < 9; ++k) {
+      h[9 * j + k] = run.ok ? d.H[k] : (k % 4 == 0 ? 1.0 : 0.0);
+      r[9 * j + k] = run.ok ? d.solutions[0].R[k] : (k % 4 == 0 ? 1.0 : 0.0);
+    }
+    for (int k = 0; k < 3; ++k) {
+      tt[3 * j + k] = run.ok ? d.solutions[0].t_over_d[k] : 0.0;
+      nn[3 * j + k] = run.ok ? d.solutions[0].n_star[k] : (k == 2 ? 1.0 : 0.0);
+    }
+  }
+  return py::make_tuple(ok, errors, H, R, t, n_star, violations, pure);
+}
+
 vsp::DetectorSettings detector_settings(const std::string &family, float quad_decimate, float quad_sigma,
                                         int threads, bool refine_edges, double decode_sharpening,
                                         bool refine_corners)
@@ -561,6 +601,8 @@ PYBIND11_MODULE(_core, m)
   m.def("planar_poses", &planar_poses, py::arg("points_o"), py::arg("xy"), py::arg("step_tol"),
         py::arg("max_iterations"));
   m.def("pseudo_inverses", &pseudo_inverses, py::arg("L"));
+  m.def("run_homographies", &run_homographies, py::arg("p_star"), py::arg("p"), py::arg("px"), py::arg("py"),
+        py::arg("u0"), py::arg("v0"), py::arg("reference_normals"));
   m.def("estimate_homography", &estimate_homography, py::arg("p_star"), py::arg("p"), py::arg("method") = "dlt",
         py::arg("threshold") = 2.0, py::arg("max_iterations") = 2000, py::arg("confidence") = 0.999,
         py::arg("seed") = 0);

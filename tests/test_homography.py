@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import vsp
+from vsp._core import run_homographies
 from vsp.camera import CameraIntrinsics
 from vsp.features.homography import HomographyDecomposition
 from vsp.geometry import inverse, pose_from_tu, rotation_angle_deg, transform_points
@@ -257,3 +258,34 @@ def test_other_bad_arguments_get_a_message():
     d = HomographyDecomposition.from_homography(np.eye(3), x, x)
     with pytest.raises(ValueError, match="finite"):
         d.rho([np.nan, 0.0])
+
+
+def test_the_homographies_of_a_batch_of_runs_equal_each_runs_own_decomposition_and_a_failing_run_stops_alone():
+    """``run_homographies`` (one native call for N runs, as the batched laws use it) gives each run what
+    ``HomographyDecomposition.from_pixels`` gives it alone, with or without its reference normal; a run whose points
+    determine no homography is reported with the reason and does not disturb the others."""
+    rng = np.random.default_rng(21)
+    s = Scene(rng, n_points=6)
+    runs, normals = [], []
+    while len(runs) < 12:
+        cMo = pose_from_tu((rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(0.6, 1.2)),
+                           rng.normal(size=3) * 0.25)
+        p = CAM.project(transform_points(cMo, s.P)) + rng.normal(0.0, 0.3, (len(s.P), 2))
+        if CAM.border_margin(p) > 0:
+            runs.append(p)
+            normals.append(s.n_star + rng.normal(0.0, 0.1, 3) if len(runs) % 2 else np.full(3, np.nan))
+    p = np.array(runs)
+    p[7] = p[7, 0]  # every point of run 7 at one pixel: no homography
+    ok, errors, H, R, t, n_star, violations, pure = run_homographies(
+        s.p_star, p, CAM.px, CAM.py, CAM.u0, CAM.v0, np.array(normals))
+    assert not ok[7] and errors[7] != "" and np.array_equal(R[7], np.eye(3))
+    for j in range(len(p)):
+        if j == 7:
+            continue
+        reference = None if np.isnan(normals[j][0]) else normals[j]
+        alone = HomographyDecomposition.from_pixels(s.p_star, p[j], CAM, reference_normal=reference)
+        assert ok[j] and errors[j] == ""
+        assert np.abs(H[j] - alone.H).max() < 1e-9  # the same arithmetic but for A^-1 G A (solve vs inverse)
+        assert np.abs(R[j] - alone.R).max() < 1e-9 and np.abs(t[j] - alone.t_over_d).max() < 1e-9
+        assert np.abs(n_star[j] - alone.n_star).max() < 1e-9
+        assert violations[j] == alone.solutions[0].violations and pure[j] == alone.pure_rotation

@@ -365,6 +365,51 @@ def estimate_homography(
 def homography_transfer_errors(G: ArrayLike, p_star: ArrayLike, p: ArrayLike) -> NDArray[np.float64]:
     """Transfer errors ``|p - G p*|`` (n,), in the unit of the points (inf for points mapped to infinity)."""
 
+def run_homographies(
+    p_star: ArrayLike,
+    p: ArrayLike,
+    px: float,
+    py: float,
+    u0: float,
+    v0: float,
+    reference_normals: ArrayLike,
+) -> tuple[
+    NDArray[np.bool_], list[str], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+    NDArray[np.int32], NDArray[np.bool_],
+]:
+    """The homographies of N runs between their desired and current pixels, each decomposed with its reference normal.
+
+    For each run: ``p ~ G p_star`` by normalised DLT (as ``estimate_homography``), ``H = A^-1 G A`` with the
+    intrinsics A, then ``decompose_homography(H, x_star, x, reference_normals[j])`` on the normalized coordinates,
+    without the GIL. A run whose estimate or decomposition fails is reported, the others are kept.
+
+    Parameters
+    ----------
+    p_star:
+        (m, 2) desired pixels, m >= 4, shared by the runs.
+    p:
+        (N, m, 2) current pixels of each run.
+    px, py, u0, v0:
+        The intrinsics.
+    reference_normals:
+        (N, 3) each run's expected n* (need not be unit); a row whose first entry is NaN: the optical axis.
+
+    Returns
+    -------
+    ok : (N,) bool
+        The run has a decomposition.
+    errors : list of str
+        Why a run has none ('' where it has).
+    H : (N, 3, 3) float64
+        Each Euclidean homography scaled as ``decompose_homography`` returns it (identity where not ok).
+    R, t_over_d, n_star : (N, 3, 3), (N, 3), (N, 3) float64
+        The best solution of each run (identity, 0 and the z axis where not ok).
+    violations : (N,) int32
+        Correspondences the best solution puts behind a camera.
+    pure_rotation : (N,) bool
+        H is a rotation (n* not observable).
+    """
+
 def decompose_homography(
     H: ArrayLike, x_star: ArrayLike, x: ArrayLike, reference_normal: ArrayLike | None = None
 ) -> tuple[NDArray[np.float64], list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int]], bool]:

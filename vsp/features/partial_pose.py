@@ -245,24 +245,33 @@ def partial_pose_from_poses(cMo: ArrayLike, cdMo: ArrayLike, source: str = "pose
 
 def motion_from_homography(H: ArrayLike, n_star: ArrayLike) -> tuple[Array, Array]:
     """(R, t/d*) from a Euclidean homography ``H = R + (t/d*) n*^T`` (scaled, middle singular value 1) and a known
-    plane normal ``n_star``.
+    plane normal ``n_star``: the N = 1 case of :func:`motions_from_homographies`."""
+    R, t_over_d = motions_from_homographies(np.asarray(H, dtype=float).reshape(1, 3, 3),
+                                            np.asarray(n_star, dtype=float).reshape(1, 3))
+    return R[0], t_over_d[0]
+
+
+def motions_from_homographies(H: Array, n_star: Array) -> tuple[Array, Array]:
+    """(N, 3, 3) R and (N, 3) t/d* from N Euclidean homographies ``H = R + (t/d*) n*^T`` (N, 3, 3) (scaled, middle
+    singular value 1) and known plane normals ``n_star`` (N, 3).
 
     Vectors of the plane's direction (orthogonal to n*) keep their image under H: ``R a = H a``, ``R b = H b``, and
     ``R n* = H a x H b`` for a right-handed (a, b, n*); R is the rotation closest to ``[Ha, Hb, Ha x Hb] [a, b, n*]^T``
     (SVD) and ``t/d* = (H - R) n*``. Unlike the decomposition this stays well conditioned when t -> 0, where n* is
     not observable from H.
     """
-    H = np.asarray(H, dtype=float).reshape(3, 3)
-    n = np.asarray(n_star, dtype=float).reshape(3)
-    n = n / np.linalg.norm(n)
-    a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
+    n = n_star / np.linalg.norm(n_star, axis=1, keepdims=True)
+    axis = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    a = np.cross(n, axis)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
     b = np.cross(n, a)
-    Ha, Hb = H @ a, H @ b
-    M = np.column_stack([Ha, Hb, np.cross(Ha, Hb)]) @ np.column_stack([a, b, n]).T
+    Ha, Hb = np.einsum("nij,nj->ni", H, a), np.einsum("nij,nj->ni", H, b)
+    M = np.stack([Ha, Hb, np.cross(Ha, Hb)], axis=2) @ np.swapaxes(np.stack([a, b, n], axis=2), 1, 2)
     U, _, Vt = np.linalg.svd(M)
-    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    return R, (H - R) @ n
+    D = np.ones((len(H), 3))
+    D[:, 2] = np.linalg.det(U @ Vt)
+    R = (U * D[:, None, :]) @ Vt
+    return R, np.einsum("nij,nj->ni", H - R, n)
 
 
 def partial_pose_from_homography(
@@ -387,42 +396,42 @@ class PartialPoseEstimator:
         return pp
 
     def _from_homography(self, obs: BatchObservation, state: ObservedNormals) -> PartialPoses:
-        n = len(obs)
-        uv_star = self.uv_star[obs.indices]
-        R = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
-        t_over_d, n_star = np.zeros((n, 3)), np.tile([0.0, 0.0, 1.0], (n, 1))
-        H = R.copy()
-        failed = np.full(n, "", dtype=object)
-        for j in range(n):
-            try:
-                pp = self._one_homography(uv_star, obs.uv[j], obs.intrinsics, state, j)
-            except DegenerateGeometry as e:
-                failed[j] = str(e)
-                continue
-            R[j], t_over_d[j], n_star[j], H[j] = pp.R, pp.t_over_d, pp.n_star, pp.H
-        return PartialPoses(R, t_over_d, n_star, H, np.full(n, np.nan), failed, "homography")
+        """Every run's partial pose from its homography (one native call for the batch, run by run inside it) and
+        the normal it keeps: as :func:`partial_pose_from_homography` for each run, with the run's kept normal as the
+        decomposition's reference; the decomposition's own solution where it is physical and observes n* better
+        than the kept normal's frame did (then kept), else the motion from H and the kept normal."""
+        from vsp._core import run_homographies  # native, loaded at first use
 
-    @staticmethod
-    def _one_homography(
-        uv_star: Array, uv: Array, intrinsics: CameraIntrinsics, state: ObservedNormals, j: int
-    ) -> PartialPose:
-        """Run ``j``'s partial pose from its homography, keeping the normal of its best-observed frame."""
-        kept = state.normal[j]
-        if np.isnan(kept[0]):
-            own, observability = partial_pose_from_homography(uv_star, uv, intrinsics)
-        else:
-            try:
-                own, observability = partial_pose_from_homography(uv_star, uv, intrinsics, kept)
-            except DegenerateGeometry:
-                # This frame's own decomposition is unusable (typically near the goal, where t/d* -> 0);
-                # the normal kept from a better-observed frame still gives R and t from H.
-                own, observability = None, -1.0
-        if own is not None and observability > state.observability[j]:
-            state.normal[j], state.observability[j] = own.n_star, observability
-            return own
-        if own is None:
-            return partial_pose_from_homography(uv_star, uv, intrinsics, kept, kept)[0]
-        # the motion from this frame's homography (the same H: it does not depend on the normal) and the kept normal
-        n_star = kept / np.linalg.norm(kept)
-        R, t_over_d = motion_from_homography(own.H, n_star)
-        return PartialPose(R, t_over_d, n_star, own.H, None, "homography")
+        n, m = len(obs), len(obs.indices)
+        failed = np.full(n, "", dtype=object)
+        if m < 4:
+            failed[:] = f"a homography needs at least 4 matched points, got {m} and {m}"
+            eye = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+            return PartialPoses(eye, np.zeros((n, 3)), np.tile([0.0, 0.0, 1.0], (n, 1)), eye.copy(),
+                                np.full(n, np.nan), failed, "homography")
+        c = obs.intrinsics
+        ok, errors, H, R, t_over_d, n_star, violations, pure = run_homographies(
+            self.uv_star[obs.indices], obs.uv, c.px, c.py, c.u0, c.v0, state.normal)
+        r = np.linalg.det(H)
+        physical = ok & (violations == 0) & (r > 0.0)
+        observability = np.where(pure, 0.0, np.sqrt(np.einsum("ij,ij->i", t_over_d, t_over_d)))
+        kept = ~np.isnan(state.normal[:, 0])
+        own = physical & (observability > state.observability)
+        state.normal[own], state.observability[own] = n_star[own], observability[own]
+        from_kept = kept & ~own & ok & (r > 0.0)
+        if from_kept.any():
+            normal = state.normal[from_kept]
+            normal = normal / np.linalg.norm(normal, axis=1, keepdims=True)
+            R[from_kept], t_over_d[from_kept] = motions_from_homographies(H[from_kept], normal)
+            n_star[from_kept] = normal
+        for j in np.flatnonzero(~(own | from_kept)):
+            if not ok[j]:
+                failed[j] = f"homography: {errors[j]}"
+            elif not kept[j] and violations[j]:
+                failed[j] = (f"homography: no physical solution (the best puts {violations[j]} of {m} points "
+                             "behind a camera)")
+            else:
+                failed[j] = f"homography: no physical solution (d / d* = det H = {r[j]:.3g} <= 0)"
+        if (bad := failed != "").any():
+            R[bad], t_over_d[bad], n_star[bad], H[bad] = np.eye(3), 0.0, (0.0, 0.0, 1.0), np.eye(3)
+        return PartialPoses(R, t_over_d, n_star, H, np.full(n, np.nan), failed, "homography")
