@@ -13,6 +13,8 @@ find_package(VISP REQUIRED COMPONENTS visp_core visp_detection visp_vision)
 
 file(GLOB VSP_NATIVE_SOURCES CONFIGURE_DEPENDS native/*.cpp)
 pybind11_add_module(_core ${VSP_NATIVE_SOURCES})
+# The renderer's rule is defined operation by operation (native/render.hpp): no fused multiply-add.
+set_source_files_properties(native/render.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 # VISPConfig.cmake overwrites CMAKE_CXX_STANDARD with the standard ViSP itself was built with (and makes it not
 # required): the target asks for C++17 on its own (std::optional, __has_include).
 target_compile_features(_core PRIVATE cxx_std_17)

@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <optional>
+#include <cstdlib>
 #include <stdexcept>
+#include <utility>
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -21,6 +23,7 @@
 #include "pose.hpp"
 #include "pseudo_inverse.hpp"
 #include "refine.hpp"
+#include "render.hpp"
 #include "tracker.hpp"
 
 namespace py = pybind11;
@@ -481,6 +484,63 @@ vsp::DetectorSettings detector_settings(const std::string &family, float quad_de
   return s;
 }
 
+
+// The absolute pixel coordinates (x, y) of an array's first pixel: two integers, at most 1e9 in size.
+std::pair<long, long> origin_from(const py::handle &origin)
+{
+  long x0 = 0, y0 = 0;
+  try {
+    if (!py::isinstance<py::sequence>(origin)) throw py::cast_error();
+    auto seq = py::reinterpret_borrow<py::sequence>(origin);
+    if (seq.size() != 2 || !PyIndex_Check(seq[0].ptr()) || !PyIndex_Check(seq[1].ptr())) throw py::cast_error();
+    x0 = seq[0].cast<long>();
+    y0 = seq[1].cast<long>();
+  } catch (const py::cast_error &) {
+    throw py::type_error("origin: expected two integers (x, y)");
+  }
+  if (std::labs(x0) > 1000000000L || std::labs(y0) > 1000000000L) {
+    throw py::value_error("origin: coordinates beyond 1e9 pixels");
+  }
+  return {x0, y0};
+}
+
+void warp_texture_nearest(const py::handle &dst, const py::handle &origin, const py::handle &texture,
+                          const py::handle &texel_from_pixel)
+{
+  py::object keep_dst = py::reinterpret_borrow<py::object>(dst);
+  py::object keep_tex = py::reinterpret_borrow<py::object>(texture);
+  py::buffer_info out = vsp::require_gray_image(dst, "dst");
+  if (out.readonly) throw py::value_error("dst: the array is read-only");
+  py::buffer_info tex = vsp::require_gray_image(texture, "texture");
+  const auto [x0, y0] = origin_from(origin);
+  auto H = vsp::require_points(texel_from_pixel, 3, "texel_from_pixel", 3);
+  if (H.shape(0) != 3) throw py::value_error("texel_from_pixel: expected shape (3, 3)");
+  double h[9];
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) h[3 * r + c] = H.at(r, c);
+  }
+  {
+    py::gil_scoped_release release;
+    vsp::warp_nearest(static_cast<uint8_t *>(out.ptr), static_cast<long>(out.shape[0]), static_cast<long>(out.shape[1]),
+                      out.strides[0], x0, y0, static_cast<const uint8_t *>(tex.ptr), static_cast<long>(tex.shape[0]),
+                      static_cast<long>(tex.shape[1]), tex.strides[0], h);
+  }
+}
+
+void fill_convex_polygon(const py::handle &dst, const py::handle &origin, const py::handle &vertices, int value)
+{
+  py::object keep_dst = py::reinterpret_borrow<py::object>(dst);
+  py::buffer_info out = vsp::require_gray_image(dst, "dst");
+  if (out.readonly) throw py::value_error("dst: the array is read-only");
+  const auto [x0, y0] = origin_from(origin);
+  auto v = vsp::require_points(vertices, 2, "vertices", 3);
+  if (value < 0 || value > 255) throw py::value_error("value: expected 0..255, got " + std::to_string(value));
+  {
+    py::gil_scoped_release release;
+    vsp::fill_convex(static_cast<uint8_t *>(out.ptr), static_cast<long>(out.shape[0]), static_cast<long>(out.shape[1]),
+                     out.strides[0], x0, y0, v.data(), static_cast<long>(v.shape(0)), static_cast<uint8_t>(value));
+  }
+}
 } // namespace
 
 PYBIND11_MODULE(_core, m)
@@ -561,6 +621,10 @@ PYBIND11_MODULE(_core, m)
   m.def("planar_poses", &planar_poses, py::arg("points_o"), py::arg("xy"), py::arg("step_tol"),
         py::arg("max_iterations"));
   m.def("pseudo_inverses", &pseudo_inverses, py::arg("L"));
+  m.def("warp_texture_nearest", &warp_texture_nearest, py::arg("dst"), py::arg("origin"), py::arg("texture"),
+        py::arg("texel_from_pixel"));
+  m.def("fill_convex_polygon", &fill_convex_polygon, py::arg("dst"), py::arg("origin"), py::arg("vertices"),
+        py::arg("value"));
   m.def("estimate_homography", &estimate_homography, py::arg("p_star"), py::arg("p"), py::arg("method") = "dlt",
         py::arg("threshold") = 2.0, py::arg("max_iterations") = 2000, py::arg("confidence") = 0.999,
         py::arg("seed") = 0);

@@ -293,6 +293,62 @@ def pseudo_inverses(L: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArra
     """
 
 
+def warp_texture_nearest(
+    dst: NDArray[np.uint8], origin: tuple[int, int], texture: NDArray[np.uint8], texel_from_pixel: ArrayLike
+) -> None:
+    """Draw ``texture``'s cells into ``dst`` through a homography, nearest cell, in place and without the GIL (the
+    synthetic camera's tags, :mod:`vsp.source.synthetic`).
+
+    Each pixel is decided by its absolute coordinates alone, so drawing a region of an image gives the pixels of the
+    same region of the whole image drawn, bit for bit. The rule (float64, these operations in this order, no fused
+    multiply-add; ``native/render.hpp``): for the pixel ``(x, y)`` and ``H = texel_from_pixel``,
+    ``w = H[2,0] x + (H[2,1] y + H[2,2])``; for ``c = k - 0.5`` (``k = 0..cols``) the test
+    ``(H[0,0] - c H[2,0]) x + ((H[0,1] - c H[2,1]) y + (H[0,2] - c H[2,2])) >= 0`` (that is ``u >= c``), ``cu``
+    the number passed; the same with row 1 of ``H`` for ``v`` (``k = 0..rows``), ``cv``. Where ``w > 0``,
+    ``1 <= cu <= cols`` and ``1 <= cv <= rows``, the pixel becomes ``texture[cv - 1, cu - 1]``; every other pixel is
+    left as it is. A cell's centre is at integer texel coordinates, its edges at half-integers. Along a row each test
+    is monotone in ``x``, so rows are drawn as spans of the same pixels.
+
+    Parameters
+    ----------
+    dst:
+        (height, width) uint8, C-contiguous, writable (read-only -> ``ValueError``; another dtype -> ``TypeError``);
+        its pixel ``[i, j]`` is the absolute pixel ``(origin[0] + j, origin[1] + i)``.
+    origin:
+        Two integers: the absolute coordinates of ``dst[0, 0]`` (beyond 1e9 -> ``ValueError``).
+    texture:
+        (rows, cols) uint8, C-contiguous: the cells.
+    texel_from_pixel:
+        (3, 3) finite: absolute pixel ``(x, y, 1)`` -> texel ``(u, v, w)`` (``w > 0`` on the side that is drawn).
+    """
+
+
+def fill_convex_polygon(
+    dst: NDArray[np.uint8], origin: tuple[int, int], vertices: ArrayLike, value: int
+) -> None:
+    """Fill a convex polygon into ``dst`` with ``value``, in place and without the GIL (the synthetic camera's white
+    boards, :mod:`vsp.source.synthetic`).
+
+    Each pixel is decided by its absolute coordinates alone (a region drawn alone equals the same region of the whole
+    image drawn, bit for bit): the pixel ``(x, y)`` is filled when its centre is inside the polygon or on an edge.
+    The rule (float64, these operations in this order, no fused multiply-add; ``native/render.hpp``): for each edge
+    ``p -> q``, ``A = p.y - q.y``, ``B = q.x - p.x``, ``C = p.x q.y - q.x p.y`` and ``e = A x + (B y + C)``; ``s`` the
+    sign of the sum of the ``C`` (twice the signed area); filled when ``s e >= 0`` for every edge. No area: nothing.
+
+    Parameters
+    ----------
+    dst:
+        (height, width) uint8, C-contiguous, writable; its pixel ``[i, j]`` is the absolute pixel
+        ``(origin[0] + j, origin[1] + i)``.
+    origin:
+        Two integers: the absolute coordinates of ``dst[0, 0]``.
+    vertices:
+        (n, 2) finite, n >= 3: the corners in order, either way round; convex.
+    value:
+        0..255.
+    """
+
+
 def planar_poses(
     points_o: NDArray[np.float64], xy: NDArray[np.float64], step_tol: float, max_iterations: int
 ) -> tuple[NDArray[np.float64], NDArray[np.int32]]:

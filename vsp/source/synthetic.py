@@ -3,6 +3,12 @@
 Each pixel is the average of ``supersample**2`` point samples of the scene (box filter), so edges are area-sampled and
 detected corners land on the true projections to a small fraction of a pixel. The tag patterns are the families'
 codes of OpenCV's aruco module, turned into the AprilTag library's orientation.
+
+Every sample is decided by its own position in the image alone (the white board by the native
+``vsp._core.fill_convex_polygon``: the samples whose centre is on the board; the tag's cells by
+``vsp._core.warp_texture_nearest``: the cell a sample's centre falls in; their rules are written in
+``native/render.hpp``), so the part of the image the renderer draws (the board's bounding box, or a ``region``)
+does not change a pixel of it.
 """
 
 from __future__ import annotations
@@ -90,6 +96,10 @@ class SyntheticCamera:
         self._rng = np.random.default_rng(seed)
         self._textures = [tag_bits(target.family, t.id) for t in target.tags]
         self._board = self._board_corners()
+        from vsp import _core  # native, imported at first use of a renderer (keeps ``import vsp`` light)
+
+        self._warp_nearest = _core.warp_texture_nearest
+        self._fill_convex = _core.fill_convex_polygon
 
     def _board_corners(self) -> NDArray[np.float64]:
         lo = np.full(2, np.inf)
@@ -102,10 +112,17 @@ class SyntheticCamera:
             hi = np.maximum(hi, corners.max(axis=0) + margin)
         return np.array([[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0], [lo[0], hi[1], 0]])
 
-    def render(self, cMo: NDArray[np.float64]) -> NDArray[np.uint8]:
-        """Render the frame seen from the camera pose ``cMo`` (pose of the target in the camera frame)."""
+    def render(
+        self, cMo: NDArray[np.float64], region: tuple[int, int, int, int] | None = None
+    ) -> NDArray[np.uint8]:
+        """Render the frame seen from the camera pose ``cMo`` (pose of the target in the camera frame).
+
+        ``region``: draw the image rectangle ``(x0, y0, x1, y1)`` (clipped to the image) and leave the rest
+        background; its pixels are those of the same rectangle of a full drawing, bit for bit. Default: the board's
+        bounding box (everything outside it is background anyway).
+        """
         if not self.target.planar:
-            return self._render_faces(cMo)
+            return self._render_faces(cMo, region)
         cam = self.intrinsics
         frame = np.full((cam.height, cam.width), self.background, dtype=np.uint8)
         board_c = transform_points(cMo, self._board)
@@ -113,25 +130,26 @@ class SyntheticCamera:
             # The board crosses the camera plane: no faithful planar projection; show nothing (target lost).
             return self._finish(frame)
         board_uv = cam.project(board_c)
-        roi = self._roi(board_uv)
+        roi = self._roi(board_uv) if region is None else self._clip(region)
         if roi is None:
             return self._finish(frame)
         x0, y0, x1, y1 = roi
-        roi_from_image, size, buffer = self._buffer(roi)
-        board_roi = _apply_h(roi_from_image, board_uv)
-        cv2.fillConvexPoly(buffer, np.round(board_roi * 256).astype(np.int32), 255, lineType=cv2.LINE_8, shift=8)
+        samples_from_image, origin, buffer = self._buffer(roi)
+        self._fill_board(buffer, origin, _apply_h(samples_from_image, board_uv))
         A = cam.matrix
         # Homography of the plane z = 0: image ~ A [r1 r2 t] (X, Y, 1).
-        board_to_roi = roi_from_image @ (A @ np.column_stack([cMo[:3, 0], cMo[:3, 1], cMo[:3, 3]]))
+        board_to_samples = samples_from_image @ (A @ np.column_stack([cMo[:3, 0], cMo[:3, 1], cMo[:3, 3]]))
         for i, tag in enumerate(self.target.tags):
             if any(tag.tu_deg):  # turned in the plane: its own frame
-                self._warp_tag(buffer, size, roi_from_image @ A @ self._plane_to_camera(cMo, i), i)
+                self._warp_tag(buffer, origin, samples_from_image @ A @ self._plane_to_camera(cMo, i), i)
             else:
-                self._warp_tag(buffer, size, board_to_roi, i, (tag.center[0], tag.center[1]))
+                self._warp_tag(buffer, origin, board_to_samples, i, (tag.center[0], tag.center[1]))
         frame[y0:y1, x0:x1] = cv2.resize(buffer, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
         return self._finish(frame)
 
-    def _render_faces(self, cMo: NDArray[np.float64]) -> NDArray[np.uint8]:
+    def _render_faces(
+        self, cMo: NDArray[np.float64], region: tuple[int, int, int, int] | None = None
+    ) -> NDArray[np.uint8]:
         """A target on several planes: each tag on its own white board, far to near; a tag seen from behind or
         crossing the camera plane is not drawn (the others still are)."""
         cam = self.intrinsics
@@ -147,15 +165,14 @@ class SyntheticCamera:
             drawn.append((float(cMt[2, 2]), i, cam.project(board_c)))
         if not drawn:
             return self._finish(frame)
-        roi = self._roi(np.concatenate([uv for _, _, uv in drawn]))
+        roi = self._roi(np.concatenate([uv for _, _, uv in drawn])) if region is None else self._clip(region)
         if roi is None:
             return self._finish(frame)
         x0, y0, x1, y1 = roi
-        roi_from_image, size, buffer = self._buffer(roi)
+        samples_from_image, origin, buffer = self._buffer(roi)
         for _, i, board_uv in sorted(drawn, key=lambda d: -d[0]):
-            board_roi = _apply_h(roi_from_image, board_uv)
-            cv2.fillConvexPoly(buffer, np.round(board_roi * 256).astype(np.int32), 255, lineType=cv2.LINE_8, shift=8)
-            self._warp_tag(buffer, size, roi_from_image @ cam.matrix @ self._plane_to_camera(cMo, i), i)
+            self._fill_board(buffer, origin, _apply_h(samples_from_image, board_uv))
+            self._warp_tag(buffer, origin, samples_from_image @ cam.matrix @ self._plane_to_camera(cMo, i), i)
         frame[y0:y1, x0:x1] = cv2.resize(buffer, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
         return self._finish(frame)
 
@@ -170,18 +187,30 @@ class SyntheticCamera:
             return None
         return int(x0), int(y0), int(x1), int(y1)
 
+    def _clip(self, region: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
+        """``region`` (x0, y0, x1, y1) clipped to the image, or None when nothing of it is left."""
+        cam = self.intrinsics
+        x0, y0 = max(int(region[0]), 0), max(int(region[1]), 0)
+        x1, y1 = min(int(region[2]), cam.width), min(int(region[3]), cam.height)
+        return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
+
     def _buffer(
         self, roi: tuple[int, int, int, int]
     ) -> tuple[NDArray[np.float64], tuple[int, int], NDArray[np.uint8]]:
-        """The supersampled buffer of ``roi``: its homography from image pixels, its size and its pixels."""
+        """The samples of ``roi``: the homography from image pixels to sample coordinates, the sample coordinates of
+        the buffer's first sample, and the buffer (background)."""
         x0, y0, x1, y1 = roi
         k = self.supersample
-        # Supersampled ROI pixel (X, Y) is the image point u = x0 + (X - (k-1)/2) / k (same for v).
-        roi_from_image = np.array(
-            [[k, 0.0, (k - 1) / 2.0 - k * x0], [0.0, k, (k - 1) / 2.0 - k * y0], [0.0, 0.0, 1.0]]
-        )
-        size = (k * (x1 - x0), k * (y1 - y0))
-        return roi_from_image, size, np.full((size[1], size[0]), self.background, dtype=np.uint8)
+        # Sample (X, Y) of the whole supersampled image is the image point u = (X - (k-1)/2) / k (same for v): the
+        # samples' coordinates do not depend on the part drawn; the buffer's first sample is (k x0, k y0).
+        samples_from_image = np.array([[k, 0.0, (k - 1) / 2.0], [0.0, k, (k - 1) / 2.0], [0.0, 0.0, 1.0]])
+        buffer = np.full((k * (y1 - y0), k * (x1 - x0)), self.background, dtype=np.uint8)
+        return samples_from_image, (k * x0, k * y0), buffer
+
+    def _fill_board(self, buffer: NDArray[np.uint8], origin: tuple[int, int], board: NDArray[np.float64]) -> None:
+        """Fill the convex quad ``board`` (sample coordinates) white: the samples whose centre is inside or on an
+        edge (``vsp._core.fill_convex_polygon``)."""
+        self._fill_convex(buffer, origin, board, 255)
 
     def _plane_to_camera(self, cMo: NDArray[np.float64], i: int) -> NDArray[np.float64]:
         """(3, 3) [r1 r2 t] of tag ``i``'s frame in the camera frame: camera point = it @ (x, y, 1) of the tag plane."""
@@ -189,10 +218,11 @@ class SyntheticCamera:
         cRt = cMo[:3, :3] @ tag.oRt
         return np.column_stack([cRt[:, 0], cRt[:, 1], cMo[:3, :3] @ np.asarray(tag.center, dtype=float) + cMo[:3, 3]])
 
-    def _warp_tag(self, buffer: NDArray[np.uint8], size: tuple[int, int], plane_to_roi: NDArray[np.float64],
+    def _warp_tag(self, buffer: NDArray[np.uint8], origin: tuple[int, int], plane_to_samples: NDArray[np.float64],
                   i: int, center: tuple[float, float] = (0.0, 0.0)) -> None:
-        """Draw tag ``i``'s texture into ``buffer`` through ``plane_to_roi`` (plane (x, y, 1) -> ROI pixel), the tag
-        centred at ``center`` of that plane."""
+        """Draw tag ``i``'s texture into ``buffer`` (its first sample at ``origin``) through ``plane_to_samples``
+        (plane (x, y, 1) -> sample coordinates), the tag centred at ``center`` of that plane: each sample takes the
+        cell its centre falls in (nearest cell), samples off the tag are left as they are."""
         tag = self.target.tags[i]
         texture = self._textures[i]
         cell = tag.size / texture.shape[0]
@@ -202,8 +232,9 @@ class SyntheticCamera:
             [[cell, 0.0, cx - tag.size / 2 + 0.5 * cell], [0.0, cell, cy - tag.size / 2 + 0.5 * cell],
              [0.0, 0.0, 1.0]]
         )
-        cv2.warpPerspective(texture, plane_to_roi @ plane_from_texel, size, dst=buffer, flags=cv2.INTER_NEAREST,
-                            borderMode=cv2.BORDER_TRANSPARENT)
+        # Sample -> texel; a camera in front of the plane gives w > 0 for the plane's samples (w = 1 / depth).
+        texel_from_samples = np.linalg.inv(plane_to_samples @ plane_from_texel)
+        self._warp_nearest(buffer, origin, texture, texel_from_samples)
 
     def _finish(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
         if self.blur_sigma > 0:
