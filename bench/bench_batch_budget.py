@@ -7,8 +7,10 @@ Runs the scenario ``bench_visp_reference.py`` runs (640x480, one tag, IBVS, 600 
 (``time.thread_time``, which the other programs on the machine barely disturb): the render (inside acquire),
 acquire's rest (the robot advancing), detect, features, law, the robot command, and the driver's own (the rest of
 the loop thread: statistics, bookkeeping, handing the frame to the recorder). The writer thread's CPU is the
-process's CPU less the loop thread's. Prints a table per run with the load average, then the loop's iterations per
-second (wall).
+process's CPU less the loop thread's. From the loop thread's scheduler statistics (``/proc/thread-self/schedstat``):
+the time it was ready but waiting for a CPU (the machine's load: other programs, the writer thread) and the time it
+was blocked (wall - CPU - waiting for a CPU: in batch, the interpreter lock held by the writer thread, or a full
+recording queue). Prints a table per run with the load average, then the loop's iterations per second (wall).
 """
 
 from __future__ import annotations
@@ -32,6 +34,16 @@ from vsp.pipeline.tap import chunk_size  # noqa: E402
 from vsp.recorder import Recorder  # noqa: E402
 
 PARTS = ("render", "acquire (rest)", "detect", "features", "law", "robot")
+
+
+def _schedstat() -> tuple[float, float]:
+    """(s on a CPU, s ready but waiting for one) of this thread so far (Linux; zeros elsewhere)."""
+    try:
+        with open("/proc/thread-self/schedstat") as f:
+            on_cpu, waiting, _ = f.read().split()
+    except OSError:
+        return 0.0, 0.0
+    return int(on_cpu) / 1e9, int(waiting) / 1e9
 
 
 def _timed(acc: dict[str, float], name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -62,7 +74,8 @@ def one_run(iterations: int, supersample: int, record: bool, out: Path) -> dict[
     robot.send_velocity = _timed(acc, "robot", robot.send_velocity)
     if record:
         loop.recorder = Recorder(out, chunk_size=chunk_size(s))
-    t_thread, t_proc = time.thread_time(), time.process_time()
+    t_thread, t_proc, t_wall = time.thread_time(), time.process_time(), time.perf_counter()
+    _, rq0 = _schedstat()
     try:
         summary = loop.run()
     finally:
@@ -70,12 +83,16 @@ def one_run(iterations: int, supersample: int, record: bool, out: Path) -> dict[
             loop.recorder.close()
     thread = time.thread_time() - t_thread
     proc = time.process_time() - t_proc
+    wall = time.perf_counter() - t_wall
+    _, rq1 = _schedstat()
     n = summary.iterations
     row = {k: acc[k] / n * 1e3 for k in PARTS}
     row["acquire (rest)"] = (acc["grab"] - acc["render"]) / n * 1e3
     row["driver (rest of the loop thread)"] = thread / n * 1e3 - sum(row.values())
     row["loop thread"] = thread / n * 1e3
     row["other threads (writer)"] = (proc - thread) / n * 1e3
+    row["loop thread waiting for a CPU"] = (rq1 - rq0) / n * 1e3
+    row["loop thread blocked (lock, queue)"] = (wall - thread - (rq1 - rq0)) / n * 1e3
     row["wall per frame"] = 1e3 / summary.loop_rate_hz
     row["it/s"] = summary.loop_rate_hz
     return row
