@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <stdexcept>
 #include <utility>
+#include <vector>
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -541,6 +542,84 @@ void fill_convex_polygon(const py::handle &dst, const py::handle &origin, const 
                      out.strides[0], x0, y0, v.data(), static_cast<long>(v.shape(0)), static_cast<uint8_t>(value));
   }
 }
+
+// A writable 2-D uint8 array whose pixels in a row are adjacent (a C-contiguous array, or a view of its rows and
+// columns: frame[y0:y1, x0:x1]).
+py::buffer_info require_writable_rows(const py::handle &obj, const char *name)
+{
+  if (!py::isinstance<py::array>(obj)) {
+    throw py::type_error(std::string(name) + ": expected a numpy.ndarray of dtype uint8");
+  }
+  py::array arr = py::reinterpret_borrow<py::array>(obj);
+  if (!arr.dtype().is(py::dtype::of<uint8_t>())) {
+    throw py::type_error(std::string(name) + ": expected dtype uint8, got " + py::str(arr.dtype()).cast<std::string>());
+  }
+  if (arr.ndim() != 2) throw py::value_error(std::string(name) + ": expected a 2-D (height, width) array");
+  if (!arr.writeable()) throw py::value_error(std::string(name) + ": the array is read-only");
+  if (arr.shape(1) > 1 && arr.strides(1) != 1) {
+    throw py::value_error(std::string(name) + ": the pixels of a row must be adjacent (column stride 1)");
+  }
+  if (arr.shape(0) > 1 && arr.strides(0) < arr.shape(1)) {
+    throw py::value_error(std::string(name) + ": rows must not overlap");
+  }
+  return arr.request(true);
+}
+
+void render_supersampled(const py::handle &dst, const py::handle &origin, int supersample, int background,
+                         const py::sequence &layers)
+{
+  py::object keep_dst = py::reinterpret_borrow<py::object>(dst);
+  py::buffer_info out = require_writable_rows(dst, "dst");
+  const auto [x0, y0] = origin_from(origin);
+  if (supersample < 1 || supersample > 64) {
+    throw py::value_error("supersample: expected 1..64, got " + std::to_string(supersample));
+  }
+  if (background < 0 || background > 255) {
+    throw py::value_error("background: expected 0..255, got " + std::to_string(background));
+  }
+  std::vector<vsp::Layer> parsed;
+  std::vector<py::object> keep;  // the arrays the layers point into, alive while the GIL is released
+  for (size_t i = 0; i < layers.size(); ++i) {
+    const std::string where = "layers[" + std::to_string(i) + "]";
+    py::object item = layers[i];
+    if (!py::isinstance<py::tuple>(item) || py::len(item) != 3) {
+      throw py::type_error(where + ": expected (\"fill\", vertices, value) or (\"warp\", texture, texel_from_pixel)");
+    }
+    py::tuple t = item.cast<py::tuple>();
+    const std::string kind = py::str(t[0]).cast<std::string>();
+    vsp::Layer l;
+    if (kind == "fill") {
+      auto v = vsp::require_points(t[1], 2, (where + " vertices").c_str(), 3);
+      const int value = t[2].cast<int>();
+      if (value < 0 || value > 255) throw py::value_error(where + " value: expected 0..255");
+      l.vertices = v.data();
+      l.n_vertices = static_cast<long>(v.shape(0));
+      l.value = static_cast<uint8_t>(value);
+      keep.push_back(v);
+    } else if (kind == "warp") {
+      py::buffer_info tex = vsp::require_gray_image(t[1], (where + " texture").c_str());
+      auto H = vsp::require_points(t[2], 3, (where + " texel_from_pixel").c_str(), 3);
+      if (H.shape(0) != 3) throw py::value_error(where + " texel_from_pixel: expected shape (3, 3)");
+      l.texture = static_cast<const uint8_t *>(tex.ptr);
+      l.rows = static_cast<long>(tex.shape[0]);
+      l.cols = static_cast<long>(tex.shape[1]);
+      l.tex_stride = tex.strides[0];
+      for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) l.H[3 * r + c] = H.at(r, c);
+      }
+      keep.push_back(py::reinterpret_borrow<py::object>(t[1]));
+    } else {
+      throw py::value_error(where + ": unknown layer kind '" + kind + "' (expected \"fill\" or \"warp\")");
+    }
+    parsed.push_back(l);
+  }
+  {
+    py::gil_scoped_release release;
+    vsp::render_supersampled(static_cast<uint8_t *>(out.ptr), static_cast<long>(out.shape[0]),
+                             static_cast<long>(out.shape[1]), out.strides[0], x0, y0, supersample,
+                             static_cast<uint8_t>(background), parsed);
+  }
+}
 } // namespace
 
 PYBIND11_MODULE(_core, m)
@@ -623,6 +702,8 @@ PYBIND11_MODULE(_core, m)
   m.def("pseudo_inverses", &pseudo_inverses, py::arg("L"));
   m.def("warp_texture_nearest", &warp_texture_nearest, py::arg("dst"), py::arg("origin"), py::arg("texture"),
         py::arg("texel_from_pixel"));
+  m.def("render_supersampled", &render_supersampled, py::arg("dst"), py::arg("origin"), py::arg("supersample"),
+        py::arg("background"), py::arg("layers"));
   m.def("fill_convex_polygon", &fill_convex_polygon, py::arg("dst"), py::arg("origin"), py::arg("vertices"),
         py::arg("value"));
   m.def("estimate_homography", &estimate_homography, py::arg("p_star"), py::arg("p"), py::arg("method") = "dlt",

@@ -5,6 +5,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <vector>
 
 namespace vsp {
 
@@ -30,5 +31,27 @@ void warp_nearest(uint8_t *dst, long height, long width, std::ptrdiff_t dst_stri
 // s e >= 0 for every edge (its centre inside the polygon or on its edge); s = 0 (no area): nothing is drawn.
 void fill_convex(uint8_t *dst, long height, long width, std::ptrdiff_t dst_stride, long x0, long y0,
                  const double *vertices, long n, uint8_t value);
+
+// One layer of a supersampled drawing: a convex polygon filled (texture == nullptr) or a texture warped (as above).
+struct Layer {
+  const uint8_t *texture = nullptr;
+  long rows = 0, cols = 0;
+  std::ptrdiff_t tex_stride = 0;
+  double H[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+  const double *vertices = nullptr;  // n_vertices x 2, sample coordinates
+  long n_vertices = 0;
+  uint8_t value = 0;
+};
+
+// The mean of k x k samples: OpenCV's INTER_AREA rounding for a whole factor k (see render.cpp).
+uint8_t box_mean(unsigned sum, int k);
+
+// dst: height x width image pixels (row stride dst_stride), pixel (i, j) the image pixel (x0 + j, y0 + i). Each is the
+// box_mean of its k x k samples, the samples (k (x0 + j) + c, k (y0 + i) + r), c, r = 0..k-1, of a drawing that
+// starts as background and takes the layers in order, each by its rule above in sample coordinates: the same pixels
+// as drawing the layers into a supersampled buffer and resizing it by 1/k with INTER_AREA, a row of samples at a
+// time (no buffer).
+void render_supersampled(uint8_t *dst, long height, long width, std::ptrdiff_t dst_stride, long x0, long y0, int k,
+                         uint8_t background, const std::vector<Layer> &layers);
 
 } // namespace vsp

@@ -175,3 +175,70 @@ def test_a_convex_fill_takes_the_pixels_whose_centre_is_inside_and_is_the_same_d
         part = np.zeros((int(rng.integers(1, 61 - y0)), int(rng.integers(1, 71 - x0))), np.uint8)
         _core.fill_convex_polygon(part, (x0, y0), poly, 200)
         np.testing.assert_array_equal(part, whole[y0:y0 + part.shape[0], x0:x0 + part.shape[1]])
+
+
+def _random_layers(rng: np.random.Generator, k: int, width: int, height: int) -> list[tuple]:
+    layers: list[tuple] = []
+    for _ in range(int(rng.integers(1, 4))):
+        centre = rng.uniform(0, 1, 2) * (k * width, k * height)
+        angles = np.sort(rng.uniform(0, 2 * np.pi, 4))
+        quad = centre + rng.uniform(2, k * max(width, height)) * np.column_stack([np.cos(angles), np.sin(angles)])
+        layers.append(("fill", quad, int(rng.integers(0, 256))))
+        texture = rng.integers(0, 256, (int(rng.integers(1, 10)), int(rng.integers(1, 10)))).astype(np.uint8)
+        layers.append(("warp", texture, random_view(rng, *texture.shape, k * width, k * height)))
+    return layers
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 6, 17])
+def test_a_supersampled_render_is_its_layers_drawn_into_a_buffer_then_resized_by_opencvs_area_mean(k: int) -> None:
+    rng = np.random.default_rng(k)
+    for _ in range(15):
+        width, height = int(rng.integers(1, 50)), int(rng.integers(1, 40))
+        origin = (int(rng.integers(-20, 20)), int(rng.integers(-20, 20)))
+        layers = _random_layers(rng, k, width, height)
+        background = int(rng.integers(0, 256))
+        buffer = np.full((k * height, k * width), background, np.uint8)
+        for kind, a, b in layers:
+            if kind == "fill":
+                _core.fill_convex_polygon(buffer, (k * origin[0], k * origin[1]), a, b)
+            else:
+                _core.warp_texture_nearest(buffer, (k * origin[0], k * origin[1]), a, b)
+        expected = cv2.resize(buffer, (width, height), interpolation=cv2.INTER_AREA)
+        frame = np.zeros((height + 4, width + 6), np.uint8)
+        view = frame[2:2 + height, 3:3 + width]  # a view of a larger frame, as the camera draws its region
+        _core.render_supersampled(view, origin, k, background, layers)
+        np.testing.assert_array_equal(view, expected)
+        assert not frame[:2].any() and not frame[2 + height:].any()  # nothing outside the view written
+        assert not frame[:, :3].any() and not frame[:, 3 + width:].any()
+
+
+@pytest.mark.parametrize("k", range(1, 9))
+def test_the_mean_of_a_pixels_samples_rounds_as_opencvs_area_resize_for_every_sum(k: int) -> None:
+    # Every possible sum 0 .. 255 k^2 of a k x k block, one block per pixel (255s and one partial sample), the pixels
+    # in rows of 256.
+    n = 255 * k * k + 1
+    rows = -(-n // 256)
+    sums = np.minimum(np.arange(rows * 256), n - 1)
+    full, rest = np.divmod(sums, 255)
+    j = np.arange(k * k)
+    blocks = np.where(j < full[:, None], 255, np.where(j == full[:, None], rest[:, None], 0))
+    buffer = blocks.reshape(rows, 256, k, k).transpose(0, 2, 1, 3).reshape(rows * k, 256 * k).astype(np.uint8)
+    expected = cv2.resize(buffer, (256, rows), interpolation=cv2.INTER_AREA)
+    out = np.zeros((rows, 256), np.uint8)
+    # A texture holding the samples, drawn one sample per texel: texel (u, v) = sample (u, v).
+    _core.render_supersampled(out, (0, 0), k, 0, [("warp", buffer, np.eye(3))])
+    np.testing.assert_array_equal(out, expected)
+
+
+def test_bad_layers_are_refused_naming_them() -> None:
+    out = np.zeros((4, 4), np.uint8)
+    with pytest.raises(ValueError, match="layers\\[0\\]: unknown layer kind 'blur'"):
+        _core.render_supersampled(out, (0, 0), 2, 0, [("blur", np.zeros((3, 2)), 1)])
+    with pytest.raises(TypeError, match="layers\\[1\\]: expected"):
+        _core.render_supersampled(out, (0, 0), 2, 0, [("fill", np.eye(3)[:, :2], 1), ("fill",)])
+    with pytest.raises(ValueError, match="layers\\[0\\] vertices: needs at least 3 points"):
+        _core.render_supersampled(out, (0, 0), 2, 0, [("fill", np.zeros((2, 2)), 1)])
+    with pytest.raises(ValueError, match="supersample: expected 1..64"):
+        _core.render_supersampled(out, (0, 0), 0, 0, [])
+    with pytest.raises(ValueError, match="dst: the pixels of a row must be adjacent"):
+        _core.render_supersampled(np.zeros((4, 8), np.uint8)[:, ::2], (0, 0), 1, 0, [])

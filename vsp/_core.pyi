@@ -323,6 +323,38 @@ def warp_texture_nearest(
     """
 
 
+def render_supersampled(
+    dst: NDArray[np.uint8], origin: tuple[int, int], supersample: int, background: int,
+    layers: Sequence[tuple[str, ArrayLike, ArrayLike | int]],
+) -> None:
+    """Draw layers over a background at ``supersample`` samples a pixel and axis and write the mean of each pixel's
+    samples into ``dst``, in place and without the GIL (the synthetic camera's frames, :mod:`vsp.source.synthetic`).
+
+    The same pixels as: a buffer of ``supersample`` times ``dst``'s size, its first sample the absolute sample
+    ``(supersample * origin[0], supersample * origin[1])``, filled with ``background``; each layer drawn into it in
+    order, ``("fill", vertices, value)`` by :func:`fill_convex_polygon`'s rule, ``("warp", texture,
+    texel_from_pixel)`` by :func:`warp_texture_nearest`'s (both in sample coordinates); then the buffer resized by
+    ``1 / supersample`` with OpenCV's ``INTER_AREA`` (for a whole factor: the mean of the samples, a factor of 2
+    rounding halves up, any other rounding ``sum * (1 / k^2)`` in float to the nearest). It works a row of samples at
+    a time, without the buffer.
+
+    Parameters
+    ----------
+    dst:
+        (height, width) uint8, writable, the pixels of a row adjacent (a C-contiguous array or a view of one:
+        ``frame[y0:y1, x0:x1]``); its pixel ``[i, j]`` is the absolute pixel ``(origin[0] + j, origin[1] + i)``.
+    origin:
+        Two integers.
+    supersample:
+        1..64.
+    background:
+        0..255.
+    layers:
+        Tuples ``("fill", (n, 2) vertices, value)`` or ``("warp", (rows, cols) uint8 texture, (3, 3)
+        texel_from_pixel)``; anything else -> ``TypeError`` / ``ValueError`` naming ``layers[i]``.
+    """
+
+
 def fill_convex_polygon(
     dst: NDArray[np.uint8], origin: tuple[int, int], vertices: ArrayLike, value: int
 ) -> None:

@@ -4,16 +4,18 @@ Each pixel is the average of ``supersample**2`` point samples of the scene (box 
 detected corners land on the true projections to a small fraction of a pixel. The tag patterns are the families'
 codes of OpenCV's aruco module, turned into the AprilTag library's orientation.
 
-Every sample is decided by its own position in the image alone (the white board by the native
-``vsp._core.fill_convex_polygon``: the samples whose centre is on the board; the tag's cells by
-``vsp._core.warp_texture_nearest``: the cell a sample's centre falls in; their rules are written in
-``native/render.hpp``), so the part of the image the renderer draws (the board's bounding box, or a ``region``)
-does not change a pixel of it.
+Every sample is decided by its own position in the image alone (the white board: the samples whose centre is on
+the board, the rule of ``vsp._core.fill_convex_polygon``; the tag's cells: the cell a sample's centre falls in, the
+rule of ``vsp._core.warp_texture_nearest``; both written in ``native/render.hpp``), so the part of the image the
+renderer draws (the board's bounding box, or a ``region``) does not change a pixel of it. The drawing is one native
+call without the interpreter lock (``vsp._core.render_supersampled``: the samples a row at a time, their mean as
+OpenCV's ``INTER_AREA`` resize takes it).
 """
 
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import cv2
 import numpy as np
@@ -98,8 +100,11 @@ class SyntheticCamera:
         self._board = self._board_corners()
         from vsp import _core  # native, imported at first use of a renderer (keeps ``import vsp`` light)
 
-        self._warp_nearest = _core.warp_texture_nearest
-        self._fill_convex = _core.fill_convex_polygon
+        self._render_samples = _core.render_supersampled
+        k = self.supersample
+        # Sample (X, Y) of the whole supersampled image is the image point u = (X - (k-1)/2) / k (same for v): the
+        # samples' coordinates do not depend on the part drawn.
+        self._samples_from_image = np.array([[k, 0.0, (k - 1) / 2.0], [0.0, k, (k - 1) / 2.0], [0.0, 0.0, 1.0]])
 
     def _board_corners(self) -> NDArray[np.float64]:
         lo = np.full(2, np.inf)
@@ -133,18 +138,17 @@ class SyntheticCamera:
         roi = self._roi(board_uv) if region is None else self._clip(region)
         if roi is None:
             return self._finish(frame)
-        x0, y0, x1, y1 = roi
-        samples_from_image, origin, buffer = self._buffer(roi)
-        self._fill_board(buffer, origin, _apply_h(samples_from_image, board_uv))
+        samples_from_image = self._samples_from_image
+        layers: list[tuple[str, NDArray[Any], Any]] = [("fill", _apply_h(samples_from_image, board_uv), 255)]
         A = cam.matrix
         # Homography of the plane z = 0: image ~ A [r1 r2 t] (X, Y, 1).
         board_to_samples = samples_from_image @ (A @ np.column_stack([cMo[:3, 0], cMo[:3, 1], cMo[:3, 3]]))
         for i, tag in enumerate(self.target.tags):
             if any(tag.tu_deg):  # turned in the plane: its own frame
-                self._warp_tag(buffer, origin, samples_from_image @ A @ self._plane_to_camera(cMo, i), i)
+                layers.append(self._tag_layer(samples_from_image @ A @ self._plane_to_camera(cMo, i), i))
             else:
-                self._warp_tag(buffer, origin, board_to_samples, i, (tag.center[0], tag.center[1]))
-        frame[y0:y1, x0:x1] = cv2.resize(buffer, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+                layers.append(self._tag_layer(board_to_samples, i, (tag.center[0], tag.center[1])))
+        self._draw(frame, roi, layers)
         return self._finish(frame)
 
     def _render_faces(
@@ -168,12 +172,11 @@ class SyntheticCamera:
         roi = self._roi(np.concatenate([uv for _, _, uv in drawn])) if region is None else self._clip(region)
         if roi is None:
             return self._finish(frame)
-        x0, y0, x1, y1 = roi
-        samples_from_image, origin, buffer = self._buffer(roi)
+        layers: list[tuple[str, NDArray[Any], Any]] = []
         for _, i, board_uv in sorted(drawn, key=lambda d: -d[0]):
-            self._fill_board(buffer, origin, _apply_h(samples_from_image, board_uv))
-            self._warp_tag(buffer, origin, samples_from_image @ cam.matrix @ self._plane_to_camera(cMo, i), i)
-        frame[y0:y1, x0:x1] = cv2.resize(buffer, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+            layers.append(("fill", _apply_h(self._samples_from_image, board_uv), 255))
+            layers.append(self._tag_layer(self._samples_from_image @ cam.matrix @ self._plane_to_camera(cMo, i), i))
+        self._draw(frame, roi, layers)
         return self._finish(frame)
 
     def _roi(self, uv: NDArray[np.float64]) -> tuple[int, int, int, int] | None:
@@ -194,23 +197,11 @@ class SyntheticCamera:
         x1, y1 = min(int(region[2]), cam.width), min(int(region[3]), cam.height)
         return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
-    def _buffer(
-        self, roi: tuple[int, int, int, int]
-    ) -> tuple[NDArray[np.float64], tuple[int, int], NDArray[np.uint8]]:
-        """The samples of ``roi``: the homography from image pixels to sample coordinates, the sample coordinates of
-        the buffer's first sample, and the buffer (background)."""
+    def _draw(self, frame: NDArray[np.uint8], roi: tuple[int, int, int, int],
+              layers: list[tuple[str, NDArray[Any], Any]]) -> None:
+        """Draw ``layers`` (in sample coordinates, in order, over the background) into the ``roi`` of ``frame``."""
         x0, y0, x1, y1 = roi
-        k = self.supersample
-        # Sample (X, Y) of the whole supersampled image is the image point u = (X - (k-1)/2) / k (same for v): the
-        # samples' coordinates do not depend on the part drawn; the buffer's first sample is (k x0, k y0).
-        samples_from_image = np.array([[k, 0.0, (k - 1) / 2.0], [0.0, k, (k - 1) / 2.0], [0.0, 0.0, 1.0]])
-        buffer = np.full((k * (y1 - y0), k * (x1 - x0)), self.background, dtype=np.uint8)
-        return samples_from_image, (k * x0, k * y0), buffer
-
-    def _fill_board(self, buffer: NDArray[np.uint8], origin: tuple[int, int], board: NDArray[np.float64]) -> None:
-        """Fill the convex quad ``board`` (sample coordinates) white: the samples whose centre is inside or on an
-        edge (``vsp._core.fill_convex_polygon``)."""
-        self._fill_convex(buffer, origin, board, 255)
+        self._render_samples(frame[y0:y1, x0:x1], (x0, y0), self.supersample, self.background, layers)
 
     def _plane_to_camera(self, cMo: NDArray[np.float64], i: int) -> NDArray[np.float64]:
         """(3, 3) [r1 r2 t] of tag ``i``'s frame in the camera frame: camera point = it @ (x, y, 1) of the tag plane."""
@@ -218,11 +209,11 @@ class SyntheticCamera:
         cRt = cMo[:3, :3] @ tag.oRt
         return np.column_stack([cRt[:, 0], cRt[:, 1], cMo[:3, :3] @ np.asarray(tag.center, dtype=float) + cMo[:3, 3]])
 
-    def _warp_tag(self, buffer: NDArray[np.uint8], origin: tuple[int, int], plane_to_samples: NDArray[np.float64],
-                  i: int, center: tuple[float, float] = (0.0, 0.0)) -> None:
-        """Draw tag ``i``'s texture into ``buffer`` (its first sample at ``origin``) through ``plane_to_samples``
-        (plane (x, y, 1) -> sample coordinates), the tag centred at ``center`` of that plane: each sample takes the
-        cell its centre falls in (nearest cell), samples off the tag are left as they are."""
+    def _tag_layer(self, plane_to_samples: NDArray[np.float64], i: int,
+                   center: tuple[float, float] = (0.0, 0.0)) -> tuple[str, NDArray[Any], NDArray[np.float64]]:
+        """The layer drawing tag ``i``'s texture through ``plane_to_samples`` (plane (x, y, 1) -> sample coordinates),
+        the tag centred at ``center`` of that plane: each sample takes the cell its centre falls in (nearest cell),
+        samples off the tag are left as they are."""
         tag = self.target.tags[i]
         texture = self._textures[i]
         cell = tag.size / texture.shape[0]
@@ -233,8 +224,7 @@ class SyntheticCamera:
              [0.0, 0.0, 1.0]]
         )
         # Sample -> texel; a camera in front of the plane gives w > 0 for the plane's samples (w = 1 / depth).
-        texel_from_samples = np.linalg.inv(plane_to_samples @ plane_from_texel)
-        self._warp_nearest(buffer, origin, texture, texel_from_samples)
+        return "warp", texture, np.linalg.inv(plane_to_samples @ plane_from_texel)
 
     def _finish(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
         if self.blur_sigma > 0:
