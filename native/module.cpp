@@ -545,6 +545,20 @@ std::pair<long, long> origin_from(const py::handle &origin)
   return {x0, y0};
 }
 
+// Coefficients of the renderer's tests stay finite (so each test stays monotone along a row) when the entries of its
+// matrices and vertices are at most this large (with origins up to 1e9 and textures up to 1e5 cells a side).
+constexpr double kRenderMaxEntry = 1e100;
+
+void require_render_range(const py::array_t<double, py::array::c_style> &a, const std::string &name)
+{
+  const double *p = a.data();
+  for (py::ssize_t i = 0; i < a.size(); ++i) {
+    if (std::fabs(p[i]) > kRenderMaxEntry) {
+      throw py::value_error(name + ": entries beyond 1e100 in size");
+    }
+  }
+}
+
 void warp_texture_nearest(const py::handle &dst, const py::handle &origin, const py::handle &texture,
                           const py::handle &texel_from_pixel)
 {
@@ -556,6 +570,7 @@ void warp_texture_nearest(const py::handle &dst, const py::handle &origin, const
   const auto [x0, y0] = origin_from(origin);
   auto H = vsp::require_points(texel_from_pixel, 3, "texel_from_pixel", 3);
   if (H.shape(0) != 3) throw py::value_error("texel_from_pixel: expected shape (3, 3)");
+  require_render_range(H, "texel_from_pixel");
   double h[9];
   for (int r = 0; r < 3; ++r) {
     for (int c = 0; c < 3; ++c) h[3 * r + c] = H.at(r, c);
@@ -575,6 +590,7 @@ void fill_convex_polygon(const py::handle &dst, const py::handle &origin, const 
   if (out.readonly) throw py::value_error("dst: the array is read-only");
   const auto [x0, y0] = origin_from(origin);
   auto v = vsp::require_points(vertices, 2, "vertices", 3);
+  require_render_range(v, "vertices");
   if (value < 0 || value > 255) throw py::value_error("value: expected 0..255, got " + std::to_string(value));
   {
     py::gil_scoped_release release;
@@ -630,6 +646,7 @@ void render_supersampled(const py::handle &dst, const py::handle &origin, int su
     vsp::Layer l;
     if (kind == "fill") {
       auto v = vsp::require_points(t[1], 2, (where + " vertices").c_str(), 3);
+      require_render_range(v, where + " vertices");
       const int value = t[2].cast<int>();
       if (value < 0 || value > 255) throw py::value_error(where + " value: expected 0..255");
       l.vertices = v.data();
@@ -640,6 +657,7 @@ void render_supersampled(const py::handle &dst, const py::handle &origin, int su
       py::buffer_info tex = vsp::require_gray_image(t[1], (where + " texture").c_str());
       auto H = vsp::require_points(t[2], 3, (where + " texel_from_pixel").c_str(), 3);
       if (H.shape(0) != 3) throw py::value_error(where + " texel_from_pixel: expected shape (3, 3)");
+      require_render_range(H, where + " texel_from_pixel");
       l.texture = static_cast<const uint8_t *>(tex.ptr);
       l.rows = static_cast<long>(tex.shape[0]);
       l.cols = static_cast<long>(tex.shape[1]);

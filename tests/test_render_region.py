@@ -242,3 +242,25 @@ def test_bad_layers_are_refused_naming_them() -> None:
         _core.render_supersampled(out, (0, 0), 0, 0, [])
     with pytest.raises(ValueError, match="dst: the pixels of a row must be adjacent"):
         _core.render_supersampled(np.zeros((4, 8), np.uint8)[:, ::2], (0, 0), 1, 0, [])
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_the_warp_follows_its_rule_for_any_allowed_matrix_tiny_or_huge_entries_included(data: st.DataObject) -> None:
+    entry = st.one_of(st.floats(-1e100, 1e100, allow_nan=False), st.sampled_from([0.0, -0.0, 5e-324, -1e-300]))
+    H = np.array(data.draw(st.lists(entry, min_size=9, max_size=9))).reshape(3, 3)
+    origin = (data.draw(st.integers(-10**9, 10**9 - 40)), data.draw(st.integers(-10**9, 10**9 - 30)))
+    texture = np.arange(12, dtype=np.uint8).reshape(3, 4) + 1
+    dst = np.zeros((30, 40), np.uint8)
+    expected = rule(dst, origin, texture, H)
+    _core.warp_texture_nearest(dst, origin, texture, H)
+    np.testing.assert_array_equal(dst, expected)
+
+
+def test_entries_too_large_for_the_rule_are_refused() -> None:
+    with pytest.raises(ValueError, match="texel_from_pixel: entries beyond 1e100"):
+        _core.warp_texture_nearest(np.zeros((4, 4), np.uint8), (0, 0), np.zeros((2, 2), np.uint8),
+                                   np.diag([1.0, 1e101, 1.0]))
+    with pytest.raises(ValueError, match="layers\\[0\\] vertices: entries beyond 1e100"):
+        _core.render_supersampled(np.zeros((4, 4), np.uint8), (0, 0), 1, 0,
+                                  [("fill", np.array([[0.0, 0.0], [1e120, 0.0], [0.0, 1.0]]), 1)])

@@ -319,7 +319,8 @@ def warp_texture_nearest(
     texture:
         (rows, cols) uint8, C-contiguous: the cells.
     texel_from_pixel:
-        (3, 3) finite: absolute pixel ``(x, y, 1)`` -> texel ``(u, v, w)`` (``w > 0`` on the side that is drawn).
+        (3, 3) finite, entries at most 1e100 in size (so that the tests stay finite; beyond -> ``ValueError``):
+        absolute pixel ``(x, y, 1)`` -> texel ``(u, v, w)`` (``w > 0`` on the side that is drawn).
     """
 
 
@@ -375,7 +376,7 @@ def fill_convex_polygon(
     origin:
         Two integers: the absolute coordinates of ``dst[0, 0]``.
     vertices:
-        (n, 2) finite, n >= 3: the corners in order, either way round; convex.
+        (n, 2) finite, entries at most 1e100 in size, n >= 3: the corners in order, either way round; convex.
     value:
         0..255.
     """
