@@ -32,6 +32,7 @@ _ARUCO_DICTIONARIES = {
 }
 
 _NEAR_PLANE_M = 1e-3
+_MAX_ENTRY = 1e100  # the native drawing's bound on a matrix entry (vsp._core.warp_texture_nearest)
 
 
 @functools.lru_cache(maxsize=4096)
@@ -145,9 +146,11 @@ class SyntheticCamera:
         board_to_samples = samples_from_image @ (A @ np.column_stack([cMo[:3, 0], cMo[:3, 1], cMo[:3, 3]]))
         for i, tag in enumerate(self.target.tags):
             if any(tag.tu_deg):  # turned in the plane: its own frame
-                layers.append(self._tag_layer(samples_from_image @ A @ self._plane_to_camera(cMo, i), i))
+                layer = self._tag_layer(samples_from_image @ A @ self._plane_to_camera(cMo, i), i)
             else:
-                layers.append(self._tag_layer(board_to_samples, i, (tag.center[0], tag.center[1])))
+                layer = self._tag_layer(board_to_samples, i, (tag.center[0], tag.center[1]))
+            if layer is not None:
+                layers.append(layer)
         self._draw(frame, roi, layers)
         return self._finish(frame)
 
@@ -175,7 +178,9 @@ class SyntheticCamera:
         layers: list[tuple[str, NDArray[Any], Any]] = []
         for _, i, board_uv in sorted(drawn, key=lambda d: -d[0]):
             layers.append(("fill", _apply_h(self._samples_from_image, board_uv), 255))
-            layers.append(self._tag_layer(self._samples_from_image @ cam.matrix @ self._plane_to_camera(cMo, i), i))
+            layer = self._tag_layer(self._samples_from_image @ cam.matrix @ self._plane_to_camera(cMo, i), i)
+            if layer is not None:
+                layers.append(layer)
         self._draw(frame, roi, layers)
         return self._finish(frame)
 
@@ -210,10 +215,10 @@ class SyntheticCamera:
         return np.column_stack([cRt[:, 0], cRt[:, 1], cMo[:3, :3] @ np.asarray(tag.center, dtype=float) + cMo[:3, 3]])
 
     def _tag_layer(self, plane_to_samples: NDArray[np.float64], i: int,
-                   center: tuple[float, float] = (0.0, 0.0)) -> tuple[str, NDArray[Any], NDArray[np.float64]]:
+                   center: tuple[float, float] = (0.0, 0.0)) -> tuple[str, NDArray[Any], NDArray[np.float64]] | None:
         """The layer drawing tag ``i``'s texture through ``plane_to_samples`` (plane (x, y, 1) -> sample coordinates),
         the tag centred at ``center`` of that plane: each sample takes the cell its centre falls in (nearest cell),
-        samples off the tag are left as they are."""
+        samples off the tag are left as they are. None when the plane is seen edge-on (no sample to draw)."""
         tag = self.target.tags[i]
         texture = self._textures[i]
         cell = tag.size / texture.shape[0]
@@ -224,7 +229,13 @@ class SyntheticCamera:
              [0.0, 0.0, 1.0]]
         )
         # Sample -> texel; a camera in front of the plane gives w > 0 for the plane's samples (w = 1 / depth).
-        return "warp", texture, np.linalg.inv(plane_to_samples @ plane_from_texel)
+        try:
+            texel_from_samples = np.linalg.inv(plane_to_samples @ plane_from_texel)
+        except np.linalg.LinAlgError:  # the plane seen exactly edge-on: the tag covers no sample
+            return None
+        if not np.all(np.abs(texel_from_samples) <= _MAX_ENTRY):  # edge-on but for rounding: no sample either
+            return None
+        return "warp", texture, texel_from_samples
 
     def _finish(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
         if self.blur_sigma > 0:
