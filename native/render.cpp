@@ -247,54 +247,62 @@ void render_supersampled(uint8_t *dst, long height, long width, std::ptrdiff_t d
   }
   const long lo = k * x0, hi = k * (x0 + width);
   const size_t n_samples = static_cast<size_t>(hi - lo);
-  std::vector<uint8_t> samples(n_samples);
-  std::vector<uint16_t> column_sums(n_samples);  // the k samples above each other, summed (k <= 16: < 2^16)
+  // k = 1, 2: the k rows of samples kept and averaged at once; larger k: summed column by column as drawn.
+  const int kept = k <= 2 ? k : 1;
+  std::vector<uint8_t> samples(n_samples * static_cast<size_t>(kept));
+  std::vector<uint16_t> column_sums(k > 2 && k <= 16 ? n_samples : 0);  // k^2 255 < 2^16 for k <= 16
   std::vector<unsigned> wide_sums(k > 16 ? n_samples : 0);
-  for (long i = 0; i < height; ++i) {
-    for (int r = 0; r < k; ++r) {
-      const long ys = k * (y0 + i) + r;
-      std::memset(samples.data(), background, n_samples);
-      size_t f = 0, w = 0;
-      for (const Layer &l : layers) {
-        if (l.texture != nullptr) {
-          warps[w++].draw(samples.data(), ys, lo, hi);
-        } else {
-          fills[f++].draw(samples.data(), ys, lo, hi);
-        }
+  auto draw_row = [&](uint8_t *out, long ys) {
+    std::memset(out, background, n_samples);
+    size_t f = 0, w = 0;
+    for (const Layer &l : layers) {
+      if (l.texture != nullptr) {
+        warps[w++].draw(out, ys, lo, hi);
+      } else {
+        fills[f++].draw(out, ys, lo, hi);
       }
-      const uint8_t *s = samples.data();
+    }
+  };
+  for (long i = 0; i < height; ++i) {
+    uint8_t *row = dst + i * dst_stride;
+    if (k == 1) {
+      draw_row(row, y0 + i);  // one sample a pixel: the samples are the pixels
+      continue;
+    }
+    if (k == 2) {
+      uint8_t *a = samples.data();
+      uint8_t *b = a + n_samples;
+      draw_row(a, 2 * (y0 + i));
+      draw_row(b, 2 * (y0 + i) + 1);
+      for (long j = 0; j < width; ++j) {
+        const unsigned sum = static_cast<unsigned>(a[2 * j]) + a[2 * j + 1] + b[2 * j] + b[2 * j + 1];
+        row[j] = static_cast<uint8_t>((sum + 2u) >> 2);
+      }
+      continue;
+    }
+    for (int r = 0; r < k; ++r) {
+      uint8_t *sr = samples.data();
+      draw_row(sr, k * (y0 + i) + r);
       if (k <= 16) {
         uint16_t *c = column_sums.data();
         if (r == 0) {
-          for (size_t x = 0; x < n_samples; ++x) c[x] = s[x];
+          for (size_t x = 0; x < n_samples; ++x) c[x] = sr[x];
         } else {
-          for (size_t x = 0; x < n_samples; ++x) c[x] = static_cast<uint16_t>(c[x] + s[x]);
+          for (size_t x = 0; x < n_samples; ++x) c[x] = static_cast<uint16_t>(c[x] + sr[x]);
         }
       } else {
         unsigned *c = wide_sums.data();
-        for (size_t x = 0; x < n_samples; ++x) c[x] = (r == 0 ? 0u : c[x]) + s[x];
+        for (size_t x = 0; x < n_samples; ++x) c[x] = (r == 0 ? 0u : c[x]) + sr[x];
       }
     }
-    uint8_t *row = dst + i * dst_stride;
-    if (k == 1) {
-      for (long j = 0; j < width; ++j) row[j] = static_cast<uint8_t>(column_sums[static_cast<size_t>(j)]);
-    } else if (k == 2) {
-      const uint16_t *c = column_sums.data();
-      for (long j = 0; j < width; ++j) row[j] = static_cast<uint8_t>((c[2 * j] + c[2 * j + 1] + 2u) >> 2);
-    } else if (k <= 16) {
-      const uint16_t *c = column_sums.data();
-      for (long j = 0; j < width; ++j) {
-        unsigned acc = 0;
-        for (int q = 0; q < k; ++q) acc += c[k * j + q];
-        row[j] = box_mean(acc, k);
+    for (long j = 0; j < width; ++j) {
+      unsigned acc = 0;
+      if (k <= 16) {
+        for (int q = 0; q < k; ++q) acc += column_sums[static_cast<size_t>(k * j + q)];
+      } else {
+        for (int q = 0; q < k; ++q) acc += wide_sums[static_cast<size_t>(k * j + q)];
       }
-    } else {
-      const unsigned *c = wide_sums.data();
-      for (long j = 0; j < width; ++j) {
-        unsigned acc = 0;
-        for (int q = 0; q < k; ++q) acc += c[k * j + q];
-        row[j] = box_mean(acc, k);
-      }
+      row[j] = box_mean(acc, k);
     }
   }
 }
