@@ -3,7 +3,10 @@
 #include <algorithm>
 #include <cmath>
 #include <optional>
+#include <cstdlib>
 #include <stdexcept>
+#include <utility>
+#include <vector>
 
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -21,6 +24,7 @@
 #include "pose.hpp"
 #include "pseudo_inverse.hpp"
 #include "refine.hpp"
+#include "render.hpp"
 #include "tracker.hpp"
 
 namespace py = pybind11;
@@ -521,6 +525,159 @@ vsp::DetectorSettings detector_settings(const std::string &family, float quad_de
   return s;
 }
 
+
+// The absolute pixel coordinates (x, y) of an array's first pixel: two integers, at most 1e9 in size.
+std::pair<long, long> origin_from(const py::handle &origin)
+{
+  long x0 = 0, y0 = 0;
+  try {
+    if (!py::isinstance<py::sequence>(origin)) throw py::cast_error();
+    auto seq = py::reinterpret_borrow<py::sequence>(origin);
+    if (seq.size() != 2 || !PyIndex_Check(seq[0].ptr()) || !PyIndex_Check(seq[1].ptr())) throw py::cast_error();
+    x0 = seq[0].cast<long>();
+    y0 = seq[1].cast<long>();
+  } catch (const py::cast_error &) {
+    throw py::type_error("origin: expected two integers (x, y)");
+  }
+  if (std::labs(x0) > 1000000000L || std::labs(y0) > 1000000000L) {
+    throw py::value_error("origin: coordinates beyond 1e9 pixels");
+  }
+  return {x0, y0};
+}
+
+// Coefficients of the renderer's tests stay finite (so each test stays monotone along a row) when the entries of its
+// matrices and vertices are at most this large (with origins up to 1e9 and textures up to 1e5 cells a side).
+constexpr double kRenderMaxEntry = 1e100;
+
+void require_render_range(const py::array_t<double, py::array::c_style> &a, const std::string &name)
+{
+  const double *p = a.data();
+  for (py::ssize_t i = 0; i < a.size(); ++i) {
+    if (std::fabs(p[i]) > kRenderMaxEntry) {
+      throw py::value_error(name + ": entries beyond 1e100 in size");
+    }
+  }
+}
+
+void warp_texture_nearest(const py::handle &dst, const py::handle &origin, const py::handle &texture,
+                          const py::handle &texel_from_pixel)
+{
+  py::object keep_dst = py::reinterpret_borrow<py::object>(dst);
+  py::object keep_tex = py::reinterpret_borrow<py::object>(texture);
+  py::buffer_info out = vsp::require_gray_image(dst, "dst");
+  if (out.readonly) throw py::value_error("dst: the array is read-only");
+  py::buffer_info tex = vsp::require_gray_image(texture, "texture");
+  const auto [x0, y0] = origin_from(origin);
+  auto H = vsp::require_points(texel_from_pixel, 3, "texel_from_pixel", 3);
+  if (H.shape(0) != 3) throw py::value_error("texel_from_pixel: expected shape (3, 3)");
+  require_render_range(H, "texel_from_pixel");
+  double h[9];
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) h[3 * r + c] = H.at(r, c);
+  }
+  {
+    py::gil_scoped_release release;
+    vsp::warp_nearest(static_cast<uint8_t *>(out.ptr), static_cast<long>(out.shape[0]), static_cast<long>(out.shape[1]),
+                      out.strides[0], x0, y0, static_cast<const uint8_t *>(tex.ptr), static_cast<long>(tex.shape[0]),
+                      static_cast<long>(tex.shape[1]), tex.strides[0], h);
+  }
+}
+
+void fill_convex_polygon(const py::handle &dst, const py::handle &origin, const py::handle &vertices, int value)
+{
+  py::object keep_dst = py::reinterpret_borrow<py::object>(dst);
+  py::buffer_info out = vsp::require_gray_image(dst, "dst");
+  if (out.readonly) throw py::value_error("dst: the array is read-only");
+  const auto [x0, y0] = origin_from(origin);
+  auto v = vsp::require_points(vertices, 2, "vertices", 3);
+  require_render_range(v, "vertices");
+  if (value < 0 || value > 255) throw py::value_error("value: expected 0..255, got " + std::to_string(value));
+  {
+    py::gil_scoped_release release;
+    vsp::fill_convex(static_cast<uint8_t *>(out.ptr), static_cast<long>(out.shape[0]), static_cast<long>(out.shape[1]),
+                     out.strides[0], x0, y0, v.data(), static_cast<long>(v.shape(0)), static_cast<uint8_t>(value));
+  }
+}
+
+// A writable 2-D uint8 array whose pixels in a row are adjacent (a C-contiguous array, or a view of its rows and
+// columns: frame[y0:y1, x0:x1]).
+py::buffer_info require_writable_rows(const py::handle &obj, const char *name)
+{
+  if (!py::isinstance<py::array>(obj)) {
+    throw py::type_error(std::string(name) + ": expected a numpy.ndarray of dtype uint8");
+  }
+  py::array arr = py::reinterpret_borrow<py::array>(obj);
+  if (!arr.dtype().is(py::dtype::of<uint8_t>())) {
+    throw py::type_error(std::string(name) + ": expected dtype uint8, got " + py::str(arr.dtype()).cast<std::string>());
+  }
+  if (arr.ndim() != 2) throw py::value_error(std::string(name) + ": expected a 2-D (height, width) array");
+  if (!arr.writeable()) throw py::value_error(std::string(name) + ": the array is read-only");
+  if (arr.shape(1) > 1 && arr.strides(1) != 1) {
+    throw py::value_error(std::string(name) + ": the pixels of a row must be adjacent (column stride 1)");
+  }
+  if (arr.shape(0) > 1 && arr.strides(0) < arr.shape(1)) {
+    throw py::value_error(std::string(name) + ": rows must not overlap");
+  }
+  return arr.request(true);
+}
+
+void render_supersampled(const py::handle &dst, const py::handle &origin, int supersample, int background,
+                         const py::sequence &layers)
+{
+  py::object keep_dst = py::reinterpret_borrow<py::object>(dst);
+  py::buffer_info out = require_writable_rows(dst, "dst");
+  const auto [x0, y0] = origin_from(origin);
+  if (supersample < 1 || supersample > 64) {
+    throw py::value_error("supersample: expected 1..64, got " + std::to_string(supersample));
+  }
+  if (background < 0 || background > 255) {
+    throw py::value_error("background: expected 0..255, got " + std::to_string(background));
+  }
+  std::vector<vsp::Layer> parsed;
+  std::vector<py::object> keep;  // the arrays the layers point into, alive while the GIL is released
+  for (size_t i = 0; i < layers.size(); ++i) {
+    const std::string where = "layers[" + std::to_string(i) + "]";
+    py::object item = layers[i];
+    if (!py::isinstance<py::tuple>(item) || py::len(item) != 3) {
+      throw py::type_error(where + ": expected (\"fill\", vertices, value) or (\"warp\", texture, texel_from_pixel)");
+    }
+    py::tuple t = item.cast<py::tuple>();
+    const std::string kind = py::str(t[0]).cast<std::string>();
+    vsp::Layer l;
+    if (kind == "fill") {
+      auto v = vsp::require_points(t[1], 2, (where + " vertices").c_str(), 3);
+      require_render_range(v, where + " vertices");
+      const int value = t[2].cast<int>();
+      if (value < 0 || value > 255) throw py::value_error(where + " value: expected 0..255");
+      l.vertices = v.data();
+      l.n_vertices = static_cast<long>(v.shape(0));
+      l.value = static_cast<uint8_t>(value);
+      keep.push_back(v);
+    } else if (kind == "warp") {
+      py::buffer_info tex = vsp::require_gray_image(t[1], (where + " texture").c_str());
+      auto H = vsp::require_points(t[2], 3, (where + " texel_from_pixel").c_str(), 3);
+      if (H.shape(0) != 3) throw py::value_error(where + " texel_from_pixel: expected shape (3, 3)");
+      require_render_range(H, where + " texel_from_pixel");
+      l.texture = static_cast<const uint8_t *>(tex.ptr);
+      l.rows = static_cast<long>(tex.shape[0]);
+      l.cols = static_cast<long>(tex.shape[1]);
+      l.tex_stride = tex.strides[0];
+      for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) l.H[3 * r + c] = H.at(r, c);
+      }
+      keep.push_back(py::reinterpret_borrow<py::object>(t[1]));
+    } else {
+      throw py::value_error(where + ": unknown layer kind '" + kind + "' (expected \"fill\" or \"warp\")");
+    }
+    parsed.push_back(l);
+  }
+  {
+    py::gil_scoped_release release;
+    vsp::render_supersampled(static_cast<uint8_t *>(out.ptr), static_cast<long>(out.shape[0]),
+                             static_cast<long>(out.shape[1]), out.strides[0], x0, y0, supersample,
+                             static_cast<uint8_t>(background), parsed);
+  }
+}
 } // namespace
 
 PYBIND11_MODULE(_core, m)
@@ -601,6 +758,12 @@ PYBIND11_MODULE(_core, m)
   m.def("planar_poses", &planar_poses, py::arg("points_o"), py::arg("xy"), py::arg("step_tol"),
         py::arg("max_iterations"));
   m.def("pseudo_inverses", &pseudo_inverses, py::arg("L"));
+  m.def("warp_texture_nearest", &warp_texture_nearest, py::arg("dst"), py::arg("origin"), py::arg("texture"),
+        py::arg("texel_from_pixel"));
+  m.def("render_supersampled", &render_supersampled, py::arg("dst"), py::arg("origin"), py::arg("supersample"),
+        py::arg("background"), py::arg("layers"));
+  m.def("fill_convex_polygon", &fill_convex_polygon, py::arg("dst"), py::arg("origin"), py::arg("vertices"),
+        py::arg("value"));
   m.def("run_homographies", &run_homographies, py::arg("p_star"), py::arg("p"), py::arg("px"), py::arg("py"),
         py::arg("u0"), py::arg("v0"), py::arg("reference_normals"));
   m.def("estimate_homography", &estimate_homography, py::arg("p_star"), py::arg("p"), py::arg("method") = "dlt",
