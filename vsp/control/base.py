@@ -164,6 +164,11 @@ class BatchedControlLaw(ControlLaw, BatchedLaw):
 class PlanningLaw(Protocol):
     """A law that carries a plan (law ``planned``): what the recording shows of it."""
 
+    @property
+    def plan(self) -> object | None:
+        """The plan (a new object each time the law plans), or None before planning."""
+        ...
+
     def plan_record(self) -> dict[str, Any] | None:
         """The plan as plain data (``vsp.Plan``), or None before planning."""
         ...

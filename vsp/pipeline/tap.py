@@ -163,7 +163,7 @@ class RecordingTap:
         planned, changed, plan_msg = None, False, None
         if isinstance(law, PlanningLaw):
             # The planned paths change only when the law (re)plans: handed over then, not every frame.
-            plan_key = getattr(law, "plan", None)
+            plan_key = law.plan
             if plan_key is not self._planned_key or plan_key is None:
                 self._planned_key = plan_key
                 planned, changed = law.planned_image_paths(), True
