@@ -152,12 +152,14 @@ class PlannedRuns(RunStates):
         with np.errstate(invalid="ignore", divide="ignore"):
             k = np.clip(np.minimum(np.floor_divide(tau, dt), self.length - 2), 0, None).astype(np.int64)
             w = (tau - self.t[rows, k]) / dt
-        k1 = np.minimum(k + 1, self.t.shape[1] - 1)
+        # held at the ends: both samples the end one, weight 0 ((1 - 0) a + 0 a = a)
+        start, end = tau <= t0, tau >= t_end
+        held = start | end
+        k = np.where(start, 0, np.where(end, last, k))
+        k1 = np.where(held, k, np.minimum(k + 1, self.t.shape[1] - 1))
+        w = np.where(held, 0.0, w)
         xy = (1.0 - w)[:, None, None] * self.xy[rows, k] + w[:, None, None] * self.xy[rows, k1]
         depth = (1.0 - w)[:, None] * self.depth[rows, k] + w[:, None] * self.depth[rows, k1]
-        start, end = tau <= t0, tau >= t_end
-        xy = np.where(start[:, None, None], self.xy[:, 0], np.where(end[:, None, None], self.xy[rows, last], xy))
-        depth = np.where(start[:, None], self.depth[:, 0], np.where(end[:, None], self.depth[rows, last], depth))
         return xy, depth
 
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -146,7 +147,8 @@ class PartialPoses:
     source:
         ``"homography"``, ``"pose"`` or ``"true"``.
 
-    Methods taking image points take (N or 1, m, 2) normalized coordinates and return (N, m).
+    Methods taking image points take (N or 1, m, 2) normalized coordinates and return (N, m). The derived arrays
+    (n, r, c*Rc, theta u) are computed once.
     """
 
     R: Array
@@ -160,17 +162,17 @@ class PartialPoses:
     def __len__(self) -> int:
         return len(self.R)
 
-    @property
+    @cached_property
     def n(self) -> Array:
         """(N, 3) the plane normal in the current camera frame, R n*."""
         return np.einsum("nij,nj->ni", self.R, self.n_star)
 
-    @property
+    @cached_property
     def r(self) -> Array:
         """(N,) d / d* = 1 + n^T t / d* (seed 003, eq. (4))."""
         return 1.0 + np.einsum("ni,ni->n", self.n, self.t_over_d)
 
-    @property
+    @cached_property
     def cdRc(self) -> Array:
         """(N, 3, 3) c*Rc = R^T."""
         return np.swapaxes(self.R, 1, 2)
@@ -180,7 +182,7 @@ class PartialPoses:
         """(N, 3) c*tc / d* = -R^T t / d*."""
         return -np.einsum("nji,nj->ni", self.R, self.t_over_d)
 
-    @property
+    @cached_property
     def thetau(self) -> Array:
         """(N, 3) theta u of c*Rc."""
         return thetau_from_rotation(self.cdRc)
