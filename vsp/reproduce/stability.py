@@ -121,31 +121,43 @@ def _pose(index: int, count: int, seed: int) -> SampledPose:
     return sample_pose(spec, index, seed, base.pose.desired.cMo, base.target.model.points, base.camera.intrinsics)
 
 
-def _run_one(job: tuple[float, int, int, int]) -> SweepRun:
-    """One sweep run (module level: process pools pickle it)."""
-    from vsp.atlas.runner import run_ideal, teach_goal
+def _run_ratio(job: tuple[float, int, int]) -> list[SweepRun]:
+    """Every start of one ratio, stepped together by the atlas's batch engine (module level: process pools pickle
+    it); a run's result is the one it has alone (``vsp.atlas.batch``)."""
+    from vsp.atlas.batch import run_batch
+    from vsp.atlas.runner import teach_goal
     from vsp.atlas.sweep import with_initial_pose
+    from vsp.control.registry import make_law
 
-    ratio, index, count, seed = job
-    pose = _pose(index, count, seed)
+    ratio, count, seed = job
     scenario = _sweep_scenario(ratio)
-    if not pose.valid:
-        return SweepRun(ratio, index, "invalid_start", 0, math.nan, math.nan, pose.rotation_deg, pose.distance_m)
-    c = pose.cMo[:3, :3] @ scenario.target.model.centroid + pose.cMo[:3, 3]
-    end = run_ideal(with_initial_pose(scenario, pose.spec, 0), teach_goal(scenario), pose.cMo,
-                    local_minimum_ratio=1e-300)  # no early stop: every run gets its iterations
-    return SweepRun(ratio, index, end.outcome, end.iterations, end.final_error_px, end.min_border_margin_px,
-                    pose.rotation_deg, pose.distance_m, math.hypot(float(c[0]), float(c[1])) / float(c[2]))
+    poses = [_pose(i, count, seed) for i in range(count)]
+    valid = [i for i, p in enumerate(poses) if p.valid]
+    ends = run_batch([with_initial_pose(scenario, poses[i].spec, 0) for i in valid], teach_goal(scenario),
+                     [poses[i].cMo for i in valid], make_law,
+                     local_minimum_ratio=1e-300)  # no early stop: every run gets its iterations
+    by_start = dict(zip(valid, ends, strict=True))
+    out = []
+    for i, pose in enumerate(poses):
+        if i not in by_start:
+            out.append(SweepRun(ratio, i, "invalid_start", 0, math.nan, math.nan, pose.rotation_deg, pose.distance_m))
+            continue
+        end = by_start[i]
+        c = pose.cMo[:3, :3] @ scenario.target.model.centroid + pose.cMo[:3, 3]
+        out.append(SweepRun(ratio, i, end.outcome, end.iterations, end.final_error_px, end.min_border_margin_px,
+                            pose.rotation_deg, pose.distance_m, math.hypot(float(c[0]), float(c[1])) / float(c[2])))
+    return out
 
 
 def sweep(ratios: tuple[float, ...], starts: int, seed: int = 5, workers: int | None = None) -> list[SweepRun]:
-    """Run every ratio from every start (ideal features); ``workers`` processes (None: every core, 1: in-process)."""
-    jobs = [(float(r), i, starts, seed) for r in ratios for i in range(starts)]
+    """Run every ratio from every start (ideal features), the starts of a ratio as one batch; ``workers`` processes
+    over the ratios (None: every core, 1: in-process)."""
+    jobs = [(float(r), starts, seed) for r in ratios]
     workers = workers if workers is not None else (os.cpu_count() or 1)
-    if workers <= 1 or len(jobs) < 4:
-        return [_run_one(j) for j in jobs]
+    if workers <= 1 or len(jobs) < 2:
+        return [run for j in jobs for run in _run_ratio(j)]
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        return list(pool.map(_run_one, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+        return [run for runs in pool.map(_run_ratio, jobs) for run in runs]
 
 
 def _contiguous_around_one(table: list[tuple[float, int, int, int, list[str]]], column: int) -> list[float]:
