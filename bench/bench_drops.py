@@ -15,7 +15,9 @@ is then put in one class:
 
 Also printed per run: the controller's involuntary context switches per 1,000 frames (how often another process
 took its CPU: the measure that does not depend on the machine's load as the drops do), the controller's garbage
-collections, the world's wake-up lateness and render time. Wall-clock numbers depend on the machine's load: say it
+collections, the world's wake-up lateness and render time, the controller's CPU time (step and record hand-off) of
+frames 0, 1 and 2 against the median frame after them, and how long the target's acquisition took (frame 0 answered
+before the world's clock started, docs/realtime.md). Wall-clock numbers depend on the machine's load: say it
 next to them.
 """
 
@@ -43,6 +45,10 @@ from vsp.scenarios import resolve
 
 def _nivcsw() -> int:
     return resource.getrusage(resource.RUSAGE_THREAD).ru_nivcsw
+
+
+def _or_nan(x: float | None) -> float:
+    return math.nan if x is None else float(x)
 
 
 def run(width: int, height: int, rate: float, seconds: float, placement: str, tmp: Path) -> dict[str, Any]:
@@ -126,6 +132,9 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
         "render_p99_ms": 1e3 * float(np.percentile(render, 99)),
         "render_cpu_p99_ms": 1e3 * float(np.percentile(world[:, 5], 99)),
         "step_cpu_p99_ms": 1e3 * float(np.percentile(step_cpu, 99)), "latency_p99_ms": summary.latency_ms.get("p99"),
+        "first_cpu_ms": [1e3 * (r["step_cpu"] + r["tap_cpu"]) for r in rows[:3]],
+        "after_cpu_ms": 1e3 * float(np.median([r["step_cpu"] + r["tap_cpu"] for r in rows[3:]] or [math.nan])),
+        "acquisition_ms": _or_nan((summary.world or {}).get("acquisition_ms")),
     }
 
 
@@ -151,13 +160,16 @@ def main(argv: list[str] | None = None) -> int:
           f"{os.getloadavg()[0]:.2f} at the end")
     print("| placement | frames | dropped | world late | controller working | controller preempted | controller woke "
           "late | runs of drops with a GC | controller involuntary switches / 1000 frames | world wake-up late p99 ms "
-          "| render p99 ms (CPU p99) | step CPU p99 ms | latency p99 ms |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| render p99 ms (CPU p99) | step CPU p99 ms | latency p99 ms | controller CPU of frames 0 / 1 / 2 ms ("
+          "median after) | acquisition ms |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['placement']} | {r['frames']} | {r['dropped']} | {r['world late']} | {r['controller working']} "
               f"| {r['controller preempted']} | {r['controller woke late']} | {r['gc_in_gaps']} "
               f"| {r['switches_per_1000']:.0f} | {r['world_late_p99_ms']:.2f} | {r['render_p99_ms']:.2f} "
-              f"({r['render_cpu_p99_ms']:.2f}) | {r['step_cpu_p99_ms']:.2f} | {r['latency_p99_ms']:.2f} |")
+              f"({r['render_cpu_p99_ms']:.2f}) | {r['step_cpu_p99_ms']:.2f} | {r['latency_p99_ms']:.2f} "
+              f"| {' / '.join(f'{c:.2f}' for c in r['first_cpu_ms'])} ({r['after_cpu_ms']:.2f}) "
+              f"| {r['acquisition_ms']:.1f} |")
     return 0
 
 

@@ -81,6 +81,8 @@ def test_a_paced_run_in_processes_reports_the_world_and_the_controller_latency(
     total_mean = float(np.mean([t["latency_ms"] for t in timing]))
     assert world["mean"] + controller["mean"] == pytest.approx(total_mean, rel=1e-6, abs=1e-6)
     assert summary.world is not None and summary.world["process"] and summary.world["watchdog_periods"] == 3
+    # Frame 0 was answered before the world's clock started, and the summary says how long that took.
+    assert 0.0 < summary.world["acquisition_ms"] < 1e3
     assert _valid(out)
 
 
@@ -99,6 +101,20 @@ def test_the_controller_stops_the_robot_and_says_so_when_the_world_is_killed(
     assert 9 <= summary.frames <= 11
     assert _valid(out)  # the recorder was not affected
     assert len(_messages(out)["/camera/image"]) == summary.frames
+
+
+def test_a_controller_too_slow_to_acquire_the_target_ends_the_run_saying_so(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    out = tmp_path / "never_acquired.mcap"
+    loop = ProcessServoLoop(_scene(default_scenario), out, realtime=True, supersample=2, max_duration_s=20.0,
+                            acquire_timeout_s=0.3)
+    _at_frame(loop, 1, lambda: time.sleep(1.0))  # frame 0 answered after 1 s: the world gave up at 0.3 s
+    summary = loop.run()
+    assert summary.status == "world_failed"
+    assert "no command answered the acquisition frame (frame 0) within 0.3 s" in summary.reason
+    assert summary.frames == 1 and summary.dropped_frames == 0
+    assert _valid(out)
 
 
 def test_the_controller_stops_the_robot_and_says_so_when_the_recorder_is_killed(

@@ -14,8 +14,9 @@ import pytest
 
 from vsp.ipc.mailbox import CommandMailbox
 from vsp.ipc.ring import FrameRing
+from vsp.robot.simulated import SimulatedRobot
 from vsp.scenario import Scenario
-from vsp.source.ring import RingSource
+from vsp.source.ring import RingSource, SourceFailed
 from vsp.world.process import WorldProcess
 from vsp.world.simulated_world import World
 
@@ -102,6 +103,75 @@ def test_frames_whose_time_passed_while_the_world_stalled_are_counted_exactly_as
         assert dropped == 2 + 8 + 19 == world.skipped == ring.late  # the world's part of the drops, in the ring
         assert got[:12] == list(range(11)) + [13]
         assert len(got) + dropped == 100
+    finally:
+        source.close()
+        for x in (ring, box):
+            x.unlink()
+            x.close()
+
+
+def test_no_frame_is_due_before_the_controller_has_answered_the_acquisition_frame(default_scenario: Scenario) -> None:
+    s = _ideal(default_scenario, rate_hz=100.0)  # period 10 ms
+    ring, box = FrameRing.create(4, 0, 0), CommandMailbox.create()
+    clock = _Clock()
+    source = RingSource(ring, None, lambda: None, 100.0)
+    frames = []
+    v = np.array([0.0, 0.0, 0.02, 0.0, 0.0, 0.05])
+
+    class _Controller:
+        def post(self) -> None:  # takes every frame at once; frame 0 (the target's acquisition) costs it 57 ms
+            frame = source.grab()
+            if frame is None:
+                return
+            frames.append(frame)
+            if frame.index == 0:
+                clock.t += 0.057
+            box.send(v, frame.index, 0.01)
+
+        def wait(self, timeout_s: float) -> bool:
+            return True
+
+    try:
+        world = World(s, ring, box, None, frame_signal=_Controller(), max_frames=30, clock=clock,
+                      sleep=lambda dt: setattr(clock, "t", clock.t + dt))
+        world.run()
+        assert [f.index for f in frames] == list(range(30))  # 57 ms on frame 0 (5.7 periods) dropped nothing
+        assert ring.late == world.skipped == 0
+        # The clock started when frame 0's command was read: frame j >= 1 was captured j periods after.
+        assert world.t0 == pytest.approx(100.057, abs=1e-12) and ring.t0 == world.t0
+        assert frames[0].capture_wall == pytest.approx(100.0, abs=1e-12)
+        for f in frames[1:]:
+            assert f.capture_wall == pytest.approx(world.t0 + f.index * 0.01, abs=1e-9)
+            assert f.t == pytest.approx(f.index * 0.01, abs=1e-12)  # the simulated times are those of batch
+        assert ring.acquisition_s == pytest.approx(0.057, abs=1e-9)
+        # Frame 0's command ran for exactly one period before frame 1, as in batch.
+        robot = SimulatedRobot(s.pose.initial.cMo)
+        robot.send_velocity(v, 0.01)
+        assert np.allclose(frames[1].cMo_true, robot.target_pose(), atol=1e-12)
+    finally:
+        source.close()
+        for x in (ring, box):
+            x.unlink()
+            x.close()
+
+
+def test_a_controller_that_never_answers_the_acquisition_frame_ends_the_run_with_a_clear_reason(
+    default_scenario: Scenario,
+) -> None:
+    s = _ideal(default_scenario, rate_hz=100.0)
+    ring, box = FrameRing.create(4, 0, 0), CommandMailbox.create()
+    clock = _Clock()
+    source = RingSource(ring, None, lambda: None, 100.0)
+    try:
+        world = World(s, ring, box, None, acquire_timeout_s=0.5, clock=clock,
+                      sleep=lambda dt: setattr(clock, "t", clock.t + dt))
+        reason = world.run()  # frame 0 published, then no command: the world does not wait for ever
+        assert reason == "no command answered the acquisition frame within 0.5 s"
+        assert 100.5 <= clock.t <= 100.5 + 0.002 and ring.published == 1 and ring.ended
+        first = source.grab()
+        assert first is not None and first.index == 0
+        with pytest.raises(SourceFailed, match=r"no command answered the acquisition frame \(frame 0\) within 0.5 s"):
+            source.grab()
     finally:
         source.close()
         for x in (ring, box):

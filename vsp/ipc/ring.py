@@ -44,12 +44,15 @@ _HEADER_BYTES = 4096
 # Global header, int64 fields.
 _I_MAGIC, _I_SLOTS, _I_WIDTH, _I_HEIGHT, _I_LATEST = 0, 1, 2, 3, 4
 _I_PRODUCER_PID, _I_PRODUCER_STATE, _I_PUBLISHED, _I_SKIPPED, _I_RECORDED, _I_ENDED = 5, 6, 7, 8, 9, 10
-_I_LATE = 11
+_I_LATE, _I_END_REASON = 11, 12
 # Global header, float64 fields (second half of the header).
-_F_T0, _F_RATE, _F_HEARTBEAT = 0, 1, 2
+_F_T0, _F_RATE, _F_HEARTBEAT, _F_ACQUISITION, _F_ACQUIRE_TIMEOUT = 0, 1, 2, 3, 4
 
 # Producer states.
 STARTING, RUNNING, STOPPED = 0, 1, 2
+# Why the producer ended the stream (``end_of_stream``): it was told to / its frames ran out; or no command answered
+# the acquisition frame in time (the paced world, docs/realtime.md).
+END_NORMAL, END_NOT_ACQUIRED = 0, 1
 
 _INT_FIELDS = ("seq", "gen", "index", "has_pose", "claimed", "released_c", "released_r")
 _FLOAT_FIELDS = ("t", "capture_wall", "available_wall")
@@ -190,8 +193,16 @@ class FrameRing:
         """The producer let ``frames`` frame times pass without capturing them (it could not run in time)."""
         self._hi[_I_LATE] += int(frames)
 
-    def end_of_stream(self) -> None:
-        """The producer will publish nothing more (end of a file; the world stopping)."""
+    def set_acquisition(self, seconds: float) -> None:
+        """The producer's clock started ``seconds`` after frame 0 (the acquisition frame) was captured."""
+        self._hf[_F_ACQUISITION] = seconds
+
+    def end_of_stream(self, reason: int = END_NORMAL, acquire_timeout_s: float = math.nan) -> None:
+        """The producer will publish nothing more (end of a file; the world stopping); ``reason``
+        :data:`END_NOT_ACQUIRED`: no command answered the acquisition frame within ``acquire_timeout_s``."""
+        if reason != END_NORMAL:
+            self._hf[_F_ACQUIRE_TIMEOUT] = acquire_timeout_s
+            self._hi[_I_END_REASON] = reason
         self._hi[_I_ENDED] = 1
 
     def _held(self, k: int) -> bool:
@@ -343,6 +354,20 @@ class FrameRing:
     @property
     def ended(self) -> bool:
         return bool(self._hi[_I_ENDED])
+
+    @property
+    def failure(self) -> str:
+        """Why the producer ended the stream when that ends the run ("" when it ended normally or runs)."""
+        if int(self._hi[_I_END_REASON]) == END_NOT_ACQUIRED:
+            return (f"no command answered the acquisition frame (frame 0) within {self._hf[_F_ACQUIRE_TIMEOUT]:g} s: "
+                    "the world ended the run")
+        return ""
+
+    @property
+    def acquisition_s(self) -> float:
+        """Seconds from frame 0's capture to the start of the producer's clock (nan: no acquisition)."""
+        t = float(self._hf[_F_ACQUISITION])
+        return t if t > 0.0 else math.nan
 
     @property
     def published(self) -> int:

@@ -81,6 +81,9 @@ _SUMMARY = {
     "the world's part of the dropped frames; the rest were captured but the controller was still busy)",
     "world.placement": "where the run's processes ran: the CPUs of the controller, the world and the recorder, and "
     "the recorder's lower priority (`--placement`, docs/realtime.md)",
+    "world.acquisition_ms": "paced: from the capture of frame 0 (the acquisition frame, published before the "
+    "world's clock started) to the command answering it, which started the clock: frame j >= 1 was due j periods "
+    "after (ms; null in lock-step; docs/realtime.md)",
     "world.watchdog_trips": "times the world's watchdog commanded zero velocity (no fresh command in time)",
     "world.watchdog_periods": "the watchdog's limit, in frame periods (`safety.watchdog_periods`)",
     "point_behind_camera": "a target point went behind the camera in some frame (`min_border_margin_px` is then "

@@ -185,6 +185,7 @@ WORLD_STATS = _obj(
     {
         "process": _BOOL, "lockstep": _BOOL, "frames_published": _NAT, "frames_skipped_ring_full": _NAT,
         "frames_skipped_late": _NAT, "watchdog_trips": _NAT, "watchdog_periods": _NAT, "placement": _STR,
+        "acquisition_ms": _NUM_OR_NULL,
     },
     [],
 )

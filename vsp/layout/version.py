@@ -17,8 +17,9 @@ from __future__ import annotations
 #: (``point_behind_camera``; ``min_border_margin_px`` is then over the frames with every point in front). 1.5: the
 #: recorded scenario's tags have an orientation (``target.tags[].tu_deg``; a tag may lie off z = 0). 1.6: the
 #: world process's statistics say how many frame times it let pass (``frames_skipped_late``) and where the
-#: processes ran (``placement``).
-LAYOUT_VERSION = "1.6"
+#: processes ran (``placement``). 1.7: a paced world's statistics say how long the target's acquisition took
+#: (``acquisition_ms``: frame 0 answered before the world's clock started).
+LAYOUT_VERSION = "1.7"
 #: The metadata record that holds it (``{"version": LAYOUT_VERSION}``).
 METADATA_NAME = "layout"
 #: The version of a recording without the record.

@@ -45,6 +45,7 @@ from vsp.source.base import FrameSource, IdleWindow
 from vsp.source.frame import Frame
 from vsp.source.ring import RingSource, SourceFailed
 from vsp.world.process import WorldProcess
+from vsp.world.simulated_world import ACQUIRE_TIMEOUT_S
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +77,11 @@ class ProcessServoLoop(ServoLoop):
         Where the processes run (:mod:`vsp.ipc.placement`): ``"off"`` (the scheduler decides), ``"pin"`` (the
         controller's loop on one CPU, the recorder on the others at a lower priority, the world not pinned) or
         ``"auto"`` (pin when other programs leave the machine free).
+    world_trace:
+        Where the world writes its per-frame trace (``bench/bench_drops.py``; empty: none).
+    acquire_timeout_s:
+        Paced, with the world process: how long the world waits for the command answering frame 0 (the acquisition
+        frame, answered before its clock starts) before it ends the run (``world_failed``).
     loop_options:
         The rest of :class:`~vsp.pipeline.loop.ServoLoop`'s options (``max_duration_s``, ``supersample``,
         ``queue_frames``, ``queue_bytes``, ``stop_request``, ``goal_image``).
@@ -95,6 +101,7 @@ class ProcessServoLoop(ServoLoop):
         force: bool = False,
         placement: str = "off",
         world_trace: str = "",
+        acquire_timeout_s: float = ACQUIRE_TIMEOUT_S,
         **loop_options: Any,
     ) -> None:
         self.out = Path(out) if out is not None else None
@@ -114,13 +121,13 @@ class ProcessServoLoop(ServoLoop):
             if source is None and world_process:
                 self.world = WorldProcess(
                     scenario, n_slots, supersample=int(loop_options.get("supersample", 4)), lockstep=not realtime,
-                    cpus=place.world, trace=world_trace,
+                    cpus=place.world, trace=world_trace, acquire_timeout_s=acquire_timeout_s,
                 )
                 self.world.start()
                 world = self.world
                 source = RingSource(
                     world.ring, world.frame_signal, lambda: None if world.alive else world.describe(), cam.rate_hz,
-                    start=world.command_signal.post,  # go: the paced world starts its camera at the first grab
+                    start=world.command_signal.post,  # go: the paced world publishes frame 0 at the first grab
                 )
                 robot = MailboxRobot(
                     world.mailbox, world.command_signal, lockstep=not realtime,
@@ -280,7 +287,7 @@ class ProcessTap(RecordingTap):
                 "process": True, "lockstep": loop.world.lockstep, "frames_published": loop.world.ring.published,
                 "frames_skipped_ring_full": loop.world.ring.skipped, "frames_skipped_late": loop.world.ring.late,
                 "watchdog_trips": state.watchdog_trips, "watchdog_periods": self.scenario.safety.watchdog_periods,
-                "placement": loop.placement.describe(),
+                "placement": loop.placement.describe(), "acquisition_ms": loop.world.ring.acquisition_s * 1e3,
             }
         if self.rp.failure is not None:  # died (the run says so): nothing can be written any more
             self.rp.kill()

@@ -41,7 +41,7 @@ class RingSource:
         No new frame for this long while the producer runs: :class:`SourceFailed` (a stalled producer).
     start:
         Called at the first ``grab()``: tells a producer that waits for its consumer to start (the paced world
-        starts its camera then, so that frame 0 is the first frame the controller asks for).
+        then publishes frame 0, the acquisition frame, and starts its clock once frame 0 is answered).
     """
 
     live = False
@@ -78,6 +78,8 @@ class RingSource:
             if f is not None:
                 break
             if self.ring.ended and self.ring.latest_generation() <= self._last_gen:
+                if self.ring.failure:  # the producer ended the run (the paced world: frame 0 never answered)
+                    raise SourceFailed(f"the frame producer (world process) ended: {self.ring.failure}")
                 return None
             why = self.producer_failure()
             if why is not None:

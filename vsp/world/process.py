@@ -20,7 +20,7 @@ from vsp.ipc.mailbox import CommandMailbox
 from vsp.ipc.ring import RUNNING, STOPPED, FrameRing
 from vsp.ipc.shm import Signal, unique_name
 from vsp.scenario import Scenario
-from vsp.world.simulated_world import WorldConfig, run_world
+from vsp.world.simulated_world import ACQUIRE_TIMEOUT_S, WorldConfig, run_world
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +59,9 @@ class WorldProcess:
         The CPUs the world process runs on (:mod:`vsp.ipc.placement`; None: any).
     trace:
         Where the world writes its per-frame trace when it ends (``WorldConfig.trace``; empty: none).
+    acquire_timeout_s:
+        Paced: how long the world waits for the command answering the acquisition frame (frame 0) before it ends
+        the run (``WorldConfig.acquire_timeout_s``).
     """
 
     def __init__(
@@ -70,6 +73,7 @@ class WorldProcess:
         max_frames: int | None = None,
         cpus: tuple[int, ...] | None = None,
         trace: str = "",
+        acquire_timeout_s: float = ACQUIRE_TIMEOUT_S,
     ) -> None:
         cam = scenario.camera
         rendered = scenario.features == "rendered"
@@ -84,7 +88,7 @@ class WorldProcess:
             frame_signal=self.frame_signal.name, command_signal=self.command_signal.name,
             applied_signal=self.applied_signal.name, supersample=supersample,
             lockstep=lockstep, parent_pid=os.getpid(), max_frames=max_frames, cpus=cpus,
-            trace=trace,
+            trace=trace, acquire_timeout_s=acquire_timeout_s,
         )
         self.process: BaseProcess = mp.get_context("spawn").Process(
             target=run_world, args=(self.config,), name="vsp-world", daemon=True
@@ -116,7 +120,9 @@ class WorldProcess:
         return self.process.is_alive()
 
     def describe(self) -> str:
-        return describe_exit(self.process)
+        """How the process ended, and why when the world ended the run itself (e.g. frame 0 never answered)."""
+        why = self.ring.failure
+        return f"{describe_exit(self.process)}: {why}" if why else describe_exit(self.process)
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Ask the world to stop the robot and end, wait for it (killed after ``timeout_s``); safe to call twice."""

@@ -9,6 +9,14 @@ with a camera. It holds a watchdog: no fresh command for ``watchdog_periods`` fr
 commanded zero velocity until the next fresh command. It ends when the controller asks (``stop`` in the mailbox),
 when its parent process is gone (the robot stopped first), or after ``max_frames``.
 
+**Acquisition** (paced, when the clock is not given: ``t0`` nan): the camera starts at the controller's go (its
+first grab) with frame 0, the *acquisition frame*, rendered at the start pose and published untimed; the clock starts
+when the command answering it is read: ``t0`` is that moment, frame ``j >= 1`` is captured at ``t0 + j / rate`` and
+the robot executes frame 0's command for exactly one period before frame 1, as in batch. So the controller's first
+full-frame search of the target, and every first call of its per-frame path, happen before any frame is due: none
+can be dropped for it. A controller that does not answer frame 0 within ``acquire_timeout_s`` ends the run: the
+ring's stream ends with that reason (:attr:`~vsp.ipc.ring.FrameRing.failure`), which the controller reports.
+
 ``lockstep`` (batch): frame ``j + 1`` is rendered after the command answering frame ``j`` was applied for exactly
 one period, as the in-process batch loop does (deterministic, no clock, no watchdog).
 
@@ -32,7 +40,7 @@ import numpy as np
 
 from vsp.ipc.mailbox import CommandMailbox
 from vsp.ipc.placement import apply_to_self, take_realtime_rank
-from vsp.ipc.ring import RUNNING, STARTING, STOPPED, FrameRing, RingSpec
+from vsp.ipc.ring import END_NOT_ACQUIRED, RUNNING, STARTING, STOPPED, FrameRing, RingSpec
 from vsp.ipc.shm import Signal
 from vsp.pipeline.compose import build_camera
 from vsp.robot.simulated import SimulatedRobot
@@ -42,6 +50,8 @@ from vsp.source.synthetic import SyntheticCamera
 log = logging.getLogger(__name__)
 
 _POLL_S = 1e-3  # the mailbox is read at least this often while waiting for the next frame
+#: How long the paced world waits for the command answering the acquisition frame (frame 0) before it ends the run.
+ACQUIRE_TIMEOUT_S = 10.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,7 +71,10 @@ class WorldConfig:
     lockstep:
         Batch: render the next frame only after the command answering the last one.
     t0:
-        ``time.perf_counter()`` time of frame 0's capture (paced); nan: when the world starts.
+        ``time.perf_counter()`` time of frame 0's capture (paced); nan: the clock starts once the controller has
+        answered the acquisition frame (see the module docstring).
+    acquire_timeout_s:
+        How long the paced world waits for the command answering the acquisition frame.
     parent_pid:
         The controller's process: when it is gone, the world stops the robot and ends.
     max_frames:
@@ -82,6 +95,7 @@ class WorldConfig:
     supersample: int = 4
     lockstep: bool = False
     t0: float = math.nan
+    acquire_timeout_s: float = ACQUIRE_TIMEOUT_S
     parent_pid: int = 0
     max_frames: int | None = None
     cpus: tuple[int, ...] | None = None
@@ -104,7 +118,7 @@ class World:
         applied in lockstep.
     camera:
         The renderer (None: frames without an image, for ideal features).
-    lockstep, t0, parent_pid, max_frames:
+    lockstep, t0, acquire_timeout_s, parent_pid, max_frames:
         As in :class:`WorldConfig`.
     clock, sleep:
         Time source and sleep (tests pass a simulated clock).
@@ -125,6 +139,7 @@ class World:
         applied_signal: Signal | None = None,
         lockstep: bool = False,
         t0: float = math.nan,
+        acquire_timeout_s: float = ACQUIRE_TIMEOUT_S,
         parent_pid: int = 0,
         max_frames: int | None = None,
         clock: Callable[[], float] = time.perf_counter,
@@ -140,6 +155,8 @@ class World:
         self.watchdog_s = scenario.safety.watchdog_periods * self.period
         self.lockstep = lockstep
         self.t0 = t0
+        self.acquire_timeout_s = float(acquire_timeout_s)
+        self.acquisition_s = math.nan  # frame 0's capture -> the clock's start (the command answering it read)
         self.parent_pid = parent_pid
         self.max_frames = max_frames
         self.clock, self.sleep = clock, sleep
@@ -229,14 +246,16 @@ class World:
                     self.ring.end_of_stream()
                     self.ring.set_producer(STOPPED)
                     return self.stop_reason
-        if not math.isfinite(self.t0):
-            self.t0 = self.clock()
-        self.ring.set_producer(RUNNING, self.rate_hz, self.t0)
+        acquire = not self.lockstep and not math.isfinite(self.t0)
+        if not acquire:
+            if not math.isfinite(self.t0):
+                self.t0 = self.clock()
+            self.ring.set_producer(RUNNING, self.rate_hz, self.t0)
         try:
             if self.lockstep:
                 self._run_lockstep()
-            else:
-                self._run_paced()
+            elif not acquire or self._acquire():
+                self._run_paced(1 if acquire else 0)
         finally:
             self.robot.stop()
             self.velocity = np.zeros(6)
@@ -247,8 +266,40 @@ class World:
                 self.frame_signal.post()  # wake a waiting consumer: it sees the end
         return self.stop_reason
 
-    def _run_paced(self) -> None:
-        index = 0
+    def _acquire(self) -> bool:
+        """Publish frame 0 untimed and start the clock when the command answering it is read (True), or end: told
+        to stop, orphaned, or no answer within ``acquire_timeout_s`` (False)."""
+        capture = self.clock()
+        cpu = time.thread_time()
+        self._render(0, capture)
+        if self.trace is not None:
+            self.trace.append((0, capture, capture, capture, self.clock(), time.thread_time() - cpu, self.ring.late))
+        self.ring.heartbeat()
+        while True:
+            now = self.clock()
+            if self.mailbox.command_count() != self.applied:  # the answer to frame 0: the clock starts now
+                self.t0 = now
+                self.acquisition_s = now - capture
+                self.ring.set_acquisition(self.acquisition_s)
+                self.ring.set_producer(RUNNING, self.rate_hz, self.t0)
+                return self.poll(now)
+            if self.parent_pid and os.getppid() != self.parent_pid:
+                self.stop_reason = "the controller process is gone"
+                return False
+            if now - capture > self.acquire_timeout_s:
+                self.stop_reason = f"no command answered the acquisition frame within {self.acquire_timeout_s:g} s"
+                self.ring.end_of_stream(END_NOT_ACQUIRED, self.acquire_timeout_s)
+                log.error("world: %s: the run ends", self.stop_reason)
+                return False
+            wait = min(0.1, max(1e-4, capture + self.acquire_timeout_s - now))
+            if self.command_signal is not None:
+                self.command_signal.wait(wait)
+            else:
+                self.sleep(min(wait, _POLL_S))
+            self.ring.heartbeat()
+
+    def _run_paced(self, start: int) -> None:
+        index = start
         while self.max_frames is None or self.frames + self.skipped < self.max_frames:
             due = self.t0 + index * self.period
             now = self.clock()
@@ -321,7 +372,8 @@ def run_world(config: WorldConfig) -> None:
     world = World(
         scenario, ring, mailbox, camera, frame_signal=frame_signal, command_signal=command_signal,
         applied_signal=applied_signal,
-        lockstep=config.lockstep, t0=config.t0, parent_pid=config.parent_pid, max_frames=config.max_frames,
+        lockstep=config.lockstep, t0=config.t0, acquire_timeout_s=config.acquire_timeout_s,
+        parent_pid=config.parent_pid, max_frames=config.max_frames,
         keep_trace=bool(config.trace),
     )
     gc.collect()
