@@ -13,12 +13,13 @@ is then put in one class:
   controller waited for a CPU: another process ran on it);
 * **controller woke late**: the controller asked for its next frame in time but got it late (its wake-up waited).
 
-Also printed per run: the controller's involuntary context switches per 1,000 frames (how often another process
-took its CPU: the measure that does not depend on the machine's load as the drops do), the controller's garbage
-collections, the world's wake-up lateness and render time, the controller's CPU time (step and record hand-off) of
-frames 0, 1 and 2 against the median frame after them, and how long the target's acquisition took (frame 0 answered
-before the world's clock started, docs/realtime.md). Wall-clock numbers depend on the machine's load: say it
-next to them.
+Each dropped frame is printed (stderr) with its class and the controller's previous frame: its CPU and wall time and
+whether the tracker searched the whole frame. Also printed per run: the controller's involuntary context switches per
+1,000 frames (how often another process took its CPU: the measure that does not depend on the machine's load as the
+drops do), the controller's garbage collections, the world's wake-up lateness and render time, the controller's CPU
+time (step and record hand-off) of frames 0, 1 and 2 against the median frame after them, and how long the target's
+acquisition took (frame 0 answered before the world's clock started, docs/realtime.md). Wall-clock numbers depend on
+the machine's load: say it next to them.
 """
 
 from __future__ import annotations
@@ -74,7 +75,8 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
     def noted_process(frame: Any) -> Any:
         t0, c0 = time.perf_counter(), time.thread_time()
         step = process(frame)
-        cur.update(step_wall=time.perf_counter() - t0, step_cpu=time.thread_time() - c0)
+        cur.update(step_wall=time.perf_counter() - t0, step_cpu=time.thread_time() - c0,
+                   full_search=step.detections.path == "full")
         return step
 
     def noted_frame(self: ProcessTap, *args: Any, **kwargs: Any) -> float:
@@ -105,6 +107,7 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
     kinds = {"world late": 0, "controller working": 0, "controller preempted": 0, "controller woke late": 0}
     gc_in_gaps = 0
     dropped_at: list[int] = []
+    notes: list[str] = []
     for prev, this in zip(rows[:-1], rows[1:], strict=True):
         missing = [m for m in range(int(prev["index"]) + 1, int(this["index"]))]
         if not missing:
@@ -112,13 +115,17 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
         dropped_at.extend(missing)
         for m in missing:
             if m not in captured:
-                kinds["world late"] += 1
+                kind = "world late"
             elif prev["step_cpu"] + prev["tap_cpu"] > period:
-                kinds["controller working"] += 1
+                kind = "controller working"
             elif (prev["done"] - prev["t_call"]) > period:
-                kinds["controller preempted"] += 1
+                kind = "controller preempted"
             else:
-                kinds["controller woke late"] += 1
+                kind = "controller woke late"
+            kinds[kind] += 1
+            search = "full-frame search" if prev["full_search"] else "ROI"
+            notes.append(f"{m} ({kind}; frame {int(prev['index'])}: {1e3 * (prev['step_cpu'] + prev['tap_cpu']):.2f} ms"
+                         f" CPU, {1e3 * (prev['done'] - prev['t_call']):.2f} ms wall, {search})")
         gc_in_gaps += any(prev["t_call"] <= t <= this["t_got"] for t in collections)
     late = world[:, 2] - world[:, 1]
     render = world[:, 4] - world[:, 3]
@@ -127,6 +134,7 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
         "placement": (summary.world or {}).get("placement", placement), "frames": summary.frames,
         "captured": summary.frames_captured, "dropped": summary.dropped_frames, **kinds,
         "gc_in_gaps": gc_in_gaps, "collections": len(collections), "dropped_at": dropped_at,
+        "notes": notes,
         "switches_per_1000": 1e3 * switches / max(1, summary.frames),
         "world_late_p99_ms": 1e3 * float(np.percentile(late, 99)),
         "render_p99_ms": 1e3 * float(np.percentile(render, 99)),
@@ -153,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
             for placement in args.placement:
                 r = run(w, h, args.rate, args.seconds, placement, Path(tmp))
                 results.append(r)
-                at = ", ".join(str(i) for i in r["dropped_at"][:12])
+                at = "; ".join(r["notes"][:12])
                 print(f"  {placement}: {r['dropped']} dropped" + (f" (frames {at})" if at else ""), file=sys.stderr,
                       flush=True)
     print(f"{w}x{h} at {args.rate:g} Hz, {args.seconds:g} s a run, recording on; {os.cpu_count()} CPUs, load average "
