@@ -18,7 +18,8 @@ whether the tracker searched the whole frame. Also printed per run: the controll
 1,000 frames (how often another process took its CPU: the measure that does not depend on the machine's load as the
 drops do), the controller's garbage collections, the world's wake-up lateness and render time, the controller's CPU
 time (step and record hand-off) of frames 0, 1 and 2 against the median frame after them, and how long the target's
-acquisition took (frame 0 answered before the world's clock started, docs/realtime.md). Wall-clock numbers depend on
+acquisition took (frame 0 answered before the world's clock started, docs/realtime.md), and the recorder's time on
+frame 0 against its median (``/vsp/timing``'s ``writer_ms``). Wall-clock numbers depend on
 the machine's load: say it next to them.
 """
 
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import json
 import math
 import os
 import resource
@@ -50,6 +52,17 @@ def _nivcsw() -> int:
 
 def _or_nan(x: float | None) -> float:
     return math.nan if x is None else float(x)
+
+
+def _writer_ms(path: Path) -> list[float]:
+    """The recorder's time per frame (``/vsp/timing``'s ``writer_ms``), in frame order."""
+    from mcap.reader import make_reader
+
+    out = []
+    with open(path, "rb") as f:
+        for _, _, m in make_reader(f).iter_messages(topics=["/vsp/timing"]):
+            out.append(float(json.loads(m.data)["writer_ms"]))
+    return out
 
 
 def run(width: int, height: int, rate: float, seconds: float, placement: str, tmp: Path) -> dict[str, Any]:
@@ -102,6 +115,7 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
         gc.callbacks.remove(on_gc)
         ProcessTap.frame = tap_frame  # type: ignore[method-assign]
     world = np.load(trace)
+    writer_ms = _writer_ms(tmp / f"drops_{name}.mcap")
     captured = {int(r[0]) for r in world}
     period = 1.0 / rate
     kinds = {"world late": 0, "controller working": 0, "controller preempted": 0, "controller woke late": 0}
@@ -143,6 +157,8 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
         "first_cpu_ms": [1e3 * (r["step_cpu"] + r["tap_cpu"]) for r in rows[:3]],
         "after_cpu_ms": 1e3 * float(np.median([r["step_cpu"] + r["tap_cpu"] for r in rows[3:]] or [math.nan])),
         "acquisition_ms": _or_nan((summary.world or {}).get("acquisition_ms")),
+        "writer_first_ms": writer_ms[0] if writer_ms else math.nan,
+        "writer_median_ms": float(np.median(writer_ms)) if writer_ms else math.nan,
     }
 
 
@@ -169,15 +185,15 @@ def main(argv: list[str] | None = None) -> int:
     print("| placement | frames | dropped | world late | controller working | controller preempted | controller woke "
           "late | runs of drops with a GC | controller involuntary switches / 1000 frames | world wake-up late p99 ms "
           "| render p99 ms (CPU p99) | step CPU p99 ms | latency p99 ms | controller CPU of frames 0 / 1 / 2 ms ("
-          "median after) | acquisition ms |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "median after) | acquisition ms | recorder ms of frame 0 (median) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['placement']} | {r['frames']} | {r['dropped']} | {r['world late']} | {r['controller working']} "
               f"| {r['controller preempted']} | {r['controller woke late']} | {r['gc_in_gaps']} "
               f"| {r['switches_per_1000']:.0f} | {r['world_late_p99_ms']:.2f} | {r['render_p99_ms']:.2f} "
               f"({r['render_cpu_p99_ms']:.2f}) | {r['step_cpu_p99_ms']:.2f} | {r['latency_p99_ms']:.2f} "
               f"| {' / '.join(f'{c:.2f}' for c in r['first_cpu_ms'])} ({r['after_cpu_ms']:.2f}) "
-              f"| {r['acquisition_ms']:.1f} |")
+              f"| {r['acquisition_ms']:.1f} | {r['writer_first_ms']:.2f} ({r['writer_median_ms']:.2f}) |")
     return 0
 
 

@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 from vsp.cli.bench import bench_scenario
 from vsp.pipeline import run_scenario
 from vsp.pipeline.processes import ProcessServoLoop, run_in_processes
+from vsp.recorder.process import RecorderProcess
 from vsp.recorder.validate import scan
 from vsp.scenario import Scenario
 
@@ -197,6 +198,19 @@ def slow_sink(scenario: dict[str, Any] | None) -> Callable[[str, str, str, bytes
             time.sleep(0.06)
 
     return sink
+
+
+def test_the_recorder_process_has_loaded_the_native_module_before_it_says_ready(tmp_path: Path) -> None:
+    import vsp._core
+
+    rp = RecorderProcess(tmp_path / "warm.mcap", {})
+    try:
+        rp.wait_ready()
+        # Its first frame's pose estimate (vpPose) then costs what any frame's does: the module's load (about 0.24 s
+        # of CPU) is not made after a paced run's clock started.
+        assert Path(vsp._core.__file__).name in Path(f"/proc/{rp.process.pid}/maps").read_text()
+    finally:
+        rp.close()
 
 
 def test_a_slow_recorder_never_delays_the_controller_in_a_paced_run(

@@ -36,6 +36,8 @@ from multiprocessing.process import BaseProcess
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from vsp.ipc.placement import apply_to_self, take_realtime_rank
 from vsp.ipc.ring import FrameRing, RingSpec
 from vsp.recorder import topics
@@ -81,6 +83,22 @@ def _load_sink(spec: str, scenario: dict[str, Any] | None) -> Sink:
     return factory(scenario)
 
 
+def warm_up() -> None:
+    """Make the first calls of a frame's messages before the run: load the native module and estimate one pose
+    (``/tf/target_estimated``'s vpPose). Loading the module alone costs about 0.24 s of CPU; made at the first
+    frame, it landed right after a paced run's clock started, on a CPU the world and the controller need. Without
+    the native build the frames are written without an estimated pose, as before."""
+    try:
+        from vsp._core import estimate_pose  # native (vpPose), as Observation.pose loads it
+    except ImportError as e:
+        log.debug("recorder: no native module (%s): no estimated poses", e)
+        return
+
+    square = np.array([[-0.05, -0.05, 0.0], [0.05, -0.05, 0.0], [0.05, 0.05, 0.0], [-0.05, 0.05, 0.0]])
+    uv = np.array([320.0, 240.0]) + 800.0 * square[:, :2] / 0.5  # the square 0.5 m ahead of an f = 800 px camera
+    estimate_pose(square, uv, 800.0, 800.0, 320.0, 240.0)
+
+
 def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) -> None:
     """Entry point of the recorder process: write what arrives until told to close or the controller is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the controller's to handle: it closes the recording
@@ -95,6 +113,7 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
     occlusion: Occlusion | None = None
     lag_sum, error = 0.0, ""
     summarized, last_t_ns, last_frame = False, 0, -1
+    warm_up()
     gc.collect()
     gc.freeze()  # what was built so far lives for the whole run: out of the collector's way
     outbox.send(("ready", os.getpid()))
