@@ -13,16 +13,21 @@ is then put in one class:
   controller waited for a CPU: another process ran on it);
 * **controller woke late**: the controller asked for its next frame in time but got it late (its wake-up waited).
 
-Also printed per run: the controller's involuntary context switches per 1,000 frames (how often another process
-took its CPU: the measure that does not depend on the machine's load as the drops do), the controller's garbage
-collections, the world's wake-up lateness and render time. Wall-clock numbers depend on the machine's load: say it
-next to them.
+Each dropped frame is printed (stderr) with its class and the controller's previous frame: its CPU and wall time and
+whether the tracker searched the whole frame. Also printed per run: the controller's involuntary context switches per
+1,000 frames (how often another process took its CPU: the measure that does not depend on the machine's load as the
+drops do), the controller's garbage collections, the world's wake-up lateness and render time, the controller's CPU
+time (step and record hand-off) of frames 0, 1 and 2 against the median frame after them, and how long the target's
+acquisition took (frame 0 answered before the world's clock started, docs/realtime.md), and the recorder's time on
+frame 0 against its median (``/vsp/timing``'s ``writer_ms``). Wall-clock numbers depend on
+the machine's load: say it next to them.
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import json
 import math
 import os
 import resource
@@ -43,6 +48,21 @@ from vsp.scenarios import resolve
 
 def _nivcsw() -> int:
     return resource.getrusage(resource.RUSAGE_THREAD).ru_nivcsw
+
+
+def _or_nan(x: float | None) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _writer_ms(path: Path) -> list[float]:
+    """The recorder's time per frame (``/vsp/timing``'s ``writer_ms``), in frame order."""
+    from mcap.reader import make_reader
+
+    out = []
+    with open(path, "rb") as f:
+        for _, _, m in make_reader(f).iter_messages(topics=["/vsp/timing"]):
+            out.append(float(json.loads(m.data)["writer_ms"]))
+    return out
 
 
 def run(width: int, height: int, rate: float, seconds: float, placement: str, tmp: Path) -> dict[str, Any]:
@@ -68,7 +88,8 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
     def noted_process(frame: Any) -> Any:
         t0, c0 = time.perf_counter(), time.thread_time()
         step = process(frame)
-        cur.update(step_wall=time.perf_counter() - t0, step_cpu=time.thread_time() - c0)
+        cur.update(step_wall=time.perf_counter() - t0, step_cpu=time.thread_time() - c0,
+                   full_search=step.detections.path == "full")
         return step
 
     def noted_frame(self: ProcessTap, *args: Any, **kwargs: Any) -> float:
@@ -94,11 +115,13 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
         gc.callbacks.remove(on_gc)
         ProcessTap.frame = tap_frame  # type: ignore[method-assign]
     world = np.load(trace)
+    writer_ms = _writer_ms(tmp / f"drops_{name}.mcap")
     captured = {int(r[0]) for r in world}
     period = 1.0 / rate
     kinds = {"world late": 0, "controller working": 0, "controller preempted": 0, "controller woke late": 0}
     gc_in_gaps = 0
     dropped_at: list[int] = []
+    notes: list[str] = []
     for prev, this in zip(rows[:-1], rows[1:], strict=True):
         missing = [m for m in range(int(prev["index"]) + 1, int(this["index"]))]
         if not missing:
@@ -106,13 +129,17 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
         dropped_at.extend(missing)
         for m in missing:
             if m not in captured:
-                kinds["world late"] += 1
+                kind = "world late"
             elif prev["step_cpu"] + prev["tap_cpu"] > period:
-                kinds["controller working"] += 1
+                kind = "controller working"
             elif (prev["done"] - prev["t_call"]) > period:
-                kinds["controller preempted"] += 1
+                kind = "controller preempted"
             else:
-                kinds["controller woke late"] += 1
+                kind = "controller woke late"
+            kinds[kind] += 1
+            search = "full-frame search" if prev["full_search"] else "ROI"
+            notes.append(f"{m} ({kind}; frame {int(prev['index'])}: {1e3 * (prev['step_cpu'] + prev['tap_cpu']):.2f} ms"
+                         f" CPU, {1e3 * (prev['done'] - prev['t_call']):.2f} ms wall, {search})")
         gc_in_gaps += any(prev["t_call"] <= t <= this["t_got"] for t in collections)
     late = world[:, 2] - world[:, 1]
     render = world[:, 4] - world[:, 3]
@@ -121,11 +148,17 @@ def run(width: int, height: int, rate: float, seconds: float, placement: str, tm
         "placement": (summary.world or {}).get("placement", placement), "frames": summary.frames,
         "captured": summary.frames_captured, "dropped": summary.dropped_frames, **kinds,
         "gc_in_gaps": gc_in_gaps, "collections": len(collections), "dropped_at": dropped_at,
+        "notes": notes,
         "switches_per_1000": 1e3 * switches / max(1, summary.frames),
         "world_late_p99_ms": 1e3 * float(np.percentile(late, 99)),
         "render_p99_ms": 1e3 * float(np.percentile(render, 99)),
         "render_cpu_p99_ms": 1e3 * float(np.percentile(world[:, 5], 99)),
         "step_cpu_p99_ms": 1e3 * float(np.percentile(step_cpu, 99)), "latency_p99_ms": summary.latency_ms.get("p99"),
+        "first_cpu_ms": [1e3 * (r["step_cpu"] + r["tap_cpu"]) for r in rows[:3]],
+        "after_cpu_ms": 1e3 * float(np.median([r["step_cpu"] + r["tap_cpu"] for r in rows[3:]] or [math.nan])),
+        "acquisition_ms": _or_nan((summary.world or {}).get("acquisition_ms")),
+        "writer_first_ms": writer_ms[0] if writer_ms else math.nan,
+        "writer_median_ms": float(np.median(writer_ms)) if writer_ms else math.nan,
     }
 
 
@@ -144,20 +177,23 @@ def main(argv: list[str] | None = None) -> int:
             for placement in args.placement:
                 r = run(w, h, args.rate, args.seconds, placement, Path(tmp))
                 results.append(r)
-                at = ", ".join(str(i) for i in r["dropped_at"][:12])
+                at = "; ".join(r["notes"][:12])
                 print(f"  {placement}: {r['dropped']} dropped" + (f" (frames {at})" if at else ""), file=sys.stderr,
                       flush=True)
     print(f"{w}x{h} at {args.rate:g} Hz, {args.seconds:g} s a run, recording on; {os.cpu_count()} CPUs, load average "
           f"{os.getloadavg()[0]:.2f} at the end")
     print("| placement | frames | dropped | world late | controller working | controller preempted | controller woke "
           "late | runs of drops with a GC | controller involuntary switches / 1000 frames | world wake-up late p99 ms "
-          "| render p99 ms (CPU p99) | step CPU p99 ms | latency p99 ms |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| render p99 ms (CPU p99) | step CPU p99 ms | latency p99 ms | controller CPU of frames 0 / 1 / 2 ms ("
+          "median after) | acquisition ms | recorder ms of frame 0 (median) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         print(f"| {r['placement']} | {r['frames']} | {r['dropped']} | {r['world late']} | {r['controller working']} "
               f"| {r['controller preempted']} | {r['controller woke late']} | {r['gc_in_gaps']} "
               f"| {r['switches_per_1000']:.0f} | {r['world_late_p99_ms']:.2f} | {r['render_p99_ms']:.2f} "
-              f"({r['render_cpu_p99_ms']:.2f}) | {r['step_cpu_p99_ms']:.2f} | {r['latency_p99_ms']:.2f} |")
+              f"({r['render_cpu_p99_ms']:.2f}) | {r['step_cpu_p99_ms']:.2f} | {r['latency_p99_ms']:.2f} "
+              f"| {' / '.join(f'{c:.2f}' for c in r['first_cpu_ms'])} ({r['after_cpu_ms']:.2f}) "
+              f"| {r['acquisition_ms']:.1f} | {r['writer_first_ms']:.2f} ({r['writer_median_ms']:.2f}) |")
     return 0
 
 
