@@ -116,7 +116,7 @@ pixel_noise_std = 0.3
 def test_every_law_with_per_run_state_gives_the_same_runs_batched_and_alone() -> None:
     sweep = loads_sweep(EVERY_LAW_AND_STATE)
     runner = SweepRunner(sweep)
-    indices = list(range(sweep.n_runs))  # 16 starts x 9 laws = 144 runs
+    indices = list(range(sweep.n_runs))  # 16 starts x 8 laws = 128 runs
     # 16 runs of a law step together: the first to end are kept (frozen) until an eighth of the batch has ended,
     # so the others are stepped on a selection of the law's state, written back
     batched = runner.run_many(indices)

@@ -14,8 +14,8 @@ and, for a point of the plane whose desired image is p*, ``Z / Z* = (H p*)_z`` a
 :class:`PartialPose` holds (R, t/d*, n*, H) and these derived quantities. It comes from one of two sources:
 
 - the homography between the current and the desired image (unknown planar target, d* unknown: a law multiplies the
-  ratios by its own estimate d^*), :func:`partial_pose_from_homography`, on the native DLT estimation and
-  decomposition (:class:`vsp.features.homography.HomographyDecomposition`);
+  ratios by its own estimate d^*), :func:`partial_poses_from_homographies` (:func:`partial_pose_from_homography` for
+  one run), on the native DLT estimation and decomposition of N runs (``vsp._core.run_homographies``);
 - a pose estimate of the known target, current and desired (d* then is known), :func:`partial_pose_from_poses`;
   with ``depth = "true"`` the simulation's true poses.
 
@@ -34,12 +34,12 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vsp.camera import CameraIntrinsics
-from vsp.features.homography import HomographyDecomposition
 from vsp.features.observation import BatchObservation, DegenerateGeometry
 from vsp.geometry import inverse, thetau_from_rotation
 from vsp.run_states import RunStates
@@ -283,47 +283,78 @@ def partial_pose_from_homography(
     reference_normal: ArrayLike | None = None,
     known_normal: ArrayLike | None = None,
 ) -> tuple[PartialPose, float]:
-    """Partial pose from the homography between the desired (``uv_star``) and current (``uv``) pixels of the plane.
-
-    :meth:`vsp.features.homography.HomographyDecomposition.from_pixels` estimates ``p ~ G p*`` (native normalised
-    DLT), forms ``H = A^-1 G A`` with the controller's intrinsics ``A`` and decomposes it natively; of the solutions
-    (best first: fewest points behind a camera, then the normal closest to ``reference_normal``, None: the optical
-    axis of c*) the first is taken. With ``known_normal`` the motion is computed from H and that normal instead
-    (:func:`motion_from_homography`).
+    """Partial pose from the homography between the desired (``uv_star``) and current (``uv``) pixels of the plane:
+    the N = 1 case of :func:`partial_poses_from_homographies` (see there).
 
     Returns the partial pose and |t/d*| of the decomposition's own solution (how well this frame observes n*).
-    Raises :class:`DegenerateGeometry` on degenerate input (fewer than 4 points, collinear points) and when the
-    decomposition has no physical solution (every candidate puts a point behind a camera — checked only without a
-    ``known_normal``: near the goal t/d* -> 0 and the candidates' normals, hence their visibility tests, are noise —
-    or d / d* <= 0).
+    Raises :class:`DegenerateGeometry` where that function reports the run as failed.
     """
     uv_star = np.ascontiguousarray(uv_star, dtype=float).reshape(-1, 2)
-    uv = np.ascontiguousarray(uv, dtype=float).reshape(-1, 2)
-    if len(uv) < 4 or len(uv) != len(uv_star):
-        raise DegenerateGeometry(f"a homography needs at least 4 matched points, got {len(uv)} and {len(uv_star)}")
-    try:
-        dec = HomographyDecomposition.from_pixels(uv_star, uv, intrinsics, reference_normal)
-    except ValueError as e:
-        raise DegenerateGeometry(f"homography: {e}") from None
-    if known_normal is None and dec.solutions and dec.solutions[0].violations:
-        # No physical solution: every motion consistent with H puts a point behind a camera (the target seen from
-        # behind, or wrong correspondences). Not a geometry to servo on.
-        raise DegenerateGeometry(
-            f"homography: no physical solution (the best puts {dec.solutions[0].violations} of {len(uv)} points "
-            "behind a camera)"
-        )
-    if not dec.r > 0.0:
-        # d / d* = det(H) <= 0: the current camera is on the other side of the plane (it would see the target from
-        # behind; a mirrored view, or wrong correspondences).
-        raise DegenerateGeometry(f"homography: no physical solution (d / d* = det H = {dec.r:.3g} <= 0)")
-    observability = 0.0 if dec.pure_rotation else float(np.linalg.norm(dec.t_over_d))
-    H = np.asarray(dec.H)
-    if known_normal is None:
-        R, t_over_d, n_star = np.asarray(dec.R), np.asarray(dec.t_over_d), np.asarray(dec.n_star)
-    else:
-        n_star = np.asarray(known_normal, dtype=float) / np.linalg.norm(known_normal)
-        R, t_over_d = motion_from_homography(H, n_star)
-    return PartialPose(R, t_over_d, n_star, H, None, "homography"), observability
+    uv = np.ascontiguousarray(uv, dtype=float).reshape(1, -1, 2)
+
+    def row(v: ArrayLike | None) -> Array:
+        return np.full((1, 3), np.nan) if v is None else np.asarray(v, dtype=float).reshape(1, 3)
+
+    pp, observability = partial_poses_from_homographies(uv_star, uv, intrinsics, row(reference_normal),
+                                                        row(known_normal))
+    if pp.failed[0]:
+        raise DegenerateGeometry(str(pp.failed[0]))
+    return PartialPose(pp.R[0], pp.t_over_d[0], pp.n_star[0], pp.H[0], None, "homography"), float(observability[0])
+
+
+def partial_poses_from_homographies(
+    uv_star: Array, uv: Array, intrinsics: CameraIntrinsics, reference_normals: Array, known_normals: Array,
+    homographies: tuple[Any, ...] | None = None,
+) -> tuple[PartialPoses, Array]:
+    """Partial poses of N runs from the homographies between the desired pixels ``uv_star`` (m, 2) of the plane and
+    each run's current pixels ``uv`` (N, m, 2), and (N,) |t/d*| of each decomposition's own solution (how well the
+    frame observes n*; 0 for a pure rotation).
+
+    ``vsp._core.run_homographies`` estimates ``p ~ G p*`` (native normalised DLT), forms ``H = A^-1 G A`` with the
+    controller's intrinsics ``A`` and decomposes it; of the solutions (best first: fewest points behind a camera,
+    then the normal closest to the run's row of ``reference_normals``, a NaN row: the optical axis of c*) the first
+    is taken. Where ``known_normals`` has a row (not NaN) the motion is computed from H and that normal instead
+    (:func:`motions_from_homographies`). ``homographies``: that native call's result when the caller has it.
+
+    A run fails (``failed`` says why, its arrays are the identity motion) on degenerate input (fewer than 4 points,
+    collinear points), when the decomposition has no physical solution (every candidate puts a point behind a camera;
+    checked only without a known normal: near the goal t/d* -> 0 and the candidates' normals, hence their visibility
+    tests, are noise) and when d / d* = det H <= 0 (the current camera on the other side of the plane: a mirrored
+    view, or wrong correspondences).
+    """
+    n, m = len(uv), len(uv_star)
+    failed = np.full(n, "", dtype=object)
+    if m < 4 or uv.shape[1] != m:
+        failed[:] = f"a homography needs at least 4 matched points, got {uv.shape[1]} and {m}"
+        eye = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+        return (PartialPoses(eye, np.zeros((n, 3)), np.tile([0.0, 0.0, 1.0], (n, 1)), eye.copy(),
+                             np.full(n, np.nan), failed, "homography"), np.zeros(n))
+    if homographies is None:
+        from vsp._core import run_homographies  # native, loaded at first use
+
+        c = intrinsics
+        homographies = run_homographies(uv_star, uv, c.px, c.py, c.u0, c.v0, reference_normals)
+    ok, errors, H, R, t_over_d, n_star, violations, pure = (np.array(x, copy=True) if isinstance(x, np.ndarray)
+                                                             else x for x in homographies)
+    r = np.linalg.det(H)
+    observability = np.where(pure, 0.0, np.sqrt(np.einsum("ij,ij->i", t_over_d, t_over_d)))
+    known = ~np.isnan(known_normals[:, 0])
+    for j in np.flatnonzero(~ok | ~(r > 0.0) | (~known & (violations > 0))):
+        if not ok[j]:
+            failed[j] = f"homography: {errors[j]}"
+        elif not known[j] and violations[j]:
+            failed[j] = (f"homography: no physical solution (the best puts {violations[j]} of {m} points behind a "
+                         "camera)")
+        else:
+            failed[j] = f"homography: no physical solution (d / d* = det H = {r[j]:.3g} <= 0)"
+    use = known & (failed == "")
+    if use.any():
+        normal = known_normals[use] / np.linalg.norm(known_normals[use], axis=1, keepdims=True)
+        R[use], t_over_d[use] = motions_from_homographies(H[use], normal)
+        n_star[use] = normal
+    if (bad := failed != "").any():
+        R[bad], t_over_d[bad], n_star[bad], H[bad] = np.eye(3), 0.0, (0.0, 0.0, 1.0), np.eye(3)
+    return PartialPoses(R, t_over_d, n_star, H, np.full(n, np.nan), failed, "homography"), observability
 
 
 @dataclass
@@ -398,42 +429,25 @@ class PartialPoseEstimator:
         return pp
 
     def _from_homography(self, obs: BatchObservation, state: ObservedNormals) -> PartialPoses:
-        """Every run's partial pose from its homography (one native call for the batch, run by run inside it) and
-        the normal it keeps: as :func:`partial_pose_from_homography` for each run, with the run's kept normal as the
-        decomposition's reference; the decomposition's own solution where it is physical and observes n* better
-        than the kept normal's frame did (then kept), else the motion from H and the kept normal."""
+        """Every run's partial pose from its homography (one native call for the batch) and the normal it keeps:
+        the decomposition's own solution, with the kept normal as its reference, where it is physical and observes
+        n* better than the kept normal's frame did (then kept); else the motion from the same H and the kept normal
+        (:func:`partial_poses_from_homographies` both ways)."""
         from vsp._core import run_homographies  # native, loaded at first use
 
-        n, m = len(obs), len(obs.indices)
-        failed = np.full(n, "", dtype=object)
-        if m < 4:
-            failed[:] = f"a homography needs at least 4 matched points, got {m} and {m}"
-            eye = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
-            return PartialPoses(eye, np.zeros((n, 3)), np.tile([0.0, 0.0, 1.0], (n, 1)), eye.copy(),
-                                np.full(n, np.nan), failed, "homography")
-        c = obs.intrinsics
-        ok, errors, H, R, t_over_d, n_star, violations, pure = run_homographies(
-            self.uv_star[obs.indices], obs.uv, c.px, c.py, c.u0, c.v0, state.normal)
-        r = np.linalg.det(H)
-        physical = ok & (violations == 0) & (r > 0.0)
-        observability = np.where(pure, 0.0, np.sqrt(np.einsum("ij,ij->i", t_over_d, t_over_d)))
-        kept = ~np.isnan(state.normal[:, 0])
-        own = physical & (observability > state.observability)
-        state.normal[own], state.observability[own] = n_star[own], observability[own]
-        from_kept = kept & ~own & ok & (r > 0.0)
-        if from_kept.any():
-            normal = state.normal[from_kept]
-            normal = normal / np.linalg.norm(normal, axis=1, keepdims=True)
-            R[from_kept], t_over_d[from_kept] = motions_from_homographies(H[from_kept], normal)
-            n_star[from_kept] = normal
-        for j in np.flatnonzero(~(own | from_kept)):
-            if not ok[j]:
-                failed[j] = f"homography: {errors[j]}"
-            elif not kept[j] and violations[j]:
-                failed[j] = (f"homography: no physical solution (the best puts {violations[j]} of {m} points "
-                             "behind a camera)")
-            else:
-                failed[j] = f"homography: no physical solution (d / d* = det H = {r[j]:.3g} <= 0)"
-        if (bad := failed != "").any():
-            R[bad], t_over_d[bad], n_star[bad], H[bad] = np.eye(3), 0.0, (0.0, 0.0, 1.0), np.eye(3)
-        return PartialPoses(R, t_over_d, n_star, H, np.full(n, np.nan), failed, "homography")
+        uv_star, c = self.uv_star[obs.indices], obs.intrinsics
+        none = np.full_like(state.normal, np.nan)
+        native = None
+        if len(obs.indices) >= 4:
+            native = run_homographies(uv_star, obs.uv, c.px, c.py, c.u0, c.v0, state.normal)
+        own, observability = partial_poses_from_homographies(uv_star, obs.uv, c, state.normal, none, native)
+        better = (own.failed == "") & (observability > state.observability)
+        state.normal[better], state.observability[better] = own.n_star[better], observability[better]
+        from_kept = ~better & ~np.isnan(state.normal[:, 0])
+        if not from_kept.any():
+            return own
+        kept, _ = partial_poses_from_homographies(uv_star, obs.uv, c, state.normal, state.normal, native)
+        pick = from_kept[:, None]
+        return PartialPoses(np.where(pick[:, :, None], kept.R, own.R), np.where(pick, kept.t_over_d, own.t_over_d),
+                            np.where(pick, kept.n_star, own.n_star), np.where(pick[:, :, None], kept.H, own.H),
+                            own.d_star, np.where(from_kept, kept.failed, own.failed), "homography")
