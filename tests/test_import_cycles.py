@@ -96,3 +96,15 @@ def test_vsp_has_no_import_cycle():
     assert len(graph) > 80 and "vsp.pipeline.step" in graph
     cycle = find_cycle(graph)
     assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_the_modules_a_spawned_process_starts_from_import_first_in_a_fresh_interpreter() -> None:
+    """A process of a run (the world, the recorder) starts by importing its module before anything else: each
+    imports cleanly as the first vsp module of an interpreter (a package-level cycle would fail half-way there)."""
+    import subprocess
+    import sys
+
+    for module in ("vsp.world.process", "vsp.recorder.process", "vsp.world.simulated_world",
+                   "vsp.pipeline.processes", "vsp.pipeline.run", "vsp.pipeline"):
+        done = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True)
+        assert done.returncode == 0, f"import {module} first: {done.stderr.strip().splitlines()[-1:]}"

@@ -2,8 +2,10 @@
 
 SIGINT or SIGTERM during ``vsp run`` stops the loop before its next frame: the MCAP file is finished (``vsp check``
 OK) with every frame processed so far, the summary (status "interrupted") is printed, the exit code is 128 + the
-signal. After SIGKILL nothing can be finished: ``vsp check``, ``vsp replay`` and ``vsp trajectories`` read
-everything in the complete chunks, exit 1 and say where the data stops and what is missing.
+signal. After a SIGKILL of ``vsp run`` alone its recorder process still finishes the file (tests/test_processes.py);
+after a SIGKILL of both (the machine's power, the OOM killer) nothing can be finished: ``vsp check``, ``vsp replay``
+and ``vsp trajectories`` read everything in the complete chunks, exit 1 and say where the data stops and what is
+missing.
 """
 
 from __future__ import annotations
@@ -46,10 +48,11 @@ def endless_scenario(tmp_path: Path, features: str = "rendered") -> Path:
 
 
 def start_run(scenario: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
-    """``vsp run`` in a child process; returns once its recording has its first chunk on disk (the loop runs)."""
+    """``vsp run`` in a child process (a session of its own, with its recorder process); returns once its recording
+    has its first chunk on disk (the loop runs)."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "vsp", "run", str(scenario), "--out", str(out), *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
     deadline = time.monotonic() + 120
     while not (out.exists() and out.stat().st_size > 200_000):
@@ -59,7 +62,7 @@ def start_run(scenario: Path, out: Path, *extra: str) -> subprocess.Popen[str]:
             proc.kill()
             raise AssertionError("vsp run wrote nothing in 120 s")
         time.sleep(0.05)
-    time.sleep(0.5)  # a few more frames, some of them still queued for the writer thread
+    time.sleep(0.5)  # a few more frames, some of them still queued for the recorder
     return proc
 
 
@@ -106,7 +109,7 @@ def test_after_sigkill_check_replay_and_trajectories_recover_the_complete_chunks
 ):
     out = tmp_path / "killed.mcap"
     proc = start_run(endless_scenario(tmp_path), out)
-    proc.kill()
+    os.killpg(proc.pid, signal.SIGKILL)  # vsp run and its recorder process at once: nobody finishes the file
     proc.communicate(timeout=60)
     assert proc.returncode == -signal.SIGKILL
     capsys.readouterr()

@@ -205,7 +205,7 @@ def test_online_estimated_interaction_matrix_converges_without_noise_and_stalls_
 
 
 def test_a_run_with_robot_errors_replays_identically(tmp_path) -> None:
-    from vsp.pipeline.loop import run_scenario
+    from vsp.pipeline.run import run_scenario
     from vsp.replay import replay
     from vsp.reproduce.runs import paper_scenario
 

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from vsp.pipeline.loop import ServoLoop, StepResult, run_scenario
+from vsp.pipeline.loop import ServoLoop, StepResult
+from vsp.pipeline.run import run_scenario
 from vsp.replay import replay
 from vsp.scenario import Scenario, ScenarioError, load_scenario, loads_scenario, scenario_from_dict
 from vsp.scenarios import resolve

@@ -220,3 +220,32 @@ def test_vsp_replay_of_an_ideal_recording_with_a_goal_image_exits_2_with_one_lin
     assert main(["replay", str(path), "--goal-image", str(goal)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'features = "ideal" reads no image' in err[0], err
+
+
+def test_run_statistics_of_the_ground_truth_batched_equal_frame_by_frame_to_the_last_bit() -> None:
+    """The summary's border margin, behind-camera flag and distance range are computed 256 poses at a time: over
+    700 poses (two full batches and a part, some with points behind the camera) they are exactly the values of the
+    frame-by-frame formulas."""
+    from vsp.features.points import project_points
+    from vsp.geometry import exp_se3
+    from vsp.pipeline.summary import RunStats
+
+    s = load_scenario(resolve("default"))
+    intrinsics, target = s.camera.intrinsics, s.target.model
+    rng = np.random.default_rng(3)
+    poses = [exp_se3(rng.normal(0.0, 0.4, 6), 1.0) @ s.pose.initial.cMo for _ in range(700)]
+    margin, behind, dists = np.inf, False, []
+    for cMo in poses:
+        xy, Z = project_points(cMo, target.points)
+        if np.all(Z > 0):
+            margin = min(margin, intrinsics.border_margin(intrinsics.to_pixels(xy)))
+        else:
+            behind = True
+        dists.append(float(np.linalg.norm(cMo[:3, :3] @ target.centroid + cMo[:3, 3])))
+    assert behind and np.isfinite(margin)  # the scene exercises both branches
+    stats = RunStats()
+    for cMo in poses:
+        stats.observe_ground_truth(cMo, intrinsics, target)
+    stats.flush()
+    assert (stats.min_margin, stats.behind_camera, stats.max_dist, stats.min_dist) == (
+        margin, behind, max(dists), min(dists))

@@ -97,7 +97,7 @@ def run(
     FileExistsError
         ``out`` exists and ``force`` is not given (nothing is written).
     """
-    from vsp.pipeline.loop import run_scenario
+    from vsp.pipeline.run import run_scenario
     from vsp.scenario import Scenario
 
     s = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)

@@ -25,8 +25,9 @@ from vsp.cli.options import add_set_option
 from vsp.cli.status import StatusLine, run_status
 from vsp.ipc.placement import PLACEMENTS
 from vsp.overrides import nest, override_scenario
-from vsp.pipeline.loop import RunSummary, SetupError, StopRequest, TargetLost, run_scenario
+from vsp.pipeline.loop import RunSummary, SetupError, StopRequest, TargetLost
 from vsp.pipeline.processes import run_in_processes
+from vsp.pipeline.run import run_scenario
 from vsp.recorder.output import check_output, default_output
 from vsp.scenario import Scenario, load_scenario
 from vsp.scenarios import resolve

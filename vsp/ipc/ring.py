@@ -128,7 +128,6 @@ class FrameRing:
         offset += 128 * n
         offset = (offset + 63) // 64 * 64
         self._pixels = block.array(np.uint8, (n, self.height, self.width), offset)
-        self._next_write = 0
         self._generation = 0
 
     # -- set-up ----------------------------------------------------------------------------------------------------
@@ -213,8 +212,9 @@ class FrameRing:
         (the recorder is a whole ring behind: the caller counts the frame as skipped)."""
         latest = int(self._hi[_I_LATEST])
         latest_slot = latest % _SLOT_FACTOR if latest >= 0 else -1
-        for step in range(self.n_slots):
-            k = (self._next_write + step) % self.n_slots
+        # The free slot of lowest number: a run uses the few slots its recorder's lag needs, whose memory stays
+        # mapped (and cached) in every process; going round all of them would fault a slot's pages in each frame.
+        for k in range(self.n_slots):
             if k == latest_slot or self._held(k):
                 continue
             s = int(self._seq[k])
@@ -223,7 +223,6 @@ class FrameRing:
             if self._held(k):  # a claim appeared meanwhile (of the frame that is still there): leave it
                 self._seq[k] = s
                 continue
-            self._next_write = (k + 1) % self.n_slots
             return k
         self._hi[_I_SKIPPED] += 1
         return None

@@ -352,6 +352,7 @@ class Driver:
     def _summary(self, run: RunState, writer_stats: WriterStats | None) -> RunSummary:
         s = self.scenario
         stats = run.stats
+        stats.flush()
         wall = run.wall_end - run.wall_start if run.wall_start is not None else math.nan
         cMo = self.robot.target_pose()
         t_err, r_err = pose_error(cMo, s.pose.desired.cMo) if cMo is not None else (math.nan, math.nan)

@@ -9,9 +9,6 @@ driver (:mod:`vsp.pipeline.driver`: pacing, drops, latency, endings), which reco
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
-
 import numpy as np
 
 from vsp.camera import CameraIntrinsics
@@ -20,14 +17,12 @@ from vsp.features.observation import Observation
 from vsp.pipeline.compose import build_camera, build_stages, build_tracker
 from vsp.pipeline.driver import STAGES, Driver, Progress, ProgressHook, StopRequest
 from vsp.pipeline.goal import TargetLost, teach_goal
-from vsp.pipeline.memory import check_fits
 from vsp.pipeline.step import ServoStep, StepResult
 from vsp.pipeline.summary import RunSummary, percentiles
-from vsp.pipeline.tap import RecordingTap, chunk_size
+from vsp.pipeline.tap import RecordingTap
 from vsp.recorder import Recorder
-from vsp.recorder.mcap_recorder import Sink
 from vsp.robot.base import Robot
-from vsp.scenario import Scenario, ScenarioError
+from vsp.scenario import Scenario
 from vsp.source.base import FrameClock, FrameSource
 from vsp.source.frame import Frame
 from vsp.tracker.base import Tracker
@@ -35,7 +30,6 @@ from vsp.tracker.base import Tracker
 __all__ = [
     "STAGES", "Progress", "RunSummary", "ServoLoop", "SetupError", "StepResult", "StopRequest", "TargetLost",
     "percentiles",
-    "run_scenario",
 ]
 
 
@@ -166,43 +160,3 @@ class ServoLoop:
 
 class SetupError(ValueError):
     """The scenario cannot be set up (a law's or a stage's refusal of its settings); raised before any output."""
-
-
-def run_scenario(
-    scenario: Scenario, out: str | Path | None = None, *, realtime: bool = False, sink: Sink | None = None,
-    force: bool = False, **loop_options: Any,
-) -> RunSummary:
-    """Run ``scenario`` on the simulated camera and robot, recording to ``out`` (an MCAP path) when given.
-
-    ``force``: ``out`` may exist (it is replaced at the first frame; a run refused before it leaves it intact).
-
-    ``realtime``: pace the synthetic camera by the wall clock at ``camera.rate_hz`` (default: batch, as fast as
-    possible, deterministic). ``sink``: also gets every recorded message (:mod:`vsp.recorder.sink`, e.g. the live
-    view). ``loop_options`` go to :class:`ServoLoop`. The recording is finished (a valid MCAP
-    file) whatever ends the run.
-    """
-    # Everything that can refuse the run (the law built, the goal taught) happens before the output is touched.
-    try:
-        check_fits(  # a run too large for the machine is refused here, not killed by a signal in the detector
-            scenario, supersample=int(loop_options.get("supersample", 4)),
-            queue_bytes=int(loop_options.get("queue_bytes", 256 << 20)),
-            queue_frames=int(loop_options.get("queue_frames", 256)),
-        )
-        loop = ServoLoop(scenario, None, realtime=realtime, **loop_options)
-    except (TargetLost, ScenarioError):
-        raise
-    except ValueError as e:
-        raise SetupError(str(e)) from e
-    recorder = Recorder(out, chunk_size=chunk_size(scenario), force=force) if out is not None else None
-    if recorder is not None and sink is not None:
-        recorder.sinks.append(sink)
-    loop.recorder = recorder
-    try:
-        return loop.run()
-    except BaseException:
-        if recorder is not None:  # failed before the first frame: no file is left (an existing one is untouched)
-            recorder.abort()
-        raise
-    finally:
-        if recorder is not None:
-            recorder.close()

@@ -41,9 +41,10 @@ from vsp.recorder.process import RecorderBehind, RecorderFailed, RecorderProcess
 from vsp.recorder.writer import WriterStats
 from vsp.robot.mailbox import MailboxRobot, RobotFailed
 from vsp.scenario import Scenario, ScenarioError
-from vsp.source.base import FrameSource, IdleWindow
+from vsp.source.base import FrameSource, IdleWindow, SlotSource
 from vsp.source.frame import Frame
 from vsp.source.ring import RingSource, SourceFailed
+from vsp.source.simulated import RenderedSource
 from vsp.world.process import WorldProcess
 from vsp.world.simulated_world import ACQUIRE_TIMEOUT_S
 
@@ -72,7 +73,7 @@ class ProcessServoLoop(ServoLoop):
     chunk_size, compression:
         Of the MCAP file.
     force:
-        ``out`` may exist (replaced, as :func:`~vsp.pipeline.loop.run_scenario` does).
+        ``out`` may exist (replaced, as :func:`~vsp.pipeline.run.run_scenario` does).
     placement:
         Where the processes run (:mod:`vsp.ipc.placement`): ``"off"`` (the scheduler decides), ``"pin"`` (the
         controller's loop on one CPU, the recorder on the others at a lower priority, the world not pinned) or
@@ -156,6 +157,10 @@ class ProcessServoLoop(ServoLoop):
                     sinks=sinks, scenario=scenario.to_dict(), force=force, cpus=place.recorder,
                     nice=place.recorder_nice,
                 )
+                if self._own_ring is not None and isinstance(self.source, RenderedSource) and not (
+                    scenario.occlusion.occluders or scenario.occlusion.blank
+                ):  # the camera draws into the recording ring (occluded frames are the step's copies: copied)
+                    self.source.draw_into(self._own_ring)
             if self.world is not None:
                 self.world.wait_running()
             if self.recorder_process is not None:
@@ -183,7 +188,7 @@ class ProcessServoLoop(ServoLoop):
         driver = ProcessDriver(
             self, self.scenario, self.process, self.source, self.robot, target=self.target, now=self._now,
             paced=self.paced, owns_source=True, tap=tap, max_duration_s=self.max_duration_s,
-            stop_request=self.stop_request,
+            stop_request=self.stop_request, progress=self.progress,
         )
         try:
             with pinned(self.placement.controller):
@@ -219,6 +224,13 @@ class ProcessTap(RecordingTap):
         assert loop.recorder_process is not None
         self.rp: RecorderProcess = loop.recorder_process
         self.failure_reported = False
+        # The ring holding the source's frames, when the recorder reads it (asked once: a protocol check per frame
+        # costs tens of microseconds): the slots are handed over, not copied.
+        source = loop.source
+        self._slot_source = source if isinstance(source, SlotSource) else None
+        self._slot_key = next(
+            (k for k, r in self.rp.rings.items() if self._slot_source is not None and r is self._slot_source.ring), None
+        )
 
     @property
     def path(self) -> Path | None:
@@ -251,15 +263,15 @@ class ProcessTap(RecordingTap):
         stages: dict[str, float],
     ) -> float:
         t0 = time.perf_counter()
-        rp, source = self.rp, self.loop.source
+        rp = self.rp
         record = self.frame_record(t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, rp.in_flight())
         key, slot, gen = None, -1, 0
-        if isinstance(source, RingSource):
-            held = source.take_slot()
-            if held is not None:  # pixels (if any) and the camera pose at capture come from the slot
-                key, (slot, gen) = _WORLD_KEY, held
+        held = self._slot_source.take_slot() if self._slot_source is not None and self._slot_key is not None else None
+        if held is not None:  # the pixels stay where they are; the world's slot also holds the camera pose
+            key, (slot, gen) = self._slot_key, held
+            if key == _WORLD_KEY:
                 record.wMc = None
-        elif step.frame.image is not None:
+        elif step.frame.image is not None and _OWN_KEY in rp.rings:
             key = _OWN_KEY
             slot, gen = rp.copy_frame(_OWN_KEY, step.frame)
         record_ms = (time.perf_counter() - t0) * 1e3

@@ -93,11 +93,20 @@ def percentiles(values: Sequence[float]) -> dict[str, float | None]:
     return {"p50": float(p50), "p99": float(p99), "max": float(a.max()), "mean": float(a.mean())}
 
 
+_POSES_PER_BATCH = 256  # ground-truth poses kept before their statistics are computed (all of them at once)
+
+
 @dataclass
 class RunStats:
     """What the summary says of the geometry of a run: the last pixel error, the range of the law's condition
     number, and (from the ground truth, when the source knows it) the smallest border margin over the frames with
-    every point in front of the camera, whether a point was ever behind it, and the target's distance range."""
+    every point in front of the camera, whether a point was ever behind it, and the target's distance range.
+
+    The ground-truth statistics are computed a batch of poses at a time (:meth:`observe_ground_truth` keeps the
+    pose; every 256 poses, and at :meth:`flush`, one vectorized pass over them): the same values, bit for bit, as
+    frame by frame, at a few microseconds a frame instead of about 60 on the loop's thread. Read them after
+    :meth:`flush`.
+    """
 
     min_margin: float = math.inf
     behind_camera: bool = False
@@ -106,6 +115,9 @@ class RunStats:
     cond_min: float = math.inf
     cond_max: float = -math.inf
     last_error_px: float = math.nan
+    _poses: np.ndarray = field(default_factory=lambda: np.empty((_POSES_PER_BATCH, 4, 4)), repr=False)
+    _n_poses: int = 0
+    _geometry: tuple[CameraIntrinsics, TargetModel] | None = field(default=None, repr=False)
 
     def observe_step(self, step: StepResult) -> None:
         """The pixel error and the condition number of one processed frame."""
@@ -116,16 +128,35 @@ class RunStats:
             self.cond_max = max(self.cond_max, c)
 
     def observe_ground_truth(self, cMo: np.ndarray, intrinsics: CameraIntrinsics, target: TargetModel) -> None:
-        """The border margin (true intrinsics) and the target distance of the true pose ``cMo``."""
-        xy, Z = project_points(cMo, target.points)
-        if np.all(Z > 0):
-            uv = intrinsics.to_pixels(xy)
-            self.min_margin = min(self.min_margin, intrinsics.border_margin(uv))
-        else:
-            self.behind_camera = True
-        dist = float(np.linalg.norm(cMo[:3, :3] @ target.centroid + cMo[:3, 3]))
-        self.max_dist = max(self.max_dist, dist)
-        self.min_dist = min(self.min_dist, dist)
+        """Keep the true pose ``cMo`` of a frame for the border margin (true intrinsics) and the target distance."""
+        geometry = self._geometry
+        if geometry is None or geometry[0] is not intrinsics or geometry[1] is not target:
+            self.flush()  # the kept poses belong to the former geometry
+            self._geometry = (intrinsics, target)
+        self._poses[self._n_poses] = cMo
+        self._n_poses += 1
+        if self._n_poses == len(self._poses):
+            self.flush()
+
+    def flush(self) -> None:
+        """The statistics of the poses kept so far."""
+        n, self._n_poses = self._n_poses, 0
+        if n == 0 or self._geometry is None:
+            return
+        intrinsics, target = self._geometry
+        cMo = self._poses[:n]
+        xy, Z = project_points(cMo, target.points)  # (n, m, 2), (n, m)
+        front = np.all(Z > 0, axis=1)
+        self.behind_camera = self.behind_camera or not bool(front.all())
+        if front.any():
+            uv = intrinsics.to_pixels(xy[front])
+            margin = min(float(uv[..., 0].min()), float((intrinsics.width - 1 - uv[..., 0]).min()),
+                         float(uv[..., 1].min()), float((intrinsics.height - 1 - uv[..., 1]).min()))
+            self.min_margin = min(self.min_margin, margin)
+        centre = cMo[:, :3, :3] @ target.centroid + cMo[:, :3, 3]
+        dist = [math.sqrt(c.dot(c)) for c in centre]  # np.linalg.norm's own sum for a vector: the same bits
+        self.max_dist = max(self.max_dist, max(dist))
+        self.min_dist = min(self.min_dist, min(dist))
 
 
 def run_metadata(source_name: str, paced: bool, live: bool, rate_hz: float) -> dict[str, str]:

@@ -69,6 +69,8 @@ class RecordingTap:
         self._plan_recorded = False  # law "planned": its plan goes into the recording once
         self._planned_key: object = None  # the plan whose image paths were last handed over
         self._frame_writer: FrameWriter | None = None
+        # Asked once (the law does not change during a run; a protocol check costs tens of microseconds a frame).
+        self._planning_law: PlanningLaw | None = law if isinstance(law, PlanningLaw) else None
 
     # -- the RecordingTap protocol (vsp.recorder.base) ---------------------------------------------------------------
     @property
@@ -159,9 +161,9 @@ class RecordingTap:
     ) -> FrameRecord:
         """The frame as the recorder needs it (:class:`~vsp.recorder.frame_record.FrameRecord`)."""
         frame, obs, cmd, detections = step.frame, step.observation, step.command, step.detections
-        law = self.law
+        law = self._planning_law
         planned, changed, plan_msg = None, False, None
-        if isinstance(law, PlanningLaw):
+        if law is not None:
             # The planned paths change only when the law (re)plans: handed over then, not every frame.
             plan_key = law.plan
             if plan_key is not self._planned_key or plan_key is None:
@@ -171,7 +173,8 @@ class RecordingTap:
             self._plan_recorded = self._plan_recorded or plan_msg is not None
         return FrameRecord(
             t_ns=t_ns, frame=frame.index, t=frame.t, wMc=wMc, cMo_true=frame.cMo_true, indices=obs.indices,
-            uv=obs.uv, tag_ids=[int(i) for i in detections.ids], tracker_path=detections.path, error=cmd.error,
+            uv=obs.uv, tag_ids=np.asarray(detections.ids, dtype=np.int64).tolist(), tracker_path=detections.path,
+            error=cmd.error,
             velocity=step.velocity, status=cmd.status, condition_number=cmd.condition_number, error_px=step.error_px,
             outcome=step.outcome, plan=plan_msg, tracking=cmd.extras.get("tracking"), planned=planned,
             planned_changed=changed,

@@ -169,8 +169,10 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
                     occ = Occlusion(constants.occlusion)
                     occlusion = None if occ.empty else occ
             elif kind == "summary":
-                _, t_ns, summary, controller_side = msg
+                _, t_ns, summary, controller_side, t_sent = msg
                 stats.mean_lag_ms = lag_sum / stats.frames if stats.frames else 0.0
+                # The drain: how long the summary, sent as the run ended, waited behind the frames still queued.
+                stats.drain_ms = (time.perf_counter() - t_sent) * 1e3
                 stats = dataclasses.replace(stats, **controller_side)
                 summary["recorder"] = stats.to_json()
                 rec.write_json(topics.SUMMARY, t_ns, summary)
@@ -205,7 +207,8 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
             rec.close()
         except Exception as e:
             error = error or f"closing the recording failed: {e}"
-        stats.drain_ms = (time.perf_counter() - t0) * 1e3
+        if not summarized:  # no summary arrived: the drain is the file's closing
+            stats.drain_ms = (time.perf_counter() - t0) * 1e3
         try:
             outbox.send(("closed", stats.to_json(), error))
         except (BrokenPipeError, OSError):
@@ -390,7 +393,7 @@ class RecorderProcess:
                     "max_queue_frames": self.max_in_flight, "blocked_count": self.blocked_count,
                     "blocked_ms": self.blocked_ms, "capacity_frames": self.queue_frames,
                 }
-                self._send(("summary", t_ns, summary, controller_side))
+                self._send(("summary", t_ns, summary, controller_side, time.perf_counter()))
             self._send(("close",))
         except RecorderFailed:
             pass

@@ -2,7 +2,7 @@
 
 Two ways to run a scenario:
 
-- :func:`record_run`: the full pipeline (:func:`vsp.pipeline.loop.run_scenario`) recording to a temporary MCAP
+- :func:`record_run`: the full pipeline (:func:`vsp.pipeline.run.run_scenario`) recording to a temporary MCAP
   file, read back with :func:`vsp.analysis.load_recording` (image paths, velocities, ground-truth poses) plus the
   task-error vectors of ``/vsp/error``; for the runs a figure shows;
 - :func:`trace_run`: the same :class:`~vsp.pipeline.loop.ServoLoop` without a recorder, on a simulated robot that

@@ -11,9 +11,12 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import Callable, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
 
 from vsp.source.frame import Frame
+
+if TYPE_CHECKING:
+    from vsp.ipc.ring import FrameRing
 
 
 @runtime_checkable
@@ -48,6 +51,25 @@ class ClockedSource(FrameSource, Protocol):
     """A source whose frames a :class:`FrameClock` paces (the simulated camera, a video file, an image folder)."""
 
     clock: FrameClock
+
+
+@runtime_checkable
+class SlotSource(FrameSource, Protocol):
+    """A source whose frames live in the slots of a frame ring (the world's ring, or the recording ring the
+    simulated camera draws into): the recorder takes the current frame's slot over instead of a copy of its pixels.
+
+    Attributes
+    ----------
+    ring:
+        The ring (None: frames are not in one, every :meth:`take_slot` is None).
+    """
+
+    ring: FrameRing | None
+
+    def take_slot(self) -> tuple[int, int] | None:
+        """Hand the current frame's slot over (to the recorder, which releases it once it has serialized it):
+        ``(slot, generation)``, or None when the frame is not in a slot (or was handed over already)."""
+        ...
 
 
 @runtime_checkable

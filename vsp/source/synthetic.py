@@ -119,26 +119,30 @@ class SyntheticCamera:
         return np.array([[lo[0], lo[1], 0], [hi[0], lo[1], 0], [hi[0], hi[1], 0], [lo[0], hi[1], 0]])
 
     def render(
-        self, cMo: NDArray[np.float64], region: tuple[int, int, int, int] | None = None
+        self, cMo: NDArray[np.float64], region: tuple[int, int, int, int] | None = None,
+        out: NDArray[np.uint8] | None = None,
     ) -> NDArray[np.uint8]:
         """Render the frame seen from the camera pose ``cMo`` (pose of the target in the camera frame).
 
         ``region``: draw the image rectangle ``(x0, y0, x1, y1)`` (clipped to the image) and leave the rest
         background; its pixels are those of the same rectangle of a full drawing, bit for bit. Default: the board's
         bounding box (everything outside it is background anyway).
+
+        ``out``: draw into this (height, width) uint8 array, every pixel of it written (e.g. a frame ring's slot:
+        the frame is drawn where it is recorded from, never copied), and return it; default: a new array.
         """
         if not self.target.planar:
-            return self._render_faces(cMo, region)
+            return self._render_faces(cMo, region, out)
         cam = self.intrinsics
-        frame = np.full((cam.height, cam.width), self.background, dtype=np.uint8)
+        frame = self._frame_buffer(out)
         board_c = transform_points(cMo, self._board)
         if np.any(board_c[:, 2] <= _NEAR_PLANE_M):
             # The board crosses the camera plane: no faithful planar projection; show nothing (target lost).
-            return self._finish(frame)
+            return self._finish(self._background(frame))
         board_uv = cam.project(board_c)
         roi = self._roi(board_uv) if region is None else self._clip(region)
         if roi is None:
-            return self._finish(frame)
+            return self._finish(self._background(frame))
         samples_from_image = self._samples_from_image
         layers: list[tuple[str, NDArray[Any], Any]] = [("fill", _apply_h(samples_from_image, board_uv), 255)]
         A = cam.matrix
@@ -155,12 +159,13 @@ class SyntheticCamera:
         return self._finish(frame)
 
     def _render_faces(
-        self, cMo: NDArray[np.float64], region: tuple[int, int, int, int] | None = None
+        self, cMo: NDArray[np.float64], region: tuple[int, int, int, int] | None = None,
+        out: NDArray[np.uint8] | None = None,
     ) -> NDArray[np.uint8]:
         """A target on several planes: each tag on its own white board, far to near; a tag seen from behind or
         crossing the camera plane is not drawn (the others still are)."""
         cam = self.intrinsics
-        frame = np.full((cam.height, cam.width), self.background, dtype=np.uint8)
+        frame = self._frame_buffer(out)
         facing = self.target.facing(cMo)
         drawn: list[tuple[float, int, NDArray[np.float64]]] = []
         for i, tag in enumerate(self.target.tags):
@@ -171,10 +176,10 @@ class SyntheticCamera:
                 continue
             drawn.append((float(cMt[2, 2]), i, cam.project(board_c)))
         if not drawn:
-            return self._finish(frame)
+            return self._finish(self._background(frame))
         roi = self._roi(np.concatenate([uv for _, _, uv in drawn])) if region is None else self._clip(region)
         if roi is None:
-            return self._finish(frame)
+            return self._finish(self._background(frame))
         layers: list[tuple[str, NDArray[Any], Any]] = []
         for _, i, board_uv in sorted(drawn, key=lambda d: -d[0]):
             layers.append(("fill", _apply_h(self._samples_from_image, board_uv), 255))
@@ -202,11 +207,33 @@ class SyntheticCamera:
         x1, y1 = min(int(region[2]), cam.width), min(int(region[3]), cam.height)
         return (x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None
 
+    def _frame_buffer(self, out: NDArray[np.uint8] | None) -> NDArray[np.uint8]:
+        """Where the frame is drawn: ``out`` (checked) or a new array; its pixels are all written before it is
+        returned (:meth:`_draw` or :meth:`_background`)."""
+        cam = self.intrinsics
+        if out is None:
+            return np.empty((cam.height, cam.width), dtype=np.uint8)
+        if out.shape != (cam.height, cam.width) or out.dtype != np.uint8:
+            raise ValueError(
+                f"render: out must be a ({cam.height}, {cam.width}) uint8 array, got {out.shape} {out.dtype}"
+            )
+        return out
+
+    def _background(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        frame.fill(self.background)
+        return frame
+
     def _draw(self, frame: NDArray[np.uint8], roi: tuple[int, int, int, int],
               layers: list[tuple[str, NDArray[Any], Any]]) -> None:
-        """Draw ``layers`` (in sample coordinates, in order, over the background) into the ``roi`` of ``frame``."""
+        """Draw ``layers`` (in sample coordinates, in order, over the background) into the ``roi`` of ``frame``, and
+        the background around it."""
         x0, y0, x1, y1 = roi
-        self._render_samples(frame[y0:y1, x0:x1], (x0, y0), self.supersample, self.background, layers)
+        bg = self.background
+        frame[:y0].fill(bg)
+        frame[y1:].fill(bg)
+        frame[y0:y1, :x0].fill(bg)
+        frame[y0:y1, x1:].fill(bg)
+        self._render_samples(frame[y0:y1, x0:x1], (x0, y0), self.supersample, bg, layers)
 
     def _plane_to_camera(self, cMo: NDArray[np.float64], i: int) -> NDArray[np.float64]:
         """(3, 3) [r1 r2 t] of tag ``i``'s frame in the camera frame: camera point = it @ (x, y, 1) of the tag plane."""
@@ -238,11 +265,12 @@ class SyntheticCamera:
         return "warp", texture, texel_from_samples
 
     def _finish(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """The blur and the image noise, into ``frame`` itself (the caller's buffer when it gave one)."""
         if self.blur_sigma > 0:
-            frame = np.asarray(cv2.GaussianBlur(frame, (0, 0), self.blur_sigma), dtype=np.uint8)
+            np.copyto(frame, cv2.GaussianBlur(frame, (0, 0), self.blur_sigma))
         if self.image_noise_std > 0:
             noisy = frame + self._rng.normal(0.0, self.image_noise_std, frame.shape)
-            frame = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+            np.copyto(frame, np.clip(np.rint(noisy), 0, 255).astype(np.uint8))
         return frame
 
 

@@ -227,7 +227,7 @@ class World:
             self.skipped += 1
             return
         if self.camera is not None:
-            np.copyto(self.ring.pixels(k), self.camera.render(cMo))
+            self.camera.render(cMo, out=self.ring.pixels(k))  # drawn in its slot, never copied
         self.ring.publish(k, index, t, capture, cMo, self.robot.wMc)
         self.frames += 1
         self._publish_state()
