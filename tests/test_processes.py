@@ -366,3 +366,32 @@ def test_in_batch_the_controller_waits_for_a_recorder_a_queue_behind_and_loses_n
     assert summary.recorder["blocked_count"] > 0 and summary.recorder["blocked_ms"] > 100  # it waited...
     assert summary.recorder["max_queue_frames"] <= 2
     assert _valid(out) and len(_messages(out)["/camera/image"]) == 15  # ...and lost nothing
+
+
+def test_a_frame_record_crosses_the_pipe_unchanged() -> None:
+    """A frame's record, pickled compactly for the recorder process, reads back field for field: every array with
+    its dtype, shape and values (and writable), the rest as it was."""
+    import dataclasses
+    import pickle
+
+    from vsp.recorder.frame_record import FrameRecord
+
+    rng = np.random.default_rng(0)
+    record = FrameRecord(
+        t_ns=123, frame=7, t=0.25, wMc=rng.normal(size=(4, 4)), cMo_true=None,
+        indices=np.array([0, 1, 3], dtype=np.int64), uv=rng.normal(size=(3, 2)), tag_ids=[0],
+        tracker_path="roi", error=rng.normal(size=6), velocity=rng.normal(size=6), status="ok",
+        condition_number=12.5, error_px=0.75, outcome="continue", plan=None, tracking={"s": [1.0, 2.0]},
+        timing={"stages_ms": {"detect": 0.4}, "latency_ms": 1.5}, planned=[rng.normal(size=(5, 2))],
+        planned_changed=True,
+    )
+    back = pickle.loads(pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL))
+    for f in dataclasses.fields(FrameRecord):
+        a, b = getattr(record, f.name), getattr(back, f.name)
+        if isinstance(a, np.ndarray):
+            assert b.dtype == a.dtype and b.shape == a.shape and b.flags.writeable, f.name
+            np.testing.assert_array_equal(b, a)
+        elif f.name == "planned":
+            np.testing.assert_array_equal(b[0], a[0])
+        else:
+            assert b == a, f.name

@@ -84,8 +84,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--in-process", action="store_true",
-        help="real time with the world and the recorder in this process (the loop thread renders, a thread "
-        "records), as before issue 15; default: each in its own process",
+        help="the recorder in this process (a thread records; in real time the loop thread also renders), as "
+        "before issue 15; default: the recorder in its own process (and in real time the world in its own)",
     )
     p.add_argument(
         "--placement", choices=PLACEMENTS, default="off",
@@ -184,20 +184,22 @@ def run_one(
     if not realtime:
         s = s.replace(max_iterations=max(200, int(round(seconds * 500))))
     path = out_dir / f"bench_{width}x{height}_{'batch' if not realtime else f'{rate_hz:g}hz'}.mcap"
-    processes = realtime and not in_process
+    processes = not in_process  # as vsp run: the recorder in its own process (batch: the world here, lock-step)
     recorder = None if processes else Recorder(path)
     try:
         with _scheduler(fifo):  # the world and recorder processes inherit the scheduler
-            loop: ServoLoop = (
-                ProcessServoLoop(
+            loop: ServoLoop
+            if processes and realtime:
+                loop = ProcessServoLoop(
                     s, path, realtime=True, max_duration_s=seconds, supersample=supersample, placement=placement
                 )
-                if processes
-                else ServoLoop(
+            elif processes:
+                loop = ProcessServoLoop(s, path, world_process=False, supersample=supersample)
+            else:
+                loop = ServoLoop(
                     s, recorder, realtime=realtime, max_duration_s=seconds if realtime else None,
                     supersample=supersample,
                 )
-            )
         times = FrameTimes.attach(loop)
         watch = StallWatch() if (realtime and probe) else None
         with _scheduler(fifo), (watch if watch is not None else contextlib.nullcontext()):

@@ -109,10 +109,9 @@ class IBVSPoints(BatchedControlLaw):
         elsewhere)."""
         idx = obs.indices
         n = len(obs)
-        none = np.full(n, "", dtype=object)
         L_star = self.L_star_all[_rows(idx)] if len(idx) != len(self._xy_star) else self.L_star_all
         if self.interaction == "desired":
-            return np.broadcast_to(L_star, (n,) + L_star.shape), none, np.full(n, np.nan)
+            return np.broadcast_to(L_star, (n,) + L_star.shape), np.full(n, "", dtype=object), np.full(n, np.nan)
         Z, no_depth = self.depths(obs, state)
         with np.errstate(invalid="ignore"):
             bad = np.asarray(~(Z > 0.0).all(axis=1))  # nan compares False

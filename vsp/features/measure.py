@@ -49,7 +49,7 @@ class PointFeatures:
         indices, uv = detections.model_points(self.target)
         if self.pixel_noise_std > 0 and len(uv):
             uv = uv + self._rng.normal(0.0, self.pixel_noise_std, uv.shape)
-        finite = np.all(np.isfinite(uv), axis=1)
-        if not np.all(finite):  # a point measured at nan/inf is not measured
+        if not np.isfinite(uv).all():  # a point measured at nan/inf is not measured
+            finite = np.isfinite(uv).all(axis=1)
             indices, uv = indices[finite], uv[finite]
         return Observation(indices, uv, self.intrinsics, self.target, cMo_true=frame.cMo_true)

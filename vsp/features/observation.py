@@ -168,7 +168,7 @@ class BatchObservation:
         """
         if "cMo" not in self._cache:
             points = self.points_o
-            if not np.any(points[:, 2]):
+            if not points[:, 2].any():
                 self._cache["cMo"] = planar_poses(points, self.xy)
             else:
                 n = len(self)
@@ -186,11 +186,10 @@ class BatchObservation:
         """(N, m) depth of each measured point from ``source`` (see :meth:`Observation.depths`) and (N,) the reason
         it is not available for a run ('' where it is; its depths are then nan)."""
         n = len(self)
-        none = np.full(n, "", dtype=object)
         if source == "true":
             if self.cMo_true is None:
                 raise ValueError("depth = 'true' needs a simulated source that knows the true pose")
-            return project_points(self.cMo_true, self.points_o)[1], none
+            return project_points(self.cMo_true, self.points_o)[1], np.full(n, "", dtype=object)
         if source == "pose":
             cMo, failed = self.poses()
             with np.errstate(invalid="ignore"):
@@ -199,5 +198,5 @@ class BatchObservation:
             if desired_depths is None:
                 raise ValueError("depth = 'desired' needs the desired depths")
             Z = np.asarray(desired_depths, dtype=float)[self.indices]
-            return np.broadcast_to(Z, (n, len(Z))), none
+            return np.broadcast_to(Z, (n, len(Z))), np.full(n, "", dtype=object)
         raise ValueError(f"depth source {source!r} is not available here")

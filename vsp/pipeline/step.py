@@ -202,7 +202,7 @@ class ServoStep:
         except (DegenerateGeometry, np.linalg.LinAlgError) as e:
             log.debug("law %s found the geometry degenerate at t = %.3f s: %s", self.law.name, t, e)
             return Command.stop(np.zeros(0), "singular", reason=f"{self.law.name}: {type(e).__name__}: {e}")
-        if cmd.status == "ok" and not (np.all(np.isfinite(cmd.velocity)) and np.all(np.isfinite(cmd.error))):
+        if cmd.status == "ok" and not (np.isfinite(cmd.velocity).all() and np.isfinite(cmd.error).all()):
             return Command.stop(np.zeros(0), "singular", cmd.condition_number, reason="non-finite velocity or error")
         return cmd
 

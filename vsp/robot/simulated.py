@@ -40,7 +40,7 @@ class SimulatedRobot:
 
     def send_velocity(self, v: NDArray[np.float64], dt: float) -> None:
         v = np.asarray(v, dtype=float).reshape(6)
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
             raise ValueError(f"velocity command is not finite: {v}")
         if not dt >= 0.0:
             raise ValueError(f"velocity command duration must be >= 0 s, got {dt!r}")

@@ -15,6 +15,7 @@ OpenCV's ``INTER_AREA`` resize takes it).
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any
 
 import cv2
@@ -99,6 +100,7 @@ class SyntheticCamera:
         self._rng = np.random.default_rng(seed)
         self._textures = [tag_bits(target.family, t.id) for t in target.tags]
         self._board = self._board_corners()
+        self._texel_frames: dict[tuple[int, tuple[float, float]], NDArray[np.float64]] = {}
         from vsp import _core  # native, imported at first use of a renderer (keeps ``import vsp`` light)
 
         self._render_samples = _core.render_supersampled
@@ -136,7 +138,7 @@ class SyntheticCamera:
         cam = self.intrinsics
         frame = self._frame_buffer(out)
         board_c = transform_points(cMo, self._board)
-        if np.any(board_c[:, 2] <= _NEAR_PLANE_M):
+        if (board_c[:, 2] <= _NEAR_PLANE_M).any():
             # The board crosses the camera plane: no faithful planar projection; show nothing (target lost).
             return self._finish(self._background(frame))
         board_uv = cam.project(board_c)
@@ -192,13 +194,14 @@ class SyntheticCamera:
     def _roi(self, uv: NDArray[np.float64]) -> tuple[int, int, int, int] | None:
         """The image rectangle (x0, y0, x1, y1) that holds the points ``uv``, or None when it is empty."""
         cam = self.intrinsics
-        lo = np.floor(uv.min(axis=0)).astype(int) - 1
-        hi = np.ceil(uv.max(axis=0)).astype(int) + 2
-        x0, y0 = max(lo[0], 0), max(lo[1], 0)
-        x1, y1 = min(hi[0], cam.width), min(hi[1], cam.height)
+        if not np.isfinite(uv).all():  # a pose that is not finite: nothing can be drawn
+            return None
+        (u_lo, v_lo), (u_hi, v_hi) = uv.min(axis=0).tolist(), uv.max(axis=0).tolist()
+        x0, y0 = max(math.floor(u_lo) - 1, 0), max(math.floor(v_lo) - 1, 0)
+        x1, y1 = min(math.ceil(u_hi) + 2, cam.width), min(math.ceil(v_hi) + 2, cam.height)
         if x1 <= x0 or y1 <= y0:
             return None
-        return int(x0), int(y0), int(x1), int(y1)
+        return x0, y0, x1, y1
 
     def _clip(self, region: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
         """``region`` (x0, y0, x1, y1) clipped to the image, or None when nothing of it is left."""
@@ -246,23 +249,32 @@ class SyntheticCamera:
         """The layer drawing tag ``i``'s texture through ``plane_to_samples`` (plane (x, y, 1) -> sample coordinates),
         the tag centred at ``center`` of that plane: each sample takes the cell its centre falls in (nearest cell),
         samples off the tag are left as they are. None when the plane is seen edge-on (no sample to draw)."""
-        tag = self.target.tags[i]
         texture = self._textures[i]
-        cell = tag.size / texture.shape[0]
-        cx, cy = center
-        # Texel (j, i) centre <-> plane point (cx - s/2 + (j + 0.5) cell, cy - s/2 + (i + 0.5) cell).
-        plane_from_texel = np.array(
-            [[cell, 0.0, cx - tag.size / 2 + 0.5 * cell], [0.0, cell, cy - tag.size / 2 + 0.5 * cell],
-             [0.0, 0.0, 1.0]]
-        )
         # Sample -> texel; a camera in front of the plane gives w > 0 for the plane's samples (w = 1 / depth).
         try:
-            texel_from_samples = np.linalg.inv(plane_to_samples @ plane_from_texel)
+            samples_to_texel = np.linalg.inv(plane_to_samples @ self._plane_from_texel(i, center))
         except np.linalg.LinAlgError:  # the plane seen exactly edge-on: the tag covers no sample
             return None
-        if not np.all(np.abs(texel_from_samples) <= _MAX_ENTRY):  # edge-on but for rounding: no sample either
+        texel_from_samples = np.asarray(samples_to_texel, dtype=np.float64)
+        if not np.abs(texel_from_samples).max() <= _MAX_ENTRY:  # edge-on but for rounding (or nan): no sample either
             return None
         return "warp", texture, texel_from_samples
+
+    def _plane_from_texel(self, i: int, center: tuple[float, float]) -> NDArray[np.float64]:
+        """Tag ``i``'s texel (j, i) centre -> plane point (cx - s/2 + (j + 0.5) cell, cy - s/2 + (i + 0.5) cell)
+        (made once per tag and centre: the same every frame)."""
+        key = (i, center)
+        matrix = self._texel_frames.get(key)
+        if matrix is None:
+            tag = self.target.tags[i]
+            cell = tag.size / self._textures[i].shape[0]
+            cx, cy = center
+            matrix = np.array(
+                [[cell, 0.0, cx - tag.size / 2 + 0.5 * cell], [0.0, cell, cy - tag.size / 2 + 0.5 * cell],
+                 [0.0, 0.0, 1.0]]
+            )
+            self._texel_frames[key] = matrix
+        return matrix
 
     def _finish(self, frame: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """The blur and the image noise, into ``frame`` itself (the caller's buffer when it gave one)."""

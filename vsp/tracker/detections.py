@@ -56,20 +56,17 @@ class Detections:
             ``indices`` into ``target.points`` (tag position * 4 + corner) and the matching (m, 2) pixels, sorted
             by index. Tags not in the model are left out; a tag id seen twice is used once (its first detection).
         """
-        idx: list[int] = []
-        uv: list[NDArray[np.float64]] = []
-        seen: set[int] = set()
-        for tag_id, c in zip(self.ids, self.corners, strict=False):
+        found: dict[int, NDArray[np.float64]] = {}  # tag position -> its corners (the first detection of an id)
+        for tag_id, c in zip(np.asarray(self.ids).tolist(), self.corners, strict=False):
             i = target.tag_index(int(tag_id))
-            if i is None or i in seen:
-                continue
-            seen.add(i)
-            idx.extend(range(4 * i, 4 * i + 4))
-            uv.append(c)
-        if not idx:
+            if i is not None and i not in found:
+                found[i] = c
+        if not found:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 2))
-        order = np.argsort(idx)
-        return np.asarray(idx, dtype=np.int64)[order], np.concatenate(uv)[order]
+        tags = sorted(found)  # indices 4 i + corner: ordered by tag, then corner
+        idx = (4 * np.asarray(tags, dtype=np.int64)[:, None] + np.arange(4, dtype=np.int64)).reshape(-1)
+        uv = np.concatenate([found[i] for i in tags]) if len(tags) > 1 else np.array(found[tags[0]], dtype=float)
+        return idx, uv
 
     def pose_hypotheses(self, target: TargetModel, intrinsics: CameraIntrinsics) -> list[PoseHypothesis]:
         """Both poses of the (planar) target that fit the detected corners, best first.
