@@ -395,3 +395,34 @@ def test_a_frame_record_crosses_the_pipe_unchanged() -> None:
             np.testing.assert_array_equal(b[0], a[0])
         else:
             assert b == a, f.name
+
+
+class _UnpluggedCamera:
+    """A frame source whose first grab fails (the camera unplugged before the run's first frame)."""
+
+    rate_hz = 30.0
+    live = False
+    simulated = False
+
+    def grab(self) -> Any:
+        raise RuntimeError("camera unplugged")
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_batch_run_failing_before_its_first_frame_leaves_no_file_and_an_existing_one_as_it_was(tmp_path) -> None:
+    """Batch records through the recorder process; a run whose first grab raises re-raises it and keeps nothing:
+    no file (nor a temporary one) is left, and with --force an existing file is untouched."""
+    from vsp.scenario import load_scenario
+    from vsp.scenarios import resolve
+
+    s = load_scenario(resolve("default")).replace(max_iterations=5)
+    out = tmp_path / "r.mcap"
+    with pytest.raises(RuntimeError, match="camera unplugged"):
+        run_scenario(s, out, source=_UnpluggedCamera())
+    assert list(tmp_path.iterdir()) == []
+    out.write_bytes(b"an earlier recording")
+    with pytest.raises(RuntimeError, match="camera unplugged"):
+        run_scenario(s, out, source=_UnpluggedCamera(), force=True)
+    assert list(tmp_path.iterdir()) == [out] and out.read_bytes() == b"an earlier recording"

@@ -341,7 +341,7 @@ class Driver:
         if self.tap is not None and failed is None:
             try:
                 t_ns = run.time_base_ns + (int(round(run.last_frame.t * 1e9)) if run.last_frame is not None else 0)
-                self.tap.finish(t_ns, summary, writer_stats)
+                self.tap.finish(t_ns, summary, writer_stats, failing=failing)
             except Exception as e:
                 log.error("writing the summary failed: %s", e)
                 errors.append(e)

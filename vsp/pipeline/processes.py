@@ -289,8 +289,9 @@ class ProcessTap(RecordingTap):
             return None, RecorderFailed(f"the recorder process died ({why})")
         return None, None
 
-    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
-        """The summary into the recording (the recorder adds its statistics), then the file closed."""
+    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None, failing: bool = False) -> None:
+        """The summary into the recording (the recorder adds its statistics), then the file closed; a failing run
+        that handed over no frame leaves no file (the recorder discards it)."""
         loop = self.loop
         summary.source = loop.camera_name
         if loop.world is not None:
@@ -303,6 +304,9 @@ class ProcessTap(RecordingTap):
             }
         if self.rp.failure is not None:  # died (the run says so): nothing can be written any more
             self.rp.kill()
+            return
+        if failing and self.rp.frames == 0:
+            self.rp.close(discard=True)
             return
         summary.recorder = self.rp.close(summary.to_dict(), t_ns).to_json()
 

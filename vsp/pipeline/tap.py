@@ -104,7 +104,9 @@ class RecordingTap:
         self.writer.close(raise_errors=False)
         return self.writer.stats, self.writer.error
 
-    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
+    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None, failing: bool = False) -> None:
+        """The summary into the recording; the caller owns the Recorder (``run_scenario`` aborts it on an exception:
+        with no frame it keeps nothing)."""
         self.write_summary(t_ns, summary, writer_stats)
 
     # -- the MCAP messages -------------------------------------------------------------------------------------------

@@ -56,6 +56,8 @@ class RecordingTap(Protocol):
         it fail (None when it did not)."""
         ...
 
-    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None) -> None:
-        """The run's summary (after :meth:`drain`, when the writer did not fail)."""
+    def finish(self, t_ns: int, summary: RunSummary, writer_stats: WriterStats | None, failing: bool = False) -> None:
+        """The run's summary (after :meth:`drain`, when the writer did not fail). ``failing``: the run ends with an
+        exception (re-raised after this): a recording that holds no frame yet is not kept (an existing file stays as
+        it was), as a run refused before its first frame leaves nothing."""
         ...

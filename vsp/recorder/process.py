@@ -112,7 +112,7 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
     writer: FrameWriter | None = None
     occlusion: Occlusion | None = None
     lag_sum, error = 0.0, ""
-    summarized, last_t_ns, last_frame = False, 0, -1
+    summarized, aborted, last_t_ns, last_frame = False, False, 0, -1
     warm_up()
     gc.collect()
     gc.freeze()  # what was built so far lives for the whole run: out of the collector's way
@@ -180,11 +180,14 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
                 summarized = True
             elif kind == "close":
                 break
+            elif kind == "abort":  # the run failed before its first frame: keep nothing
+                aborted = True
+                break
     except BaseException as e:
         error = f"{type(e).__name__}: {e}"
         log.error("recorder: %s", error)
     finally:
-        if not summarized and not error and writer is not None:
+        if not summarized and not aborted and not error and writer is not None:
             # The controller ended without closing the run (killed): the file still says what it holds.
             stats.mean_lag_ms = lag_sum / stats.frames if stats.frames else 0.0
             try:
@@ -204,7 +207,10 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
                 except Exception as e:
                     log.warning("recorder: closing sink %r: %s", sink, e)
         try:
-            rec.close()
+            if aborted:
+                rec.abort()
+            else:
+                rec.close()
         except Exception as e:
             error = error or f"closing the recording failed: {e}"
         if not summarized:  # no summary arrived: the drain is the file's closing
@@ -384,17 +390,24 @@ class RecorderProcess:
         ring.claim(slot, gen)
         return slot, gen
 
-    def close(self, summary: dict[str, Any] | None = None, t_ns: int = 0, timeout_s: float = 120.0) -> WriterStats:
+    def close(
+        self, summary: dict[str, Any] | None = None, t_ns: int = 0, timeout_s: float = 120.0, discard: bool = False
+    ) -> WriterStats:
         """Write the summary (the recorder adds its own statistics to it), close the file, wait for the process.
-        Returns the recorder's statistics; :class:`RecorderFailed` when it failed."""
+        Returns the recorder's statistics; :class:`RecorderFailed` when it failed. ``discard``: the run failed
+        before its first frame: the file is not kept (:meth:`vsp.recorder.Recorder.abort`: an existing file stays as
+        it was; a recording that holds frames is closed as usual)."""
         try:
+            if discard:
+                self._send(("abort",))
             if summary is not None:
                 controller_side = {
                     "max_queue_frames": self.max_in_flight, "blocked_count": self.blocked_count,
                     "blocked_ms": self.blocked_ms, "capacity_frames": self.queue_frames,
                 }
                 self._send(("summary", t_ns, summary, controller_side, time.perf_counter()))
-            self._send(("close",))
+            if not discard:
+                self._send(("close",))
         except RecorderFailed:
             pass
         self._inbox.close()
