@@ -54,7 +54,8 @@ _SUMMARY = {
     f"{_STAGE_KEY}.p99": "99th percentile (ms)",
     f"{_STAGE_KEY}.max": "maximum (ms)",
     f"{_STAGE_KEY}.mean": "mean (ms)",
-    "recorder": "how the recording thread kept up (null when not recorded); also the `recorder` metadata record",
+    "recorder": "how the recorder (its process, or the recording thread) kept up (null when not recorded); also the "
+    "`recorder` metadata record",
     "recorder.frames": "frames handed to the writer",
     "recorder.max_queue_frames": "deepest the queue got (frames)",
     "recorder.max_queue_mb": "deepest the queue got (MB of images)",
