@@ -4,7 +4,7 @@
 
 Builds bench/visp_reference_loop.cpp (bench/CMakeLists.txt, against the system's ViSP, into build/bench), writes
 its texture (tag36h11 id 0 with a one-cell white margin, 1000 x 1000 px), then runs ``--pairs`` pairs: vsp in
-batch with recording to MCAP (``run_scenario``, the deterministic one-process loop), then the C++ loop, each for
+batch with recording to MCAP (``run_scenario``: lock-step, the recorder in its own process), then the C++ loop, each for
 the same 600 iterations of the same servo (640x480, f = 800 px, one 16 cm tag, IBVS with the current interaction
 matrix, lambda 0.5, period 1/30 s, from 15 cm and 25 deg off). The ratio is loop iterations per second, vsp over
 ViSP, per pair; the verdict uses the median of the pairs (target: at least 4x). Both sides time the loop only
@@ -95,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  pair {k + 1}: vsp {vsp_rate:.1f} it/s, ViSP {visp['iterations_per_s']:.1f} it/s",
                   file=sys.stderr, flush=True)
     print(settings)
-    print(f"vsp: run_scenario batch with recording to MCAP, supersample {args.supersample}, tracker decimate 1, "
+    print(f"vsp: run_scenario batch with recording to MCAP (the recorder in its own process), supersample "
+          f"{args.supersample}, tracker decimate 1, "
           f"depth from vpPose; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at the end")
     print("| pair | vsp it/s | vsp final error px | ViSP it/s (render / detect / control ms) | ViSP final error px "
           "| ratio |")
