@@ -122,7 +122,7 @@ def build_stages(
         Stages that cannot work together (ideal features need the simulated source; the simulated camera needs
         the simulated robot; a pacing clock that disagrees with ``realtime``).
     """
-    if source is not None and scenario.features != "rendered" and not getattr(source, "simulated", False):
+    if source is not None and scenario.features != "rendered" and not source.simulated:
         raise ValueError('features = "ideal" needs the simulated source (it projects the true pose)')
     owns_source = source is None
     if source is None:
