@@ -9,6 +9,12 @@ the same 600 iterations of the same servo (640x480, f = 800 px, one 16 cm tag, I
 matrix, lambda 0.5, period 1/30 s, from 15 cm and 25 deg off). The ratio is loop iterations per second, vsp over
 ViSP, per pair; the verdict uses the median of the pairs (target: at least 4x). Both sides time the loop only
 (no start-up).
+
+The machine must hold still for a pair to mean anything (a host that takes CPU time from the virtual machine slows
+both sides, but not alike: vsp uses two CPUs, ViSP's loop one). So each pair brackets the vsp run between two runs
+of the C++ loop: the ratio is vsp over their mean, and the pair is *steady* when the two ViSP runs agree within
+``--steady`` (5 %). The verdict is the median of the steady pairs when there are at least three (the median of all
+pairs is printed next to it); with fewer, the run is not judged (say so, and re-run on a quieter machine).
 """
 
 from __future__ import annotations
@@ -79,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pairs", type=int, default=3)
     p.add_argument("--iterations", type=int, default=600)
     p.add_argument("--supersample", type=int, default=2, help="vsp's renderer: samples per pixel and axis")
+    p.add_argument("--steady", type=float, default=0.05,
+                   help="a pair is steady when its two ViSP runs differ by at most this fraction (default 0.05)")
     args = p.parse_args(argv)
     exe = build()
     s = reference_scenario(args.iterations)
@@ -88,26 +96,36 @@ def main(argv: list[str] | None = None) -> int:
         texture = Path(tmp) / "tag36h11_0_1000px.pgm"
         write_texture(texture)
         for k in range(args.pairs):
+            before, settings = run_visp(exe, texture, args.iterations)
             summary = run_scenario(s, Path(tmp) / f"vsp_{k}.mcap", supersample=args.supersample)
-            visp, settings = run_visp(exe, texture, args.iterations)
-            vsp_rate = summary.loop_rate_hz
-            rows.append((vsp_rate, visp["iterations_per_s"], summary, visp))
-            print(f"  pair {k + 1}: vsp {vsp_rate:.1f} it/s, ViSP {visp['iterations_per_s']:.1f} it/s",
-                  file=sys.stderr, flush=True)
+            after, _ = run_visp(exe, texture, args.iterations)
+            b0, b1 = before["iterations_per_s"], after["iterations_per_s"]
+            visp_rate = 0.5 * (b0 + b1)
+            steady = abs(b0 - b1) <= args.steady * visp_rate
+            rows.append((summary.loop_rate_hz, visp_rate, b0, b1, steady, summary, after))
+            print(f"  pair {k + 1}: vsp {summary.loop_rate_hz:.1f} it/s, ViSP {b0:.1f} / {b1:.1f} it/s"
+                  f"{'' if steady else ' (not steady)'}", file=sys.stderr, flush=True)
     print(settings)
     print(f"vsp: run_scenario batch with recording to MCAP (the recorder in its own process), supersample "
-          f"{args.supersample}, tracker decimate 1, "
-          f"depth from vpPose; {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at the end")
-    print("| pair | vsp it/s | vsp final error px | ViSP it/s (render / detect / control ms) | ViSP final error px "
-          "| ratio |")
-    print("|---|---|---|---|---|---|")
-    ratios = []
-    for k, (a, b, summary, visp) in enumerate(rows):
-        ratios.append(a / b)
-        print(f"| {k + 1} | {a:.1f} | {summary.final_error_px:.3f} | {b:.1f} ({visp['render_ms']:.2f} / "
-              f"{visp['detect_ms']:.2f} / {visp['control_ms']:.3f}) | {visp['final_error_px']:.3f} | {a / b:.2f}x |")
-    median = statistics.median(ratios)
-    print(f"median ratio {median:.2f}x (target >= {TARGET_RATIO:g}x): {'met' if median >= TARGET_RATIO else 'NOT met'}")
+          f"{args.supersample}, tracker decimate 1, depth from vpPose; {os.cpu_count()} CPUs, load average "
+          f"{os.getloadavg()[0]:.2f} at the end")
+    print("| pair | vsp it/s | vsp final error px | ViSP it/s before / after (render / detect / control ms) "
+          "| ViSP final error px | steady | ratio |")
+    print("|---|---|---|---|---|---|---|")
+    for k, (a, b, b0, b1, steady, summary, visp) in enumerate(rows):
+        print(f"| {k + 1} | {a:.1f} | {summary.final_error_px:.3f} | {b0:.1f} / {b1:.1f} ({visp['render_ms']:.2f} / "
+              f"{visp['detect_ms']:.2f} / {visp['control_ms']:.3f}) | {visp['final_error_px']:.3f} "
+              f"| {'yes' if steady else 'no'} | {a / b:.2f}x |")
+    ratios = [a / b for a, b, *_ in rows]
+    steady_ratios = [a / b for a, b, _, _, steady, *_ in rows if steady]
+    everything = f"median of all {len(ratios)} pairs {statistics.median(ratios):.2f}x"
+    if len(steady_ratios) >= 3:
+        median = statistics.median(steady_ratios)
+        print(f"median ratio of the {len(steady_ratios)} steady pairs {median:.2f}x (target >= {TARGET_RATIO:g}x): "
+              f"{'met' if median >= TARGET_RATIO else 'NOT met'}; {everything}")
+    else:
+        print(f"not judged: {len(steady_ratios)} steady pair(s) of {len(rows)} (the machine did not hold still; "
+              f"re-run when it does); {everything}")
     return 0
 
 
