@@ -51,9 +51,12 @@ def reference_scenario(iterations: int) -> Scenario:
         "initial": {"t": [0.07, -0.05, 0.62], "tu_deg": [12.0, -10.0, 20.0]},
         "desired": {"t": [0.0, 0.0, 0.5], "tu_deg": [0.0, 0.0, 0.0]},
     }
+    # Never "converged": exactly `iterations` frames, as in C++. Once the camera is still the rendered frame stops
+    # changing and the error is exactly 0 (375 frames in), so the features get 1e-6 px of noise: the error stays
+    # above the 1e-9 px tolerance and vsp runs every iteration (the noise draw is vsp's cost, a few us a frame).
     return base.replace(
         name="visp-reference", law="ibvs", gain=0.5, interaction="current", depth="pose", camera=camera, pose=pose,
-        max_iterations=iterations, tolerance_px=1e-9,  # never "converged": exactly `iterations` frames, as in C++
+        max_iterations=iterations, tolerance_px=1e-9, errors={**d["errors"], "pixel_noise_std": 1e-6},
         tracker={**d["tracker"], "quad_decimate": 1.0, "threads": 1},
     )
 
