@@ -3,6 +3,7 @@ latency, and every failure (a process killed with a real signal, a recorder too 
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 import os
 import signal
@@ -426,3 +427,21 @@ def test_a_batch_run_failing_before_its_first_frame_leaves_no_file_and_an_existi
     with pytest.raises(RuntimeError, match="camera unplugged"):
         run_scenario(s, out, source=_UnpluggedCamera(), force=True)
     assert list(tmp_path.iterdir()) == [out] and out.read_bytes() == b"an earlier recording"
+
+
+def test_a_batch_run_hands_its_frames_over_a_few_at_a_time_and_records_every_one_in_order(
+    default_scenario: Scenario, tmp_path: Path
+) -> None:
+    """Batch hands the recorder process 8 frames per message: a run of 21 frames (not a multiple of 8) records all
+    21, in order, each with its image, and the summary after them."""
+    from vsp.pipeline.processes import BATCH_FRAMES_PER_SEND
+
+    assert BATCH_FRAMES_PER_SEND > 1
+    out = tmp_path / "batched.mcap"
+    summary = run_scenario(default_scenario.replace(max_iterations=21), out, supersample=2)
+    assert summary.status == "max_iterations" and summary.recorder is not None and summary.recorder["frames"] == 21
+    msgs = _messages(out)
+    assert len(msgs["/camera/image"]) == 21
+    frames = [json.loads(data)["frame"] for _, data in msgs["/vsp/timing"]]
+    assert frames == list(range(21))
+    assert len(msgs["/vsp/summary"]) == 1

@@ -52,6 +52,11 @@ log = logging.getLogger(__name__)
 
 _WORLD_KEY, _OWN_KEY = "world", "own"
 
+#: Frames a batch run hands to the recorder per message (a paced run: each at once). Measured: the hand-off's CPU
+#: on the controller's thread 90-110 -> 51-55 us a frame (the pipe write and the recorder's wake-up once per 8
+#: frames, docs/performance.md); a controller killed outright loses at most the 7 frames it held back.
+BATCH_FRAMES_PER_SEND = 8
+
 
 class ProcessServoLoop(ServoLoop):
     """One run with the world and the recorder in their own processes.
@@ -157,6 +162,8 @@ class ProcessServoLoop(ServoLoop):
                     sinks=sinks, scenario=scenario.to_dict(), force=force, cpus=place.recorder,
                     nice=place.recorder_nice,
                 )
+                if not realtime:  # batch: one pipe write (and one wake-up of the recorder) per 8 frames
+                    self.recorder_process.frames_per_send = BATCH_FRAMES_PER_SEND
                 if self._own_ring is not None and isinstance(self.source, RenderedSource) and not (
                     scenario.occlusion.occluders or scenario.occlusion.blank
                 ):  # the camera draws into the recording ring (occluded frames are the step's copies: copied)

@@ -129,33 +129,34 @@ def run_recorder(config: RecorderConfig, inbox: Connection, outbox: Connection) 
             except EOFError:  # the controller closed its end (or died): write what arrived, close
                 break
             kind = msg[0]
-            if kind == "frame":
-                _, record, ring_key, slot, gen, t_submit = msg
-                t_start = time.perf_counter()
-                lag_ms = (t_start - t_submit) * 1e3
-                assert writer is not None, "a frame before the run's constants"
-                image = None
-                if ring_key is not None:
-                    ring = rings[ring_key]
-                    frame = ring.read(slot, gen)
-                    image = frame.image
-                    if occlusion is not None and image is not None:
-                        image = occlusion.apply(Frame(record.frame, record.t, image)).image
-                    if record.wMc is None:
-                        record.wMc = frame.wMc
-                for _ in writer.messages(record, image):
-                    pass
-                if ring_key is not None:
-                    if not rings[ring_key].valid(slot, gen):
-                        raise RuntimeError(f"frame ring: slot {slot} was overwritten while the recorder held it")
-                    rings[ring_key].release_recorded(slot, gen)
-                job_ms = (time.perf_counter() - t_start) * 1e3
-                writer.timing(record, lag_ms, job_ms)
-                last_t_ns, last_frame = record.t_ns, record.frame
-                stats.frames += 1
-                stats.max_lag_ms = max(stats.max_lag_ms, lag_ms)
-                lag_sum += lag_ms
-                stats.busy_ms += (time.perf_counter() - t_start) * 1e3
+            if kind in ("frame", "frames"):  # one frame, or a batch run's frames handed over a few at a time
+                for one in (msg[1] if kind == "frames" else (msg,)):
+                    _, record, ring_key, slot, gen, t_submit = one
+                    t_start = time.perf_counter()
+                    lag_ms = (t_start - t_submit) * 1e3
+                    assert writer is not None, "a frame before the run's constants"
+                    image = None
+                    if ring_key is not None:
+                        ring = rings[ring_key]
+                        frame = ring.read(slot, gen)
+                        image = frame.image
+                        if occlusion is not None and image is not None:
+                            image = occlusion.apply(Frame(record.frame, record.t, image)).image
+                        if record.wMc is None:
+                            record.wMc = frame.wMc
+                    for _ in writer.messages(record, image):
+                        pass
+                    if ring_key is not None:
+                        if not rings[ring_key].valid(slot, gen):
+                            raise RuntimeError(f"frame ring: slot {slot} was overwritten while the recorder held it")
+                        rings[ring_key].release_recorded(slot, gen)
+                    job_ms = (time.perf_counter() - t_start) * 1e3
+                    writer.timing(record, lag_ms, job_ms)
+                    last_t_ns, last_frame = record.t_ns, record.frame
+                    stats.frames += 1
+                    stats.max_lag_ms = max(stats.max_lag_ms, lag_ms)
+                    lag_sum += lag_ms
+                    stats.busy_ms += (time.perf_counter() - t_start) * 1e3
             elif kind == "json":
                 rec.write_json(msg[1], msg[2], msg[3])
             elif kind == "meta":
@@ -293,6 +294,10 @@ class RecorderProcess:
         self.blocked_ms = 0.0
         self.result: tuple[dict[str, Any], str] | None = None
         self._ready = False
+        #: Frames handed over per message: 1 (each at once: a paced run, a live view); a batch run sets more, so that
+        #: the pipe is written and the recorder woken once per few frames (their slots stay held meanwhile).
+        self.frames_per_send = 1
+        self._pending: list[tuple[Any, ...]] = []
 
     def wait_ready(self, timeout_s: float = _START_TIMEOUT_S) -> None:
         """Wait until the process has opened the file and attached the rings."""
@@ -341,6 +346,7 @@ class RecorderProcess:
                 f"the recorder fell {self.in_flight()} frames behind (recording queue bound {self.queue_frames}): "
                 "a paced run does not wait for it"
             )
+        self.flush()  # the recorder cannot make room for frames it has not been given
         t0 = time.perf_counter()
         self.blocked_count += 1
         while not self.has_room():
@@ -351,7 +357,17 @@ class RecorderProcess:
         self.blocked_ms += (time.perf_counter() - t0) * 1e3
 
     # -- hand-over -------------------------------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Hand over the frames held back (:attr:`frames_per_send` > 1), as one message."""
+        if self._pending:
+            pending, self._pending = self._pending, []
+            self._write(("frames", pending))
+
     def _send(self, msg: tuple[Any, ...]) -> None:
+        self.flush()  # the frames held back go first: the recorder sees everything in order
+        self._write(msg)
+
+    def _write(self, msg: tuple[Any, ...]) -> None:
         try:
             self._inbox.send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
         except (BrokenPipeError, OSError) as e:
@@ -372,7 +388,13 @@ class RecorderProcess:
     def submit_frame(self, record: FrameRecord, ring_key: str | None, slot: int = -1, gen: int = 0) -> None:
         """Hand over one frame: its record, and where its pixels are (``ring_key``, ``slot``, ``gen``; None: no
         image). The slot is the recorder's to release from now on."""
-        self._send(("frame", record, ring_key, slot, gen, time.perf_counter()))
+        frame_msg = ("frame", record, ring_key, slot, gen, time.perf_counter())
+        if self.frames_per_send > 1:
+            self._pending.append(frame_msg)
+            if len(self._pending) >= self.frames_per_send:
+                self.flush()
+        else:
+            self._send(frame_msg)
         if ring_key is not None:
             self.submitted[ring_key] += 1
         self.frames += 1
