@@ -233,6 +233,10 @@ def test_a_live_sink_made_in_a_recorder_process_streams_from_there():
         assert started.wait(60)
         client = FoxgloveClient(f"ws://127.0.0.1:{port}", topics={topics.COMMAND, topics.SCENARIO})
         assert client.subscribed.wait(10)
+        # "subscribed" is set when the client has sent its subscription; the server takes it in on its own thread,
+        # and the protocol acknowledges nothing: give it time to, or the first command can precede it (seen once,
+        # 19 of 20, on a loaded machine).
+        time.sleep(0.5)
         go.set()
         proc.join(30)
         client.close()
