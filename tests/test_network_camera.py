@@ -101,9 +101,10 @@ def test_vsp_run_servoes_an_mjpeg_network_camera_and_records_every_frame_it_took
     assert np.all(np.diff(rec.frame) >= 1)  # newest frame first: indices only go forward
     assert np.all(np.isfinite(rec.velocity)) and np.abs(rec.velocity[0]).max() > 0
     # The views approach the goal: the image error of the last frame taken (one of the final ones) is a fraction of
-    # the first frame's (over a hundred pixels).
+    # the first frame's (156 px at the stream's frame 0, 94 px at frame 20; the first frame taken comes after the
+    # recorder process has started, 0.5-0.6 s = 15-18 frames into the stream on a loaded machine).
     err = np.linalg.norm(rec.uv - rec.uv_star, axis=2).max(axis=1)
-    assert err[0] > 100.0 and err[-1] < 0.3 * err[0]
+    assert err[0] > 50.0 and err[-1] < 0.3 * err[0]
 
 
 def test_a_network_camera_that_freezes_stops_the_run_with_an_error_naming_it(tmp_path, capsys):

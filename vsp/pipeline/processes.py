@@ -162,7 +162,7 @@ class ProcessServoLoop(ServoLoop):
                     sinks=sinks, scenario=scenario.to_dict(), force=force, cpus=place.recorder,
                     nice=place.recorder_nice,
                 )
-                if not realtime:  # batch: one pipe write (and one wake-up of the recorder) per 8 frames
+                if not self.paced:  # batch: one pipe write (and one wake-up of the recorder) per 8 frames
                     self.recorder_process.frames_per_send = BATCH_FRAMES_PER_SEND
                 if self._own_ring is not None and isinstance(self.source, RenderedSource) and not (
                     scenario.occlusion.occluders or scenario.occlusion.blank
