@@ -271,7 +271,8 @@ class ProcessTap(RecordingTap):
     ) -> float:
         t0 = time.perf_counter()
         rp = self.rp
-        record = self.frame_record(t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, rp.in_flight())
+        in_flight = rp.in_flight()
+        record = self.frame_record(t_ns, step, wMc, dropped_before, dropped_total, latency_ms, stages, in_flight)
         key, slot, gen = None, -1, 0
         held = self._slot_source.take_slot() if self._slot_source is not None and self._slot_key is not None else None
         if held is not None:  # the pixels stay where they are; the world's slot also holds the camera pose
@@ -283,7 +284,7 @@ class ProcessTap(RecordingTap):
             slot, gen = rp.copy_frame(_OWN_KEY, step.frame)
         record_ms = (time.perf_counter() - t0) * 1e3
         record.timing["stages_ms"] = {**stages, "record": record_ms}
-        rp.submit_frame(record, key, slot, gen)
+        rp.submit_frame(record, key, slot, gen, in_flight=in_flight)
         return record_ms
 
     def drain(self) -> tuple[WriterStats | None, BaseException | None]:

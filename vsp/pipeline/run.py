@@ -2,11 +2,12 @@
 
 Where the recording is written:
 
-- **batch with a recording** (the default of ``vsp run``): lock-step in this process (the simulated world, the
-  tracker, the law), the recorder in its own process (:class:`~vsp.pipeline.processes.ProcessServoLoop` without a
-  world process). The camera draws each frame into a slot of the recording ring, the recorder reads it there, and
-  building, compressing and writing the messages never hold this process's interpreter lock (docs/performance.md,
-  "Batch: one process or two": 15-20 % more frames a second at 640x480 than the recording thread);
+- **batch with a recording** (the default of ``vsp run``; also a given live source, paced by itself): lock-step in
+  this process (the simulated world, the tracker, the law), the recorder in its own process
+  (:class:`~vsp.pipeline.processes.ProcessServoLoop` without a world process). The camera draws each frame into a
+  slot of the recording ring, the recorder reads it there, and building, compressing and writing the messages never
+  hold this process's interpreter lock (docs/performance.md, "Fourth round": 15-25 % more frames a second at
+  640x480 than the recording thread);
 - **an in-process sink** (a callable given as ``sink``, e.g. batch ``vsp run --live``) or **paced in this process**
   (``realtime=True``): the recording thread (:class:`~vsp.pipeline.loop.ServoLoop` with a
   :class:`~vsp.recorder.Recorder`), the sink called with every message;

@@ -385,9 +385,12 @@ class RecorderProcess:
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._send(("meta", name, data))
 
-    def submit_frame(self, record: FrameRecord, ring_key: str | None, slot: int = -1, gen: int = 0) -> None:
+    def submit_frame(
+        self, record: FrameRecord, ring_key: str | None, slot: int = -1, gen: int = 0, in_flight: int | None = None
+    ) -> None:
         """Hand over one frame: its record, and where its pixels are (``ring_key``, ``slot``, ``gen``; None: no
-        image). The slot is the recorder's to release from now on."""
+        image). The slot is the recorder's to release from now on. ``in_flight``: :meth:`in_flight` just before,
+        when the caller has it (not asked for again on the frame's path)."""
         frame_msg = ("frame", record, ring_key, slot, gen, time.perf_counter())
         if self.frames_per_send > 1:
             self._pending.append(frame_msg)
@@ -398,7 +401,8 @@ class RecorderProcess:
         if ring_key is not None:
             self.submitted[ring_key] += 1
         self.frames += 1
-        self.max_in_flight = max(self.max_in_flight, self.in_flight())
+        now = self.in_flight() if in_flight is None else in_flight + (ring_key is not None)
+        self.max_in_flight = max(self.max_in_flight, now)
 
     def copy_frame(self, ring_key: str, frame: Frame) -> tuple[int, int]:
         """Copy a frame's pixels into the controller's own recording ring (a source that is not a ring); returns
@@ -422,13 +426,13 @@ class RecorderProcess:
         try:
             if discard:
                 self._send(("abort",))
-            if summary is not None:
-                controller_side = {
-                    "max_queue_frames": self.max_in_flight, "blocked_count": self.blocked_count,
-                    "blocked_ms": self.blocked_ms, "capacity_frames": self.queue_frames,
-                }
-                self._send(("summary", t_ns, summary, controller_side, time.perf_counter()))
-            if not discard:
+            else:
+                if summary is not None:
+                    controller_side = {
+                        "max_queue_frames": self.max_in_flight, "blocked_count": self.blocked_count,
+                        "blocked_ms": self.blocked_ms, "capacity_frames": self.queue_frames,
+                    }
+                    self._send(("summary", t_ns, summary, controller_side, time.perf_counter()))
                 self._send(("close",))
         except RecorderFailed:
             pass
